@@ -1,0 +1,137 @@
+"""Reader of ASL (EuRoC / TUM-VI export) folders: one reader for real and synthetic data.
+
+Layout (DESIGN.md §4)::
+
+    <seq>/spec.yaml                    optional: synthetic sequence (simulator spec)
+    <seq>/camchain-imucam.yaml         optional: Kalibr calibration (TUM-VI)
+    <seq>/mav0/cam0/data.csv + data/   timestamps and image files (loaded lazily)
+    <seq>/mav0/cam0/sensor.yaml        EuRoC calibration (T_BS, intrinsics, distortion)
+    <seq>/mav0/depth0/data.csv + data/ optional: 16-bit depth PNGs (synthetic)
+    <seq>/mav0/imu0/data.csv           t, w xyz, a xyz
+    <seq>/mav0/imu0/sensor.yaml        optional: noise densities
+    <seq>/mav0/state_groundtruth_estimate0/data.csv  17 columns, or
+    <seq>/mav0/mocap0/data.csv         8 columns (TUM-VI: the IMU pose)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ffinit_core.camera import CameraModel
+from ffinit_core.errors import DataError
+from ffinit_core.io.calib import load_yaml, read_calibration, read_camchain, read_sensor_yaml
+from ffinit_core.io.csvtable import read_csv_table
+from ffinit_core.io.groundtruth import read_groundtruth_csv
+from ffinit_core.types import Calibration, CameraFrames, ImuData, Sequence
+
+DATASETS = ("tumvi", "euroc")
+
+
+def find_mav0(path: Path | str) -> Path:
+    """The mav0 folder of path (path itself when it is one)."""
+    path = Path(path).expanduser()
+    if path.name == "mav0" and path.is_dir():
+        return path
+    if (path / "mav0").is_dir():
+        return path / "mav0"
+    raise DataError(path, None, "a folder holding mav0/ (ASL layout) or a mav0 folder")
+
+
+def infer_dataset(camera: CameraModel, spec: dict[str, Any] | None) -> str:
+    """tumvi for a 512/1024 equidistant cam0, euroc for a 752x480 radtan cam0, else the
+    spec's rig, else tumvi."""
+    size = (camera.width, camera.height)
+    if camera.model == "equidistant" and size in ((512, 512), (1024, 1024)):
+        return "tumvi"
+    if camera.model == "pinhole-radtan" and size == (752, 480):
+        return "euroc"
+    rig = (spec or {}).get("rig")
+    if isinstance(rig, dict):
+        rig = rig.get("name", rig.get("dataset"))
+    return str(rig) if rig in DATASETS else "tumvi"
+
+
+def read_frames(folder: Path, what: str) -> CameraFrames:
+    """Timestamps and file paths of <folder>/data.csv, every file checked to exist."""
+    table = read_csv_table(folder / "data.csv", 2, f"{what}: timestamp, file name", True)
+    data_dir = folder / "data"
+    paths = [data_dir / name for name in table.strings or []]
+    for p, line in zip(paths, table.lines, strict=True):
+        if not p.is_file():
+            raise DataError(folder / "data.csv", int(line), f"an existing file {p}", "missing")
+    return CameraFrames(table.t_ns, paths)
+
+
+def read_imu(path: Path) -> ImuData:
+    """imu0/data.csv: t [ns], w xyz [rad/s], a xyz [m/s^2]."""
+    table = read_csv_table(path, 7, "IMU: t, w xyz, a xyz")
+    return ImuData(table.t_ns, table.values[:, 0:3].copy(), table.values[:, 3:6].copy())
+
+
+def _calibration(mav0: Path, camchain: Path | str | None) -> Calibration:
+    imu_yaml = mav0 / "imu0" / "sensor.yaml"
+    if camchain is not None:
+        calib = read_calibration(camchain, imu_yaml)
+    elif (mav0.parent / "camchain-imucam.yaml").is_file():
+        calib = read_camchain(mav0.parent / "camchain-imucam.yaml")
+    elif (mav0 / "cam0" / "sensor.yaml").is_file():
+        return read_sensor_yaml(mav0 / "cam0" / "sensor.yaml", imu_yaml)
+    else:
+        raise DataError(
+            mav0 / "cam0" / "sensor.yaml",
+            None,
+            "a calibration: cam0/sensor.yaml or camchain-imucam.yaml beside mav0",
+            "neither",
+        )
+    if imu_yaml.is_file():  # the dataset's own IMU noise wins over a camchain comment
+        from ffinit_core.io.calib import parse_noise
+
+        noise = parse_noise(*load_yaml(imu_yaml, "IMU sensor.yaml"))
+        if noise is not None:
+            calib.imu_noise = noise
+            calib.source += f"; noise from {imu_yaml}"
+    return calib
+
+
+def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Sequence:
+    """Load an ASL folder (a folder holding mav0/, or mav0 itself) as a Sequence.
+
+    Images and depth stay on disk (CameraFrames loads them on demand). The calibration comes
+    from camchain when given, else camchain-imucam.yaml beside mav0, else cam0/sensor.yaml.
+    A spec.yaml beside mav0 marks a synthetic sequence.
+    """
+    mav0 = find_mav0(path)
+    root = mav0.parent
+    spec: dict[str, Any] | None = None
+    if (root / "spec.yaml").is_file():
+        spec, _ = load_yaml(root / "spec.yaml", "simulator spec")
+    calib = _calibration(mav0, camchain)
+    frames = read_frames(mav0 / "cam0", "cam0")
+    depth_dir = mav0 / "depth0"
+    if (depth_dir / "data.csv").is_file():
+        depth = read_frames(depth_dir, "depth0")
+        if not np.array_equal(depth.t_ns, frames.t_ns):
+            raise DataError(
+                depth_dir / "data.csv", None, "the same timestamps as cam0/data.csv", "others"
+            )
+        frames.depth_paths = depth.image_paths
+    imu = read_imu(mav0 / "imu0" / "data.csv")
+    gt = None
+    for sub in ("state_groundtruth_estimate0", "mocap0"):
+        if (mav0 / sub / "data.csv").is_file():
+            gt = read_groundtruth_csv(mav0 / sub / "data.csv")
+            break
+    return Sequence(
+        name=root.name,
+        root=root,
+        dataset=infer_dataset(calib.camera, spec),
+        calib=calib,
+        imu=imu,
+        frames=frames,
+        gt=gt,
+        synthetic=spec is not None,
+        spec=spec,
+    )
