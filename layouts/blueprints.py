@@ -1,0 +1,123 @@
+"""Rerun blueprints of the visual debugger, defined in code (the .rbl files are generated).
+
+Three layouts over the entity tree documented in docs/app.md:
+- ``overview``: 3D scene, keyframe images with samples, error / timing plots, failure log;
+- ``failure_diagnosis``: failure log and parameters first, then singular values, inlier
+  ratio and the per-window overview on ``sensor_time``;
+- ``scale_grid``: the inlier points coloured by region next to the scale grid and labels.
+
+``write_rbl(out_dir)`` writes ``<name>.rbl`` for each; ``python -m layouts.blueprints``
+regenerates the files shipped in ``layouts/``. The recording application id is ``ffinit``:
+the stock viewer applies an .rbl only to recordings of the same application id.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import rerun.blueprint as rrb
+
+APPLICATION_ID = "ffinit"
+
+
+def _camera_views(num_keyframes: int) -> list[rrb.Spatial2DView]:
+    return [rrb.Spatial2DView(origin=f"camera/kf{i}", name=f"kf{i}") for i in range(num_keyframes)]
+
+
+def _errors_view() -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(
+        origin="diagnostics/errors", name="errors (gravity °, v m/s, scale %)"
+    )
+
+
+def overview(num_keyframes: int = 5) -> rrb.Blueprint:
+    """The default layout: what an attempt estimated against the truth, and why it failed."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(
+                    origin="world",
+                    name="scene (G, origin at I0)",
+                    contents=["+ world/**", "- world/points/regions"],
+                ),
+                rrb.Horizontal(*_camera_views(num_keyframes)),
+                row_shares=[3, 1],
+            ),
+            rrb.Vertical(
+                rrb.TextLogView(origin="diagnostics/failure", name="outcome"),
+                _errors_view(),
+                rrb.TimeSeriesView(origin="diagnostics/timing_ms", name="timing ms"),
+                rrb.TextDocumentView(origin="diagnostics/params_text", name="parameters"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+def failure_diagnosis(num_keyframes: int = 5) -> rrb.Blueprint:
+    """Which check failed, by how much, and where along the sequence."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.TextLogView(origin="diagnostics/failure", name="failure log"),
+                rrb.TextDocumentView(origin="diagnostics/params_text", name="parameters"),
+                rrb.TextLogView(origin="overview/outcome", name="overview (sensor_time)"),
+            ),
+            rrb.Vertical(
+                rrb.BarChartView(origin="diagnostics/singular_values", name="singular values"),
+                rrb.TimeSeriesView(origin="diagnostics/inlier_ratio", name="RANSAC inlier ratio"),
+                rrb.TimeSeriesView(origin="overview", name="overview gravity error °"),
+                rrb.Horizontal(*_camera_views(num_keyframes)),
+            ),
+        ),
+    )
+
+
+def scale_grid() -> rrb.Blueprint:
+    """Regional scales: inliers coloured by region next to the grid with its labels."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                origin="world",
+                name="regions",
+                contents=["+ world/points/regions", "+ world/scale_grid", "+ world/keyframes/**"],
+            ),
+            rrb.Spatial3DView(
+                origin="world",
+                name="inlier / outlier",
+                contents=["+ world/points/sampled", "+ world/scale_grid", "+ world/gravity/**"],
+            ),
+            rrb.Vertical(_errors_view(), rrb.TextLogView(origin="diagnostics/failure")),
+            column_shares=[2, 2, 1],
+        ),
+    )
+
+
+LAYOUTS: dict[str, Callable[[], rrb.Blueprint]] = {
+    "overview": overview,
+    "failure_diagnosis": failure_diagnosis,
+    "scale_grid": scale_grid,
+}
+
+
+def write_rbl(out_dir: Path | str) -> list[Path]:
+    """Write every layout as ``<out_dir>/<name>.rbl`` (atomically) and return the paths."""
+    from ffinit_core.io.atomic import atomic_path
+
+    out = Path(out_dir)
+    paths = []
+    for name, make in LAYOUTS.items():
+        target = out / f"{name}.rbl"
+        with atomic_path(target, suffix=".rbl") as tmp:
+            make().save(APPLICATION_ID, tmp)
+            tmp.chmod(0o644)  # mkstemp creates 0600; the files are shipped
+        paths.append(target)
+    return paths
+
+
+if __name__ == "__main__":  # pragma: no cover - regenerates layouts/*.rbl
+    for p in write_rbl(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent):
+        print(p)

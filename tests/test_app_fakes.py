@@ -1,0 +1,186 @@
+"""Hand-made attempts (stage records built from a known truth) for the app's tests.
+
+``fake_attempt`` builds the records a successful (or failing) FF attempt reports, from a
+random scene seen by N keyframes: the pixels are true projections of the points, so the
+fake is a consistent attempt whose counts (samples, inliers, regions) are known exactly.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from app.rerun_sink import gravity_aligned_rotation
+from ffinit_core.init.records import (
+    Failure,
+    InitResult,
+    LinearSolution,
+    LinearSystem,
+    Preintegration,
+    RansacResult,
+    RefinedSolution,
+    Regions,
+    Samples,
+    Truth,
+    Window,
+)
+from ffinit_core.models.base import Prediction
+
+W, H = 64, 48
+K = np.array([[50.0, 0, W / 2], [0, 50.0, H / 2], [0, 0, 1]])
+
+
+def fake_sequence(t0_ns: int = 1_000_000_000) -> SimpleNamespace:
+    R_I_C = np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]])  # camera looking along IMU x
+    calib = SimpleNamespace(R_I_C=R_I_C, p_I_C=np.array([0.01, 0.02, 0.0]))
+    return SimpleNamespace(name="fake", t0_ns=t0_ns, calib=calib, dataset="tumvi")
+
+
+def fake_grid() -> SimpleNamespace:
+    return SimpleNamespace(K=K, width=W, height=H)
+
+
+def fake_attempt(
+    n_kf: int = 5,
+    n: int = 3,
+    per_frame: int = 20,
+    outliers_per_frame: int = 4,
+    fail: Failure | None = None,
+    t_new_ns: int = 3_000_000_000,
+    seed: int = 0,
+) -> list[tuple[str, object]]:
+    """(stage, record) pairs in STAGES order; fail=None gives a successful attempt."""
+    rng = np.random.default_rng(seed)
+    t_ns = t_new_ns - np.linspace(0.5e9, 0, n_kf).astype(np.int64)
+    window = Window(
+        t_new_ns,
+        int(t_ns[0]),
+        np.arange(n_kf),
+        t_ns,
+        25.0,
+        images=rng.integers(0, 255, (n_kf, H, W), dtype=np.uint8),
+    )
+    pts = np.stack(
+        [
+            rng.uniform(-1, 1, (n_kf, H, W)),
+            rng.uniform(-1, 1, (n_kf, H, W)),
+            rng.uniform(2, 4, (n_kf, H, W)),
+        ],
+        axis=-1,
+    ).astype(np.float32)
+    conf = np.full((n_kf, H, W), 2.0, np.float32)
+    conf[:, 0, 0] = 0.0  # one invalid cell per frame
+    prediction = Prediction(pts, conf, "emulator:perfect", {"true_scale": 2.0})
+    frame = np.repeat(np.arange(1, n_kf), per_frame)
+    M = len(frame)
+    pixel = np.stack([rng.uniform(0, W, M), rng.uniform(0, H, M)], 1)
+    uv = (pixel - K[:2, 2]) / K[0, 0]
+    depth = rng.uniform(2, 4, M)
+    points = np.column_stack([uv * depth[:, None], depth])
+    samples = Samples(frame, pixel, uv, points, np.full(M, 2.0))
+    inlier = np.ones(M, bool)
+    for i in range(1, n_kf):
+        inlier[np.flatnonzero(frame == i)[:outliers_per_frame]] = False
+    sv = np.array([50.0, 20, 10, 5, 2, 1, 0.5])
+    system = LinearSystem(
+        np.zeros((2 * M, 7)), np.zeros(2 * M), np.ones(2 * M), sv, sv[:4], 100.0, 50.0, 7
+    )
+    ransac = RansacResult(inlier, float(inlier.mean()), 37, float(inlier.sum()))
+    g_true = np.array([0.0, 0.3, 9.81])
+    g_true *= 9.81 / np.linalg.norm(g_true)
+    R_G_Ii = np.repeat(np.eye(3)[None], n_kf, 0)
+    p_G_Ii = np.column_stack([np.linspace(0, 0.5, n_kf), np.zeros(n_kf), np.zeros(n_kf)])
+    v = np.tile([1.0, 0, 0], (n_kf, 1))
+    linear = LinearSolution(
+        2.05, np.array([1.0, 0, 0]), np.array([0.0, 0.0, 9.81]), np.eye(3), R_G_Ii, p_G_Ii, v, 0.01
+    )
+    truth = Truth(2.0, np.array([1.0, 0, 0]), g_true, R_G_Ii, p_G_Ii * 1.01)
+    sel = points[inlier]
+    regions = Regions(
+        n,
+        sel.mean(0),
+        np.array([[1.0, 0, 0], [0, 1.0, 0]]),
+        np.array([[-1.5, 1.5], [-1.2, 1.2]]),
+        rng.integers(0, n * n, len(sel)),
+    )
+    g_refined = np.array([0.0, 0.1, 9.81]) * 9.81 / np.linalg.norm([0, 0.1, 9.81])
+    R_G_I0_refined = gravity_aligned_rotation(g_refined)
+    refined = RefinedSolution(
+        "ff",
+        np.linspace(1.95, 2.05, n * n),
+        np.repeat(R_G_I0_refined[None], n_kf, 0),
+        p_G_Ii,
+        v,
+        np.zeros(3),
+        np.zeros(3),
+        np.array([1.0, 0, 0]),
+        g_refined,
+        12,
+        True,
+        0.3,
+    )
+    errors = {
+        "gravity_deg_linear": 1.75,
+        "gravity_deg_refined": 1.16,
+        "velocity_mps_linear": 0.05,
+        "velocity_mps_refined": 0.02,
+        "scale_pct_linear": 2.5,
+        "scale_pct_refined": 0.4,
+    }
+    timing = {"sampling": 0.5, "linear": 2.0, "refine": 8.0, "total": 15.0}
+    preint = Preintegration(
+        np.linspace(0, 0.5, n_kf),
+        R_G_Ii,
+        np.zeros((n_kf, 3)),
+        np.zeros((n_kf, 3)),
+        np.zeros(3),
+        np.zeros(3),
+    )
+    common = dict(
+        seq="fake", t_new_ns=t_new_ns, t_new_s=t_new_ns / 1e9, method="ff", model="perfect"
+    )
+    if fail is not None:
+        result = InitResult(
+            **common,
+            success=False,
+            failure=fail,
+            window=window,
+            truth=truth,
+            timing_ms={"total": 1.0},
+            params={"K": 100},
+        )
+        return [("window", window), ("preintegration", preint), ("result", result)]
+    result = InitResult(
+        **common,
+        success=True,
+        failure=None,
+        window=window,
+        linear=linear,
+        refined=refined,
+        truth=truth,
+        errors=errors,
+        timing_ms=timing,
+        params={"K": 100},
+    )
+    return [
+        ("window", window),
+        ("preintegration", preint),
+        ("prediction", prediction),
+        ("samples", samples),
+        ("linear_system", system),
+        ("ransac", ransac),
+        ("linear_solution", linear),
+        ("regions", regions),
+        ("refined", refined),
+        ("result", result),
+    ]
+
+
+def test_fake_attempt_is_consistent():
+    """The fake's sampled points lie on their pixel rays and its inlier mask is as built."""
+    stages = dict(fake_attempt(per_frame=20, outliers_per_frame=4))
+    s = stages["samples"]
+    reproj = s.points_C0[:, :2] / s.points_C0[:, 2:] * K[0, 0] + K[:2, 2]
+    assert np.allclose(reproj, s.pixel)
+    assert int(stages["ransac"].inlier_mask.sum()) == 4 * (20 - 4)
