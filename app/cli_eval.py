@@ -1,0 +1,207 @@
+"""ffinit-eval: the paper's evaluation protocol with tables, figures, sweeps and poses.
+
+    ffinit-eval --seq room1 --methods ff,sc,dongsi --model vggt --out results/room1
+    ffinit-eval --seq room1 --methods ff --out results/K --sweep K=25,50,100,200
+
+A thin shell over ffinit_core.eval: one error boundary (a known problem is one line on
+stderr and exit 2), resumable (rerun the same command after an interruption).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from ffinit_core.errors import ConfigError, FFInitError
+from ffinit_core.init.config import InitConfig
+
+METHODS = ("ff", "sc", "dongsi")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (no usage dump)
+        print(f"ffinit-eval: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="ffinit-eval", description=__doc__.split("\n")[0])
+    p.add_argument(
+        "--seq",
+        action="append",
+        required=True,
+        help="sample name (room1), real name under --data-root, or a path; repeatable",
+    )
+    p.add_argument("--methods", default="ff,sc,dongsi", help="comma list of ff, sc, dongsi")
+    p.add_argument("--model", default="vggt", help="emulator profile or real model (vggt)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (resumable)")
+    p.add_argument("--segment", type=float, default=10.0, help="segment length in s (10)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes over segments (1)")
+    p.add_argument("--rrd", action="store_true", help="record all attempts to OUT/attempts.rrd")
+    p.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="NAME=v1,v2",
+        help="sweep K, window, keyframes, grid or ransac_threshold; repeatable",
+    )
+    p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
+    p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
+    g = p.add_argument_group("initializer parameters (InitConfig)")
+    g.add_argument("--K", type=int, help="samples per frame")
+    g.add_argument("--window", type=float, dest="window_s", help="window length L in s")
+    g.add_argument("--keyframes", type=int, help="keyframes per window")
+    g.add_argument("--grid", type=int, dest="grid_n", help="regional scale grid n")
+    g.add_argument("--ransac-threshold", type=float, dest="ransac_threshold")
+    g.add_argument("--seed", type=int, help="RANSAC and emulator seed")
+    g.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="any other InitConfig field (see ffinit-run --describe); repeatable",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _cast(name: str, text: str) -> Any:
+    known = {f.name: f for f in fields(InitConfig)}
+    if name not in known:
+        raise ConfigError(name, text, "a known InitConfig parameter")
+    default = known[name].default
+    if isinstance(default, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ConfigError(name, text, "true or false")
+        return text.lower() in ("true", "1")
+    if default is None:
+        return None if text.lower() == "none" else float(text)
+    try:
+        return type(default)(text)
+    except ValueError as exc:
+        raise ConfigError(name, text, f"a {type(default).__name__}") from exc
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("K", "window_s", "keyframes", "grid_n", "ransac_threshold", "seed"):
+        if getattr(args, name) is not None:
+            out[name] = getattr(args, name)
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError("set", item, "NAME=VALUE")
+        out[name.strip()] = _cast(name.strip(), value.strip())
+    for reserved in ("method", "model"):
+        if reserved in out:
+            raise ConfigError(reserved, out[reserved], f"--{reserved}s / --model, not --set")
+    return out
+
+
+def _open_rrd(path: Path) -> Any:
+    """The app's Rerun sink as an observer writing one recording of every attempt."""
+    from app.rerun_sink import RerunSink  # lazily: rerun is only needed with --rrd
+
+    return RerunSink(path=path, application_id="ffinit-eval")
+
+
+def _evaluate(
+    out: Path,
+    seqs: list[str],
+    methods: list[str],
+    source: Any,
+    args: Any,
+    observers: tuple,
+    sweep: str = "",
+) -> tuple[list, list]:
+    from ffinit_core.eval.figures import write_figures
+    from ffinit_core.eval.report import write_tables
+    from ffinit_core.eval.runner import run_protocol
+
+    run = run_protocol(
+        out,
+        seqs,
+        methods,
+        source,
+        segment_s=args.segment,
+        jobs=args.jobs,
+        sweep=sweep,
+        progress=not args.no_progress,
+        observers=observers,
+    )
+    notes = [
+        f"Model: {source.model}; segment {args.segment:g} s; "
+        f"{len(run.segments)} segments, {len(run.attempts)} attempts."
+    ]
+    write_tables(out, run.segments, run.attempts, methods, notes=notes)
+    write_figures(out, run.segments, run.attempts, methods)
+    return run.segments, run.attempts
+
+
+def run(args: argparse.Namespace) -> int:
+    from ffinit_core.eval.source import PipelineSource
+    from ffinit_core.eval.sweep import parse_sweep, sweep_label, write_sweep_outputs
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError("methods", args.methods, "a comma list of ff, sc, dongsi")
+    if not methods:
+        raise ConfigError("methods", args.methods, "at least one of ff, sc, dongsi")
+    sweeps = [parse_sweep(s) for s in args.sweep]
+    source = PipelineSource(
+        model=args.model,
+        overrides=overrides_from_args(args),
+        data_root=None if args.data_root is None else str(args.data_root),
+        cache_dir=None if args.cache is None else str(args.cache),
+    )
+    seqs = [source.register(s) for s in args.seq]
+    for label in seqs:
+        source.sequence(label)  # a bad --seq is reported before any work
+    out: Path = args.out
+    observers: tuple = ()
+    sink = None
+    if args.rrd:
+        sink = _open_rrd(out / "attempts.rrd")
+        observers = (sink,)
+    try:
+        if not sweeps:
+            segments, _ = _evaluate(out, seqs, methods, source, args, observers)
+            print((out / "summary.md").read_text())
+        for param, values in sweeps:
+            results = {}
+            for v in values:
+                sub = source.with_overrides(**{param: v})
+                label = sweep_label(param, v)
+                results[v] = _evaluate(
+                    out / f"sweep_{param}" / label, seqs, methods, sub, args, observers, sweep=label
+                )
+            md, _ = write_sweep_outputs(out, param, values, results, methods)
+            print(md.read_text())
+    finally:
+        if sink is not None and hasattr(sink, "close"):
+            sink.close()
+    print(f"ffinit-eval: outputs in {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except FFInitError as exc:
+        print(f"ffinit-eval: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"ffinit-eval: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ffinit-eval: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,208 @@
+"""Paper-style figures (PNG) from the protocol's rows, with matplotlib's Agg canvas.
+
+Figure objects are built without pyplot (no global state, no display); each PNG is written
+atomically and without a timestamp, so the same rows give the same bytes.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ffinit_core.eval.protocol import FAIL_CATEGORIES, AttemptRecord, SegmentOutcome
+from ffinit_core.eval.report import METHOD_LABELS
+from ffinit_core.io.atomic import atomic_path
+
+CATEGORY_COLORS = {
+    "obs": "#4c72b0",
+    "lin": "#dd8452",
+    "nl": "#55a868",
+    "cov": "#c44e52",
+    "error": "#8c8c8c",
+}
+CATEGORY_LABELS = {"obs": "Obs.", "lin": "Lin.", "nl": "NL.", "cov": "Cov.", "error": "error"}
+
+
+def _label(m: str) -> str:
+    return METHOD_LABELS.get(m, m)
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    return path
+
+
+def _empty(ax, text: str = "no data") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
+
+
+def failure_sources(attempts: list[AttemptRecord], methods: list[str], path: Path) -> Path:
+    """Stacked bars of failed attempts per category (Obs. / Lin. / NL. / Cov.) per method."""
+    fig = Figure(figsize=(1.6 + 1.3 * len(methods), 3.6), layout="constrained")
+    ax = fig.add_subplot()
+    counts = {
+        m: Counter(a.category for a in attempts if a.method == m and not a.success) for m in methods
+    }
+    x = np.arange(len(methods))
+    bottom = np.zeros(len(methods))
+    for cat in FAIL_CATEGORIES:
+        h = np.array([counts[m].get(cat, 0) for m in methods], dtype=float)
+        if cat == "error" and not h.any():
+            continue
+        ax.bar(x, h, 0.6, bottom=bottom, color=CATEGORY_COLORS[cat], label=CATEGORY_LABELS[cat])
+        bottom += h
+    ax.set_xticks(x, [_label(m) for m in methods])
+    ax.set_ylabel("failed attempts")
+    ax.set_title("Failure sources")
+    ax.legend(fontsize=8)
+    if not bottom.any():
+        _empty(ax, "no failed attempts")
+    return _save(fig, path)
+
+
+def t_tot_distribution(segments: list[SegmentOutcome], methods: list[str], path: Path) -> Path:
+    """T_tot of the initialized segments per method (box + points), SR in the labels."""
+    fig = Figure(figsize=(1.6 + 1.3 * len(methods), 3.6), layout="constrained")
+    ax = fig.add_subplot()
+    data, labels = [], []
+    for m in methods:
+        segs = [s for s in segments if s.method == m]
+        T = [s.T_tot_s for s in segs if s.success and s.T_tot_s is not None]
+        data.append(T)
+        sr = 100.0 * len(T) / len(segs) if segs else 0.0
+        labels.append(f"{_label(m)}\nSR {sr:.0f}%")
+    pos = np.arange(1, len(methods) + 1)
+    keep = [i for i, d in enumerate(data) if d]
+    if keep:
+        ax.boxplot([data[i] for i in keep], positions=pos[keep], widths=0.5)
+        for i in keep:
+            jitter = np.linspace(-0.12, 0.12, len(data[i])) if len(data[i]) > 1 else [0.0]
+            ax.plot(pos[i] + np.asarray(jitter), data[i], ".", color="#4c72b0", alpha=0.6)
+    else:
+        _empty(ax, "no initialized segment")
+    ax.set_xticks(pos, labels)
+    ax.set_xlim(0.4, len(methods) + 0.6)
+    ax.set_ylabel("T_tot (s)")
+    ax.set_title("Data used until success (T_tot)")
+    return _save(fig, path)
+
+
+ERROR_PANELS = (
+    ("gravity", "gravity_deg", "gravity error (°)"),
+    ("velocity", "velocity_mps", "velocity error (m/s)"),
+    ("scale", "scale_pct", "scale error (%)"),
+)
+
+
+def error_boxplots(segments: list[SegmentOutcome], methods: list[str], path: Path) -> Path:
+    """Errors of the successful attempts: linear and refined boxes per method, one panel each."""
+    fig = Figure(figsize=(4.0 * len(ERROR_PANELS), 3.6), layout="constrained")
+    axes = fig.subplots(1, len(ERROR_PANELS))
+    ok = [s for s in segments if s.success]
+    for ax, (_, key, title) in zip(axes, ERROR_PANELS, strict=True):
+        any_data = False
+        for j, m in enumerate(methods):
+            for k, (stage, color) in enumerate((("linear", "#dd8452"), ("refined", "#4c72b0"))):
+                v = [
+                    abs(getattr(s, f"{key}_{stage}"))
+                    for s in ok
+                    if s.method == m and getattr(s, f"{key}_{stage}") is not None
+                ]
+                if not v:
+                    continue
+                any_data = True
+                b = ax.boxplot(
+                    [v], positions=[j + 1 + (k - 0.5) * 0.35], widths=0.3, patch_artist=True
+                )
+                for patch in b["boxes"]:
+                    patch.set_facecolor(color)
+        ax.set_xticks(np.arange(1, len(methods) + 1), [_label(m) for m in methods])
+        ax.set_xlim(0.4, len(methods) + 0.6)
+        ax.set_title(title)
+        if not any_data:
+            _empty(ax)
+    axes[0].plot([], [], "s", color="#dd8452", label="linear")
+    axes[0].plot([], [], "s", color="#4c72b0", label="refined")
+    axes[0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def attempt_runtime(attempts: list[AttemptRecord], methods: list[str], path: Path) -> Path:
+    """Mean per-attempt runtime per method, stacked by pipeline stage (the paper's breakdown)."""
+    fig = Figure(figsize=(2.4 + 1.4 * len(methods), 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    stage_sum: dict[str, dict[str, float]] = {m: defaultdict(float) for m in methods}
+    n = Counter()
+    for a in attempts:
+        if a.method not in stage_sum:
+            continue
+        n[a.method] += 1
+        for k, v in a.timing_ms.items():
+            stage_sum[a.method][k] += float(v)
+        # time outside the named stages (or all of it, when the attempt had no breakdown)
+        rest = (a.time_ms or 0.0) - sum(a.timing_ms.values())
+        if rest > 1e-6:
+            stage_sum[a.method]["other"] += rest
+    stages = sorted({k for m in methods for k in stage_sum[m]})
+    x = np.arange(len(methods))
+    bottom = np.zeros(len(methods))
+    cmap = __import__("matplotlib").colormaps["tab20"]
+    for i, st in enumerate(stages):
+        h = np.array([stage_sum[m][st] / n[m] if n[m] else 0.0 for m in methods])
+        ax.bar(x, h, 0.6, bottom=bottom, color=cmap(i % 20), label=st)
+        bottom += h
+    ax.set_xticks(x, [_label(m) for m in methods])
+    ax.set_ylabel("mean time per attempt (ms)")
+    ax.set_title("Per-attempt runtime")
+    if stages:
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    else:
+        _empty(ax)
+    return _save(fig, path)
+
+
+def write_figures(
+    out_dir: Path,
+    segments: list[SegmentOutcome],
+    attempts: list[AttemptRecord],
+    methods: list[str],
+) -> list[Path]:
+    """The four protocol figures in out_dir/figures/."""
+    d = Path(out_dir) / "figures"
+    return [
+        failure_sources(attempts, methods, d / "failure_sources.png"),
+        t_tot_distribution(segments, methods, d / "t_tot.png"),
+        error_boxplots(segments, methods, d / "errors.png"),
+        attempt_runtime(attempts, methods, d / "runtime.png"),
+    ]
+
+
+def sweep_plot(param: str, values: list[str], rows: dict, methods: list[str], path: Path) -> Path:
+    """SR, mean T_tot and refined gravity error against the swept value, one line per method.
+
+    rows[(value, method)] is a report.MethodSummary.
+    """
+    fig = Figure(figsize=(11, 3.4), layout="constrained")
+    axes = fig.subplots(1, 3)
+    x = np.arange(len(values))
+    panels = (
+        ("SR (%)", lambda r: r.sr_pct),
+        ("mean T_tot (s)", lambda r: r.T_tot_mean_s),
+        ("gravity error refined (°)", lambda r: r.gravity_deg[1]),
+    )
+    for ax, (title, get) in zip(axes, panels, strict=True):
+        for m in methods:
+            y = [get(rows[(v, m)]) if (v, m) in rows else None for v in values]
+            y = np.array([np.nan if q is None else q for q in y], dtype=float)
+            ax.plot(x, y, "o-", label=_label(m))
+        ax.set_xticks(x, values)
+        ax.set_xlabel(param)
+        ax.set_title(title)
+    axes[0].legend(fontsize=8)
+    return _save(fig, path)

@@ -1,0 +1,389 @@
+"""The paper's evaluation protocol (DESIGN.md §7): segments, attempts, T_tot and success.
+
+A sequence is split into segments of ``segment_s`` seconds over its camera frames. In each
+segment an attempt is made at every camera frame from segment start + L until one succeeds;
+every attempt is recorded. Windows are taken as [t_new - L, t_new], so
+
+    T_tot = (t_new_success - L) - (t_new_first - L) + L = t_new_success - t_new_first + L,
+
+and T_tot = L exactly when the first attempt succeeds. The protocol only needs an
+``attempt(t_new_ns) -> InitResult``-like callable, so it is testable with constructed outcomes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ffinit_core.types import NS_PER_S
+
+#: Errors of an attempt, as InitResult.errors names them.
+ERROR_KEYS = (
+    "gravity_deg_linear",
+    "gravity_deg_refined",
+    "velocity_mps_linear",
+    "velocity_mps_refined",
+    "scale_pct_linear",
+    "scale_pct_refined",
+)
+#: Failure categories counted per segment (records.CATEGORIES).
+FAIL_CATEGORIES = ("obs", "lin", "nl", "cov", "error")
+#: Camera frames up to this much before segment start + L still count as "at" it (jitter).
+FRAME_TOLERANCE_NS = 1_000_000
+
+Attempt = Callable[[int], Any]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One protocol segment: [t_start_ns, t_end_ns) and the camera frames attempted in it."""
+
+    index: int
+    t_start_ns: int
+    t_end_ns: int
+    attempt_t_ns: tuple[int, ...]
+
+
+def split_segments(
+    frame_t_ns: np.ndarray, segment_s: float = 10.0, window_s: float = 0.5
+) -> list[Segment]:
+    """Segments of ``segment_s`` from the first camera frame.
+
+    Full segments always; the trailing remainder only when it is at least half a segment long
+    (or when the sequence is shorter than one segment), as the paper's 10 s split of a 141 s
+    sequence gives 14 segments. Each segment attempts every frame with
+    t_new >= start + L and t_new < end.
+    """
+    t = np.asarray(frame_t_ns, dtype=np.int64)
+    if t.size == 0:
+        return []
+    seg_ns = int(round(segment_s * NS_PER_S))
+    win_ns = int(round(window_s * NS_PER_S))
+    t0, t_last = int(t[0]), int(t[-1])
+    span = t_last - t0
+    n_full = span // seg_ns
+    remainder = span - n_full * seg_ns
+    n = int(n_full + (1 if (remainder >= seg_ns / 2 or n_full == 0) else 0))
+    out = []
+    for k in range(n):
+        start = t0 + k * seg_ns
+        end = start + seg_ns if k < n - 1 or k < n_full else t_last + 1
+        sel = t[(t >= start + win_ns - FRAME_TOLERANCE_NS) & (t < end)]
+        out.append(Segment(k, start, end, tuple(int(x) for x in sel)))
+    return out
+
+
+@dataclass
+class AttemptRecord:
+    """One attempt, as one row of attempts.csv (timing_ms kept as a JSON object)."""
+
+    seq: str
+    method: str
+    sweep: str
+    segment: int
+    attempt: int
+    attempts_in_segment: int
+    t_new_ns: int
+    t_new_s: float
+    t_start_ns: int
+    success: bool
+    category: str
+    reason: str
+    message: str
+    gravity_deg_linear: float | None = None
+    gravity_deg_refined: float | None = None
+    velocity_mps_linear: float | None = None
+    velocity_mps_refined: float | None = None
+    scale_pct_linear: float | None = None
+    scale_pct_refined: float | None = None
+    time_ms: float | None = None
+    timing_ms: dict = field(default_factory=dict)
+
+    @classmethod
+    def columns(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    def to_row(self) -> dict[str, str]:
+        """CSV cells: exact float repr, empty for None, timings rounded to 1 µs."""
+        row = {}
+        for name in self.columns():
+            value = getattr(self, name)
+            if name == "timing_ms":
+                row[name] = json.dumps(
+                    {k: round(float(v), 3) for k, v in sorted(value.items())},
+                    separators=(",", ":"),
+                )
+            elif name == "time_ms":
+                row[name] = "" if value is None else f"{value:.3f}"
+            else:
+                row[name] = _cell(value)
+        return row
+
+    @classmethod
+    def from_row(cls, row: dict[str, str]) -> AttemptRecord:
+        def f(name: str) -> float | None:
+            return _float(row[name])
+
+        return cls(
+            seq=row["seq"],
+            method=row["method"],
+            sweep=row["sweep"],
+            segment=int(row["segment"]),
+            attempt=int(row["attempt"]),
+            attempts_in_segment=int(row["attempts_in_segment"]),
+            t_new_ns=int(row["t_new_ns"]),
+            t_new_s=float(row["t_new_s"]),
+            t_start_ns=int(row["t_start_ns"]),
+            success=row["success"] == "1",
+            category=row["category"],
+            reason=row["reason"],
+            message=row["message"],
+            **{k: f(k) for k in ERROR_KEYS},
+            time_ms=f("time_ms"),
+            timing_ms=json.loads(row["timing_ms"]) if row["timing_ms"] else {},
+        )
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def _float(text: str) -> float | None:
+    return None if text == "" else float(text)
+
+
+def _num(value: Any) -> float | None:
+    """A finite float or None (errors may be None, NaN or numpy scalars)."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def record_from_result(
+    result: Any,
+    *,
+    seq: str,
+    method: str,
+    sweep: str,
+    segment: int,
+    attempt: int,
+    t_new_ns: int,
+    t0_ns: int,
+    window_ns: int,
+    wall_ms: float,
+) -> AttemptRecord:
+    """Flatten an InitResult-like outcome (success, failure, errors, timing_ms) to a row."""
+    failure = getattr(result, "failure", None)
+    success = bool(getattr(result, "success", False)) and failure is None
+    errors = getattr(result, "errors", None) or {}
+    timing = {k: float(v) for k, v in (getattr(result, "timing_ms", None) or {}).items()}
+    total = timing.get("total", wall_ms)
+    stages = {k: v for k, v in timing.items() if k != "total"}
+    return AttemptRecord(
+        seq=seq,
+        method=method,
+        sweep=sweep,
+        segment=segment,
+        attempt=attempt,
+        attempts_in_segment=-1,  # filled in when the segment is closed
+        t_new_ns=int(t_new_ns),
+        t_new_s=(int(t_new_ns) - t0_ns) / NS_PER_S,
+        t_start_ns=int(t_new_ns) - window_ns,
+        success=success,
+        category="" if success else str(getattr(failure, "category", "error")),
+        reason="" if success else str(getattr(failure, "reason", "error.unknown")),
+        message="" if success else _one_line(getattr(failure, "message", "")),
+        **{k: _num(errors.get(k)) for k in ERROR_KEYS},
+        time_ms=float(total),
+        timing_ms=stages,
+    )
+
+
+def _one_line(text: Any) -> str:
+    return " ".join(str(text).split())
+
+
+@dataclass
+class _ErrorFailure:
+    category: str
+    reason: str
+    message: str
+
+
+@dataclass
+class _ErrorResult:
+    """Stands in for an InitResult when the attempt raised: failure ``error.<type>``."""
+
+    failure: _ErrorFailure
+    success: bool = False
+    errors: dict = field(default_factory=dict)
+    timing_ms: dict = field(default_factory=dict)
+
+
+def run_segment(
+    attempt: Attempt,
+    segment: Segment,
+    *,
+    seq: str,
+    method: str,
+    window_s: float,
+    t0_ns: int,
+    sweep: str = "",
+    on_success: Callable[[Any, AttemptRecord], None] | None = None,
+    clock: Callable[[], float] | None = None,
+) -> list[AttemptRecord]:
+    """Attempt at every frame of the segment until one succeeds; return every attempt.
+
+    An exception in an attempt becomes a failure with category ``error`` and reason
+    ``error.<ExceptionType>``; KeyboardInterrupt and SystemExit still stop the run.
+    ``on_success(result, record)`` sees the successful InitResult (e.g. to write its poses).
+    """
+    import time
+
+    clock = clock or time.perf_counter
+    window_ns = int(round(window_s * NS_PER_S))
+    records: list[AttemptRecord] = []
+    for i, t_new in enumerate(segment.attempt_t_ns):
+        start = clock()
+        try:
+            result = attempt(t_new)
+        except Exception as exc:  # noqa: BLE001 - the protocol records every failure
+            result = _ErrorResult(
+                _ErrorFailure("error", f"error.{type(exc).__name__}", _one_line(exc))
+            )
+        wall_ms = (clock() - start) * 1e3
+        rec = record_from_result(
+            result,
+            seq=seq,
+            method=method,
+            sweep=sweep,
+            segment=segment.index,
+            attempt=i,
+            t_new_ns=t_new,
+            t0_ns=t0_ns,
+            window_ns=window_ns,
+            wall_ms=wall_ms,
+        )
+        records.append(rec)
+        if rec.success:
+            if on_success is not None:
+                on_success(result, rec)
+            break
+    for rec in records:
+        rec.attempts_in_segment = len(records)
+    return records
+
+
+@dataclass
+class SegmentOutcome:
+    """One row of segments.csv: success, T_tot, the successful errors, failures before it."""
+
+    seq: str
+    method: str
+    sweep: str
+    segment: int
+    t_start_s: float
+    t_end_s: float
+    frames: int
+    attempts: int
+    success: bool
+    t_new_s: float | None
+    T_tot_s: float | None
+    gravity_deg_linear: float | None = None
+    gravity_deg_refined: float | None = None
+    velocity_mps_linear: float | None = None
+    velocity_mps_refined: float | None = None
+    scale_pct_linear: float | None = None
+    scale_pct_refined: float | None = None
+    fail_obs: int = 0
+    fail_lin: int = 0
+    fail_nl: int = 0
+    fail_cov: int = 0
+    fail_error: int = 0
+    fail_reasons: str = ""
+    mean_attempt_ms: float | None = None
+
+    @classmethod
+    def columns(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    def to_row(self) -> dict[str, str]:
+        row = {}
+        for name in self.columns():
+            value = getattr(self, name)
+            if name == "mean_attempt_ms":
+                row[name] = "" if value is None else f"{value:.3f}"
+            else:
+                row[name] = _cell(value)
+        return row
+
+    @classmethod
+    def from_row(cls, row: dict[str, str]) -> SegmentOutcome:
+        kw: dict[str, Any] = {}
+        for f in fields(cls):
+            text = row[f.name]
+            if f.name in ("seq", "method", "sweep", "fail_reasons"):
+                kw[f.name] = text
+            elif f.name == "success":
+                kw[f.name] = text == "1"
+            elif f.name in ("segment", "frames", "attempts") or f.name.startswith("fail_"):
+                kw[f.name] = int(text)
+            else:
+                kw[f.name] = _float(text)
+        return cls(**kw)
+
+
+def summarize_segment(
+    records: Iterable[AttemptRecord], segment: Segment, *, t0_ns: int, window_s: float
+) -> SegmentOutcome:
+    """Close a segment: T_tot = t_new(success) - t_new(first attempt) + L; failure counts."""
+    recs = sorted(records, key=lambda r: r.attempt)
+    if not recs:
+        raise ValueError(f"segment {segment.index} has no attempts")
+    head = recs[0]
+    ok = [r for r in recs if r.success]
+    success = ok[0] if ok else None
+    failed = [r for r in recs if not r.success]
+    counts = Counter(r.category for r in failed)
+    reasons = Counter(r.reason for r in failed)
+    times = [r.time_ms for r in recs if r.time_ms is not None]
+    T_tot = None
+    if success is not None:
+        T_tot = (success.t_new_ns - head.t_new_ns) / NS_PER_S + window_s
+    return SegmentOutcome(
+        seq=head.seq,
+        method=head.method,
+        sweep=head.sweep,
+        segment=segment.index,
+        t_start_s=(segment.t_start_ns - t0_ns) / NS_PER_S,
+        t_end_s=(segment.t_end_ns - t0_ns) / NS_PER_S,
+        frames=len(segment.attempt_t_ns),
+        attempts=len(recs),
+        success=success is not None,
+        t_new_s=None if success is None else success.t_new_s,
+        T_tot_s=T_tot,
+        **{k: (getattr(success, k) if success is not None else None) for k in ERROR_KEYS},
+        fail_obs=counts.get("obs", 0),
+        fail_lin=counts.get("lin", 0),
+        fail_nl=counts.get("nl", 0),
+        fail_cov=counts.get("cov", 0),
+        fail_error=counts.get("error", 0),
+        fail_reasons=";".join(f"{k}:{v}" for k, v in sorted(reasons.items())),
+        mean_attempt_ms=float(np.mean(times)) if times else None,
+    )

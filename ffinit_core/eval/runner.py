@@ -1,0 +1,209 @@
+"""Run the protocol over (sequence, method, segment) units: resumable, optionally in parallel.
+
+Units are independent (each attempt is a stateless function of its window), so a process pool
+over units gives the same rows as one process; the log is rewritten in canonical order at the
+end so attempts.csv does not depend on ``jobs``. Nothing here imports a UI: observers (e.g.
+the Rerun sink) are passed in by the application.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ffinit_core.errors import ConfigError
+from ffinit_core.eval.protocol import (
+    Attempt,
+    AttemptRecord,
+    Segment,
+    SegmentOutcome,
+    run_segment,
+    split_segments,
+    summarize_segment,
+)
+from ffinit_core.eval.store import AttemptLog, UnitKey
+from ffinit_core.io.atomic import write_text_atomic
+
+
+class AttemptSource(Protocol):
+    """Where attempts come from: the real pipeline (source.PipelineSource) or a test stub.
+
+    Must be picklable for ``jobs > 1``.
+    """
+
+    def window_s(self, seq: str) -> float: ...
+
+    def frame_times(self, seq: str) -> np.ndarray: ...
+
+    def attempt_fn(self, seq: str, method: str, observers: Sequence[Any] = ()) -> Attempt: ...
+
+    def params(self) -> dict: ...
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One segment of one (sequence, method): the unit of work, of resuming and of the pool."""
+
+    seq: str
+    method: str
+    sweep: str
+    segment: Segment
+    t0_ns: int
+    window_s: float
+
+    @property
+    def key(self) -> UnitKey:
+        return (self.seq, self.method, self.sweep, self.segment.index)
+
+
+@dataclass
+class ProtocolRun:
+    """Everything a run produced, in canonical order."""
+
+    attempts: list[AttemptRecord]
+    segments: list[SegmentOutcome]
+    computed_units: int
+    resumed_units: int
+
+
+def plan_units(
+    source: AttemptSource, seqs: list[str], methods: list[str], segment_s: float, sweep: str = ""
+) -> list[Unit]:
+    units = []
+    for seq in seqs:
+        t = np.asarray(source.frame_times(seq), dtype=np.int64)
+        L = source.window_s(seq)
+        segs = split_segments(t, segment_s, L)
+        for method in methods:
+            for seg in segs:
+                if seg.attempt_t_ns:
+                    units.append(Unit(seq, method, sweep, seg, int(t[0]), L))
+    return units
+
+
+def run_unit(
+    source: AttemptSource,
+    unit: Unit,
+    traj_dir: Path | None,
+    observers: Sequence[Any] = (),
+    clock: Callable[[], float] | None = None,
+) -> list[AttemptRecord]:
+    """All attempts of one unit; the successful attempt's keyframe poses go to traj_dir."""
+    attempt = source.attempt_fn(unit.seq, unit.method, observers)
+
+    def on_success(result: Any, rec: AttemptRecord) -> None:
+        if traj_dir is not None:
+            from ffinit_core.eval.trajectories import write_attempt_poses
+
+            write_attempt_poses(result, traj_dir / unit.seq / unit.method, unit.segment.index)
+
+    return run_segment(
+        attempt,
+        unit.segment,
+        seq=unit.seq,
+        method=unit.method,
+        window_s=unit.window_s,
+        t0_ns=unit.t0_ns,
+        sweep=unit.sweep,
+        on_success=on_success,
+        clock=clock,
+    )
+
+
+def _check_params(out_dir: Path, params: dict) -> None:
+    """Refuse to resume into a folder produced with other parameters (rows would mix)."""
+    path = out_dir / "run.json"
+    text = json.dumps(params, sort_keys=True, indent=1, default=str)
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old is not None and old != json.loads(text):
+            raise ConfigError(
+                "out",
+                str(out_dir),
+                f"a fresh folder: {path} was written with other parameters ({old})",
+            )
+    write_text_atomic(path, text + "\n")
+
+
+def run_protocol(
+    out_dir: Path | str,
+    seqs: list[str],
+    methods: list[str],
+    source: AttemptSource,
+    *,
+    segment_s: float = 10.0,
+    jobs: int = 1,
+    sweep: str = "",
+    progress: bool = True,
+    observers: Sequence[Any] = (),
+    write_poses: bool = True,
+    on_unit: Callable[[Unit, list[AttemptRecord]], None] | None = None,
+    clock: Callable[[], float] | None = None,
+) -> ProtocolRun:
+    """Run (or resume) the protocol into out_dir/attempts.csv; return attempts and segments.
+
+    Finished units found in attempts.csv are not recomputed. Observers only work in-process,
+    so they force ``jobs = 1``. ``clock`` (picklable; default time.perf_counter) times
+    attempts whose result carries no ``timing_ms["total"]``.
+    """
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if segment_s <= 0:
+        raise ConfigError("segment", segment_s, "a positive segment length in seconds")
+    if jobs < 1:
+        raise ConfigError("jobs", jobs, "at least 1 worker process")
+    _check_params(out_dir, {"segment_s": segment_s, "sweep": sweep, **source.params()})
+    units = plan_units(source, seqs, methods, segment_s, sweep)
+    order = [u.key for u in units]
+    log = AttemptLog(out_dir / "attempts.csv")
+    todo = [u for u in units if u.key not in log.done]
+    resumed = len(units) - len(todo)
+    traj_dir = out_dir / "trajectories" if write_poses else None
+    if observers:
+        jobs = 1
+    label = f"ffinit-eval {sweep}".strip()
+    bar = tqdm(total=len(units), initial=resumed, desc=label, unit="seg", disable=not progress)
+
+    def finish(unit: Unit, recs: list[AttemptRecord]) -> None:
+        log.append(recs)
+        if on_unit is not None:
+            on_unit(unit, recs)
+        bar.set_postfix_str(f"{unit.seq} {unit.method} seg {unit.segment.index}")
+        bar.update(1)
+
+    try:
+        if jobs == 1 or len(todo) <= 1:
+            for unit in todo:
+                finish(unit, run_unit(source, unit, traj_dir, observers, clock))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+                pending = {pool.submit(run_unit, source, u, traj_dir, (), clock): u for u in todo}
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        finish(pending.pop(fut), fut.result())
+    finally:
+        bar.close()
+    planned = set(order)
+    attempts = [r for r in log.finalize(order) if (r.seq, r.method, r.sweep, r.segment) in planned]
+    by_key: dict[UnitKey, list[AttemptRecord]] = {}
+    for rec in attempts:
+        by_key.setdefault((rec.seq, rec.method, rec.sweep, rec.segment), []).append(rec)
+    segments = [
+        summarize_segment(by_key[u.key], u.segment, t0_ns=u.t0_ns, window_s=u.window_s)
+        for u in units
+        if u.key in by_key
+    ]
+    return ProtocolRun(attempts, segments, len(todo), resumed)

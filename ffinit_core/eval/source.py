@@ -1,0 +1,103 @@
+"""Attempts from the real pipeline: sequence catalog + model factory + InitConfig.
+
+A PipelineSource is a small picklable description (names and overrides); each process loads
+its sequences and models once and keeps them in a module-level cache, so a process pool does
+not ship sequences between processes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ffinit_core.eval.protocol import Attempt
+from ffinit_core.init.config import InitConfig
+
+_SEQUENCES: dict[tuple[str, str | None], Any] = {}
+_MODELS: dict[tuple, Any] = {}
+
+
+def seq_label(seq: str) -> str:
+    """The name a sequence goes by in rows and file names (a path's folder name)."""
+    p = Path(seq)
+    if len(p.parts) > 1 or seq.startswith("."):
+        return p.resolve().name if p.name in ("mav0", "") else p.name
+    return seq
+
+
+@dataclass(frozen=True)
+class PipelineSource:
+    """``model``: emulator profile or real model name; ``overrides``: InitConfig fields."""
+
+    model: str = "vggt"
+    overrides: dict = field(default_factory=dict)
+    data_root: str | None = None
+    cache_dir: str | None = None
+    seqs: dict = field(default_factory=dict)  # label -> what load_sequence is given
+
+    def __post_init__(self) -> None:
+        InitConfig.for_dataset("tumvi", **self.overrides)  # ConfigError early, naming the field
+
+    def with_overrides(self, **changes: Any) -> PipelineSource:
+        return PipelineSource(
+            self.model, {**self.overrides, **changes}, self.data_root, self.cache_dir, self.seqs
+        )
+
+    def register(self, seq: str) -> str:
+        """Remember how to load ``seq`` (name or path) and return its label."""
+        label = seq_label(seq)
+        self.seqs[label] = seq
+        return label
+
+    def sequence(self, label: str) -> Any:
+        key = (self.seqs.get(label, label), self.data_root)
+        if key not in _SEQUENCES:
+            from ffinit_core.io.catalog import load_sequence
+
+            _SEQUENCES[key] = load_sequence(key[0], self.data_root)
+        return _SEQUENCES[key]
+
+    def config(self, label: str, method: str) -> InitConfig:
+        seq = self.sequence(label)
+        return InitConfig.for_dataset(
+            seq.dataset, **{**self.overrides, "method": method, "model": self.model}
+        )
+
+    def window_s(self, label: str) -> float:
+        return float(InitConfig.for_dataset("tumvi", **self.overrides).window_s)
+
+    def frame_times(self, label: str) -> np.ndarray:
+        return np.asarray(self.sequence(label).frames.t_ns, dtype=np.int64)
+
+    def _model(self, label: str, cfg: InitConfig) -> Any:
+        key = (self.seqs.get(label, label), self.data_root, cfg.model, cfg.seed, self.cache_dir)
+        if key not in _MODELS:
+            from ffinit_core.models.factory import make_model
+
+            _MODELS[key] = make_model(cfg.model, self.sequence(label), cfg.seed, self.cache_dir)
+        return _MODELS[key]
+
+    def attempt_fn(self, label: str, method: str, observers: Seq[Any] = ()) -> Attempt:
+        from ffinit_core.init import pipeline
+
+        seq = self.sequence(label)
+        cfg = self.config(label, method)
+        model = self._model(label, cfg)
+        obs = tuple(observers)
+
+        def attempt(t_new_ns: int) -> Any:
+            return pipeline.initialize(seq, int(t_new_ns), cfg, model=model, observers=obs)
+
+        return attempt
+
+    def params(self) -> dict:
+        """What must not change when a run is resumed (sequences may be added)."""
+        return {
+            "model": self.model,
+            "overrides": dict(sorted(self.overrides.items())),
+            "data_root": self.data_root,
+        }

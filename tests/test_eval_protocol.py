@@ -1,0 +1,263 @@
+"""The evaluation protocol on constructed attempt outcomes with known answers.
+
+A scripted source gives, per method, a known sequence of failures and successes, so SR,
+T_tot, failure counts, resuming and --jobs can be checked against numbers worked out by hand.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ffinit_core.eval.figures import write_figures
+from ffinit_core.eval.protocol import (
+    SegmentOutcome,
+    record_from_result,
+    run_segment,
+    split_segments,
+    summarize_segment,
+)
+from ffinit_core.eval.report import read_segments, summarize_method, write_tables
+from ffinit_core.eval.runner import run_protocol
+from ffinit_core.eval.store import AttemptLog, read_attempts
+from ffinit_core.init.records import Failure, InitResult
+
+NS = 1_000_000_000
+FRAME_NS = 50_000_000  # 20 Hz
+T0 = 1_000 * NS
+
+
+def _result(method: str, t_new: int, ok: bool, cat: str = "", seg: int = 0) -> InitResult:
+    failure = None if ok else Failure(cat, f"{cat}.scripted", f"{cat} failure", 1.0, 2.0)
+    errors = {}
+    if ok:
+        errors = {
+            "gravity_deg_linear": 1.0 + seg,
+            "gravity_deg_refined": 0.5 + seg,
+            "velocity_mps_linear": 0.1,
+            "velocity_mps_refined": 0.05,
+            "scale_pct_linear": -4.0,
+            "scale_pct_refined": 2.0,
+        }
+    return InitResult(
+        seq="s",
+        t_new_ns=t_new,
+        t_new_s=(t_new - T0) / NS,
+        method=method,
+        model="stub",
+        success=ok,
+        failure=failure,
+        errors=errors,
+        timing_ms={"linear": 2.0, "refine": 3.0, "total": 5.0},
+    )
+
+
+CALLS = {"n": 0, "interrupt_at": None}
+
+
+class ScriptedSource:
+    """25.05 s at 20 Hz -> segments [0,10), [10,20), [20,25.05]; per-method scripts:
+
+    ff: first attempt succeeds. sc: obs, obs, lin, success. dongsi: segment 0 only nl
+    failures; other segments: the attempt raises RuntimeError, then success.
+    """
+
+    def __init__(self, interrupt_at: int | None = None):
+        self.interrupt_at = interrupt_at
+
+    def window_s(self, seq: str) -> float:
+        return 0.5
+
+    def frame_times(self, seq: str) -> np.ndarray:
+        return T0 + FRAME_NS * np.arange(502, dtype=np.int64)
+
+    def params(self) -> dict:
+        return {"source": "scripted"}
+
+    def attempt_fn(self, seq: str, method: str, observers=()):
+        def attempt(t_new: int) -> InitResult:
+            CALLS["n"] += 1
+            if self.interrupt_at is not None and CALLS["n"] >= self.interrupt_at:
+                raise KeyboardInterrupt
+            rel = t_new - T0
+            seg = int(rel // (10 * NS))
+            k = int((rel - seg * 10 * NS - NS // 2) // FRAME_NS)  # attempt index in segment
+            if method == "ff":
+                return _result(method, t_new, True, seg=seg)
+            if method == "sc":
+                return _result(method, t_new, k >= 3, ["obs", "obs", "lin"][min(k, 2)], seg)
+            if seg == 0:
+                return _result(method, t_new, False, "nl", seg)
+            if k == 0:
+                raise RuntimeError("scripted crash\nwith two lines")
+            return _result(method, t_new, True, seg=seg)
+
+        return attempt
+
+
+METHODS = ["ff", "sc", "dongsi"]
+
+
+def test_segments_follow_the_paper_split():
+    # 141 s (TUM-VI room1) -> 14 segments of 10 s; the 1 s remainder is dropped.
+    t = T0 + FRAME_NS * np.arange(int(141 / 0.05) + 1, dtype=np.int64)
+    segs = split_segments(t, 10.0, 0.5)
+    assert len(segs) == 14
+    assert segs[0].attempt_t_ns[0] == T0 + NS // 2  # first attempt at start + L
+    assert segs[3].attempt_t_ns[0] == T0 + 30 * NS + NS // 2
+    assert len(segs[0].attempt_t_ns) == 190  # 0.5 .. 9.95 s
+    # 25.05 s: the 5.05 s remainder is at least half a segment and is kept
+    segs = split_segments(ScriptedSource().frame_times("s"), 10.0, 0.5)
+    assert [len(s.attempt_t_ns) for s in segs] == [190, 190, 92]
+    # shorter than one segment: one segment over all of it
+    assert len(split_segments(T0 + FRAME_NS * np.arange(60), 10.0, 0.5)) == 1
+
+
+def test_t_tot_and_failure_counts_by_hand():
+    src = ScriptedSource()
+    seg = split_segments(src.frame_times("s"), 10.0, 0.5)[1]
+    recs = run_segment(src.attempt_fn("s", "sc"), seg, seq="s", method="sc", window_s=0.5, t0_ns=T0)
+    assert [r.success for r in recs] == [False, False, False, True]
+    assert all(r.attempts_in_segment == 4 for r in recs)
+    out = summarize_segment(recs, seg, t0_ns=T0, window_s=0.5)
+    # success at 10.65 s, first attempt at 10.5 s: T_tot = 0.15 + 0.5
+    assert out.T_tot_s == pytest.approx(0.65, abs=1e-12)
+    assert out.t_new_s == pytest.approx(10.65)
+    assert (out.fail_obs, out.fail_lin, out.fail_nl, out.fail_cov) == (2, 1, 0, 0)
+    assert out.fail_reasons == "lin.scripted:1;obs.scripted:2"
+    assert out.gravity_deg_linear == 2.0 and out.scale_pct_linear == -4.0
+
+
+def test_exception_becomes_error_failure():
+    src = ScriptedSource()
+    seg = split_segments(src.frame_times("s"), 10.0, 0.5)[2]
+    recs = run_segment(
+        src.attempt_fn("s", "dongsi"), seg, seq="s", method="dongsi", window_s=0.5, t0_ns=T0
+    )
+    assert recs[0].category == "error" and recs[0].reason == "error.RuntimeError"
+    assert recs[0].message == "scripted crash with two lines"
+    assert recs[1].success and len(recs) == 2
+
+
+def test_record_without_timing_uses_wall_clock():
+    class Bare:
+        success = False
+        failure = Failure("obs", "obs.low_rotation", "rotation 6.2° < 10°", 6.2, 10.0)
+
+    rec = record_from_result(
+        Bare(), seq="s", method="ff", sweep="", segment=0, attempt=0,
+        t_new_ns=T0 + NS, t0_ns=T0, window_ns=NS // 2, wall_ms=12.5,
+    )  # fmt: skip
+    assert rec.time_ms == 12.5 and rec.t_start_ns == T0 + NS // 2 and rec.t_new_s == 1.0
+    assert rec.gravity_deg_linear is None and rec.reason == "obs.low_rotation"
+
+
+def frozen_clock() -> float:
+    """Attempts that raise have no timing_ms: a fixed clock makes their time 0 ms."""
+    return 0.0
+
+
+def _run(out: Path, src, jobs: int = 1):
+    run = run_protocol(
+        out, ["s"], METHODS, src, segment_s=10.0, jobs=jobs, progress=False, clock=frozen_clock
+    )
+    write_tables(out, run.segments, run.attempts, METHODS)
+    return run
+
+
+def test_sr_and_t_tot_per_method(tmp_path):
+    run = _run(tmp_path, ScriptedSource())
+    rows = {m: summarize_method(m, run.segments, run.attempts) for m in METHODS}
+    assert rows["ff"].sr_pct == 100.0 and rows["ff"].T_tot_mean_s == pytest.approx(0.5)
+    assert rows["sc"].sr_pct == 100.0 and rows["sc"].T_tot_median_s == pytest.approx(0.65)
+    assert rows["dongsi"].sr_pct == pytest.approx(200.0 / 3.0)
+    assert rows["dongsi"].T_tot_mean_s == pytest.approx(0.55)
+    # dongsi: 190 nl failures in segment 0, one error in each of the other two
+    assert rows["dongsi"].failures == {"obs": 0, "lin": 0, "nl": 190, "cov": 0, "error": 2}
+    assert rows["sc"].failures["obs"] == 6 and rows["sc"].failures["lin"] == 3
+    # errors: mean |error| over initialized segments; ff gravity linear 1, 2, 3 -> 2
+    assert rows["ff"].gravity_deg == (pytest.approx(2.0), pytest.approx(1.5))
+    assert rows["dongsi"].gravity_deg[0] == pytest.approx(2.5)  # segments 1 and 2 only
+    assert rows["ff"].scale_pct == (4.0, 2.0)
+    assert rows["ff"].attempt_ms == 5.0
+    segs = read_segments(tmp_path / "segments.csv")
+    failed = [(s.method, s.segment) for s in segs if not s.success]
+    assert failed == [("dongsi", 0)]
+    assert segs == run.segments
+    # summary.md: one table row per method, SR as computed above
+    table = [ln for ln in (tmp_path / "summary.md").read_text().splitlines()
+             if ln.startswith("| Ours") or ln.startswith("| Dong-Si")]  # fmt: skip
+    method_rows = table[:3]
+    assert [r.split("|")[1].strip() for r in method_rows] == ["Ours (FF)", "Ours (SC)", "Dong-Si"]
+    assert method_rows[2].split("|")[3].strip() == "66.7"
+    assert "0.5 m ATE" in (tmp_path / "summary.md").read_text()
+
+
+def test_resume_after_interrupt_gives_identical_outputs(tmp_path):
+    ref = tmp_path / "ref"
+    _run(ref, ScriptedSource())
+    total_calls = 3 + 3 * 4 + (190 + 2 + 2)  # ff, sc, dongsi attempts
+    out = tmp_path / "interrupted"
+    CALLS["n"] = 0
+    with pytest.raises(KeyboardInterrupt):
+        _run(out, ScriptedSource(interrupt_at=12))  # inside sc segment 2 (calls 12..15)
+    done = read_attempts(out / "attempts.csv")
+    assert sorted({(r.method, r.segment) for r in done}) == [
+        ("ff", 0), ("ff", 1), ("ff", 2), ("sc", 0), ("sc", 1)
+    ]  # fmt: skip
+    # a write torn by a crash: half a row at the end of the file
+    with open(out / "attempts.csv", "a") as fh:
+        fh.write("s,sc,,2,0,4,1000000")
+    CALLS["n"] = 0
+    _run(out, ScriptedSource())
+    assert CALLS["n"] == total_calls - 3 - 8  # finished segments were not recomputed
+    for name in ("attempts.csv", "segments.csv", "summary.md"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+def test_partial_unit_rows_are_dropped(tmp_path):
+    _run(tmp_path, ScriptedSource())
+    lines = (tmp_path / "attempts.csv").read_text().splitlines(keepends=True)
+    # keep header + ff (3 rows) + the first two of sc segment 0's four rows
+    (tmp_path / "attempts.csv").write_text("".join(lines[:6]))
+    log = AttemptLog(tmp_path / "attempts.csv")
+    assert sorted(log.done) == [("s", "ff", "", 0), ("s", "ff", "", 1), ("s", "ff", "", 2)]
+    assert len(read_attempts(tmp_path / "attempts.csv")) == 3
+
+
+def test_jobs_give_the_same_rows(tmp_path):
+    _run(tmp_path / "one", ScriptedSource(), jobs=1)
+    _run(tmp_path / "two", ScriptedSource(), jobs=2)
+    for name in ("attempts.csv", "segments.csv", "summary.md"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+
+
+def test_figures_are_non_empty_images(tmp_path):
+    import cv2
+
+    run = _run(tmp_path, ScriptedSource())
+    paths = write_figures(tmp_path, run.segments, run.attempts, METHODS)
+    assert {p.name for p in paths} == {
+        "failure_sources.png", "t_tot.png", "errors.png", "runtime.png"
+    }  # fmt: skip
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = cv2.imread(str(p))
+        assert img is not None and img.shape[0] > 200 and img.shape[1] > 300
+        assert float(img.std()) > 5.0  # something is drawn, not a blank canvas
+    # same rows -> same bytes (no timestamp in the PNGs)
+    again = write_figures(tmp_path / "again", run.segments, run.attempts, METHODS)
+    assert [p.read_bytes() for p in paths] == [p.read_bytes() for p in again]
+
+
+def test_segments_csv_round_trip(tmp_path):
+    run = _run(tmp_path, ScriptedSource())
+    with open(tmp_path / "segments.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert header == SegmentOutcome.columns()
+    assert os.path.getsize(tmp_path / "attempts.csv") > 0
+    assert len(run.segments) == 9
