@@ -65,7 +65,8 @@ def load_yaml(path: Path | str, what: str) -> tuple[dict[str, Any], str]:
         data = yaml.load(body, Loader=_CalibLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        line = None if mark is None else mark.line + 1 + (1 if body != text else 0)
+        skipped = text.count("\n") - body.count("\n")  # header lines removed above
+        line = None if mark is None else mark.line + 1 + skipped
         raise DataError(path, line, f"valid YAML ({what})", str(exc).splitlines()[0]) from None
     except (KeyError, ValueError) as exc:
         raise DataError(path, None, "!!opencv-matrix with rows, cols, data", str(exc)) from None
