@@ -135,9 +135,11 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
     else:
         raise DataError(path, None, "intrinsics [fx, fy, cx, cy] or camera_matrix", "neither")
     dist = None
+    dist_key = "distortion_coefficients"
     for key in ("distortion_coefficients", "distortion_coeffs", "D"):
         if key in node:
             dist = np.asarray(node[key], dtype=np.float64).reshape(-1)
+            dist_key = key
             break
     if dist is None:
         dist = np.zeros(0)
@@ -157,10 +159,9 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
         width, height = int(res[0]), int(res[1])
         return CameraModel(DISTORTION_NAMES[dist_name], width, height, intr, dist)
     except ConfigError as exc:
-        key = exc.name.split(".")[-1]
-        line = line_of(
-            text, {"distortion": "distortion_co", "resolution": "resolution"}.get(key, key)
-        )
+        field_name = exc.name.split(".")[-1]
+        key = {"distortion": dist_key, "intrinsics": "intrinsics"}.get(field_name, "resolution")
+        line = line_of(text, key)
         raise DataError(path, line, exc.expected, repr(exc.value)) from None
     except (TypeError, ValueError, IndexError) as exc:
         raise DataError(path, None, "a numeric resolution and intrinsics", str(exc)) from None
