@@ -101,11 +101,72 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def _open_rrd(path: Path) -> Any:
-    """The app's Rerun sink as an observer writing one recording of every attempt."""
-    from app.rerun_sink import RerunSink  # lazily: rerun is only needed with --rrd
+class RrdRecorder:
+    """One recording of every attempt of the run (the app's Rerun sink, one per sequence,
+    sharing one book); saved to ``path`` at the end, also after an interruption."""
 
-    return RerunSink(path=path, application_id="ffinit-eval")
+    def __init__(self, path: Path, source: Any):
+        from app.rerun_sink import RecordingBook  # lazily: rerun is only needed with --rrd
+
+        self.path = path
+        self.source = source
+        self.book = RecordingBook()
+        self.sinks: dict[str, Any] = {}
+        self.count = 0
+        self.keyframes = 5
+
+    def _sink(self, seq: str) -> Any:
+        if seq not in self.sinks:
+            from app.rerun_sink import RerunSink
+
+            sequence = self.source.sequence(seq)
+            grid = None
+            try:
+                from ffinit_core.camera import model_grid_for
+
+                grid = model_grid_for(sequence)
+            except (ImportError, FFInitError, ValueError):
+                grid = None  # frusta are drawn without the model grid
+            self.sinks[seq] = RerunSink(sequence=sequence, grid=grid, book=self.book)
+        return self.sinks[seq]
+
+    def observers(self, seq: str, method: str) -> tuple:
+        return (self._sink(seq),)
+
+    def wrap(self, seq: str, method: str, attempt: Any) -> Any:
+        sink = self._sink(seq)
+        params = {"seq": seq, "method": method, "model": self.source.model,
+                  **self.source.overrides}  # fmt: skip
+
+        def recorded(t_new_ns: int) -> Any:
+            sink.begin_attempt(self.count, t_new_ns, params)
+            self.count += 1
+            try:
+                result = attempt(t_new_ns)
+            except Exception as exc:
+                sink.log_exception(exc)
+                sink.end_attempt()
+                raise
+            sink.end_attempt()
+            failure = getattr(result, "failure", None)
+            sink.log_overview_entry(
+                t_new_ns,
+                "success" if failure is None else failure.category,
+                "" if failure is None else failure.reason,
+                (getattr(result, "errors", None) or {}).get("gravity_deg_refined"),
+            )
+            return result
+
+        return recorded
+
+    def save(self) -> Path:
+        try:
+            from layouts.blueprints import overview
+
+            blueprint = overview(self.keyframes)
+        except ImportError:
+            blueprint = None
+        return self.book.save(self.path, force=True, blueprint=blueprint)
 
 
 def _evaluate(
@@ -162,28 +223,26 @@ def run(args: argparse.Namespace) -> int:
     for label in seqs:
         source.sequence(label)  # a bad --seq is reported before any work
     out: Path = args.out
-    observers: tuple = ()
-    sink = None
+    recorder = None
     if args.rrd:
-        sink = _open_rrd(out / "attempts.rrd")
-        observers = (sink,)
+        recorder = RrdRecorder(out / "attempts.rrd", source)
+        recorder.keyframes = int(source.overrides.get("keyframes", 5))
     try:
         if not sweeps:
-            segments, _ = _evaluate(out, seqs, methods, source, args, observers)
+            _evaluate(out, seqs, methods, source, args, recorder)
             print((out / "summary.md").read_text())
         for param, values in sweeps:
             results = {}
             for v in values:
                 sub = source.with_overrides(**{param: v})
                 label = sweep_label(param, v)
-                results[v] = _evaluate(
-                    out / f"sweep_{param}" / label, seqs, methods, sub, args, observers, sweep=label
-                )
+                results[v] = _evaluate(out / f"sweep_{param}" / label, seqs, methods, sub, args,
+                                       recorder, sweep=label)  # fmt: skip
             md, _ = write_sweep_outputs(out, param, values, results, methods)
             print(md.read_text())
     finally:
-        if sink is not None and hasattr(sink, "close"):
-            sink.close()
+        if recorder is not None and len(recorder.book):
+            print(f"ffinit-eval: recording of {recorder.count} attempts in {recorder.save()}")
     print(f"ffinit-eval: outputs in {out}")
     return 0
 

@@ -261,3 +261,31 @@ def test_segments_csv_round_trip(tmp_path):
     assert header == SegmentOutcome.columns()
     assert os.path.getsize(tmp_path / "attempts.csv") > 0
     assert len(run.segments) == 9
+
+
+def test_successful_poses_are_written_in_tum(tmp_path):
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from ffinit_core.eval.trajectories import write_attempt_poses
+    from ffinit_core.io.trajectory import read_tum
+
+    t = T0 + FRAME_NS * np.array([0, 2, 5, 7, 10], dtype=np.int64)
+    R = Rotation.from_rotvec(np.outer(np.linspace(0, 0.4, 5), [0.2, 0.3, 0.9])).as_matrix()
+    p = np.outer(np.linspace(0, 0.5, 5), [1.0, -0.5, 0.1])
+    res = SimpleNamespace(
+        window=SimpleNamespace(t_ns=t),
+        refined=SimpleNamespace(R_G_Ii=R, p_G_Ii=p),
+        truth=SimpleNamespace(R_G_Ii=R[::-1].copy(), p_G_Ii=-p),
+    )
+    est, gt = write_attempt_poses(res, tmp_path / "room1" / "ff", 3)
+    assert est.name == "seg003_est.tum" and gt.name == "seg003_gt.tum"
+    t_r, p_r, q_r = read_tum(est)
+    assert np.array_equal(t_r, t)
+    assert np.allclose(p_r, p, atol=1e-9)
+    assert np.allclose(Rotation.from_quat(q_r).as_matrix(), R, atol=1e-8)
+    t_g, p_g, _ = read_tum(gt)
+    assert np.array_equal(t_g, t) and np.allclose(p_g, -p, atol=1e-9)
+    # a failed attempt (no window) writes nothing
+    assert write_attempt_poses(SimpleNamespace(window=None), tmp_path, 0) == []

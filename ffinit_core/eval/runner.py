@@ -47,6 +47,15 @@ class AttemptSource(Protocol):
     def params(self) -> dict: ...
 
 
+class Recorder(Protocol):
+    """In-process hook around every attempt (the app's .rrd recorder): the observers handed
+    to the pipeline, and a wrapper that sees each attempt begin and end."""
+
+    def observers(self, seq: str, method: str) -> Sequence[Any]: ...
+
+    def wrap(self, seq: str, method: str, attempt: Attempt) -> Attempt: ...
+
+
 @dataclass(frozen=True)
 class Unit:
     """One segment of one (sequence, method): the unit of work, of resuming and of the pool."""
@@ -92,11 +101,17 @@ def run_unit(
     source: AttemptSource,
     unit: Unit,
     traj_dir: Path | None,
-    observers: Sequence[Any] = (),
+    recorder: Recorder | None = None,
     clock: Callable[[], float] | None = None,
 ) -> list[AttemptRecord]:
     """All attempts of one unit; the successful attempt's keyframe poses go to traj_dir."""
-    attempt = source.attempt_fn(unit.seq, unit.method, observers)
+    if recorder is None:
+        attempt = source.attempt_fn(unit.seq, unit.method)
+    else:
+        observers = recorder.observers(unit.seq, unit.method)
+        attempt = recorder.wrap(
+            unit.seq, unit.method, source.attempt_fn(unit.seq, unit.method, observers)
+        )
 
     def on_success(result: Any, rec: AttemptRecord) -> None:
         if traj_dir is not None:
@@ -145,15 +160,15 @@ def run_protocol(
     jobs: int = 1,
     sweep: str = "",
     progress: bool = True,
-    observers: Sequence[Any] = (),
+    recorder: Recorder | None = None,
     write_poses: bool = True,
     on_unit: Callable[[Unit, list[AttemptRecord]], None] | None = None,
     clock: Callable[[], float] | None = None,
 ) -> ProtocolRun:
     """Run (or resume) the protocol into out_dir/attempts.csv; return attempts and segments.
 
-    Finished units found in attempts.csv are not recomputed. Observers only work in-process,
-    so they force ``jobs = 1``. ``clock`` (picklable; default time.perf_counter) times
+    Finished units found in attempts.csv are not recomputed. A recorder only works
+    in-process, so it forces ``jobs = 1``. ``clock`` (picklable; default time.perf_counter) times
     attempts whose result carries no ``timing_ms["total"]``.
     """
     from tqdm import tqdm
@@ -171,7 +186,7 @@ def run_protocol(
     todo = [u for u in units if u.key not in log.done]
     resumed = len(units) - len(todo)
     traj_dir = out_dir / "trajectories" if write_poses else None
-    if observers:
+    if recorder is not None:
         jobs = 1
     label = f"ffinit-eval {sweep}".strip()
     bar = tqdm(total=len(units), initial=resumed, desc=label, unit="seg", disable=not progress)
@@ -186,10 +201,10 @@ def run_protocol(
     try:
         if jobs == 1 or len(todo) <= 1:
             for unit in todo:
-                finish(unit, run_unit(source, unit, traj_dir, observers, clock))
+                finish(unit, run_unit(source, unit, traj_dir, recorder, clock))
         else:
             with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-                pending = {pool.submit(run_unit, source, u, traj_dir, (), clock): u for u in todo}
+                pending = {pool.submit(run_unit, source, u, traj_dir, None, clock): u for u in todo}
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
