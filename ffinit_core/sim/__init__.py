@@ -1,0 +1,10 @@
+"""Synthetic sequences: trajectories, IMU synthesis, scenes, ray-cast rendering, writer.
+
+``generate(spec, out_dir)`` writes a sequence in the ASL layout plus depth0/;
+``ensure_rendered(sample_dir)`` renders a shipped sample's spec on first use (cached).
+"""
+
+from ffinit_core.sim.generate import generate, load_spec, normalize_spec
+from ffinit_core.sim.samples import ensure_rendered
+
+__all__ = ["generate", "load_spec", "normalize_spec", "ensure_rendered"]

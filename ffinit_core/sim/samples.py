@@ -1,0 +1,47 @@
+"""Shipped sample sequences: specs in sample_data/<name>/, frames rendered on first use.
+
+The rendered folder is sample_data/<name>/render/ (gitignored) and holds the hash of the
+spec (and of the trajectory file it replays) that produced it: a changed spec re-renders.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from ffinit_core.errors import DataError
+from ffinit_core.sim.generate import generate, load_spec, normalize_spec
+
+RENDER_DIR = "render"
+HASH_FILE = "spec.sha256"
+#: Bump when the simulator's output changes for the same spec (renderer, texture, writer).
+SIM_VERSION = 1
+
+
+def spec_hash(sample_dir: Path) -> str:
+    """Hash of the normalized spec, the replayed trajectory file and SIM_VERSION."""
+    spec = normalize_spec(load_spec(sample_dir / "spec.yaml"))
+    h = hashlib.sha256(json.dumps(spec, sort_keys=True).encode())
+    h.update(str(SIM_VERSION).encode())
+    if spec["trajectory"]["type"] == "replay":
+        gt = Path(spec["trajectory"]["gt_file"])
+        gt = gt if gt.is_absolute() else sample_dir / gt
+        if gt.is_file():
+            h.update(gt.read_bytes())
+    return h.hexdigest()
+
+
+def ensure_rendered(sample_dir: Path | str, progress: bool = True) -> Path:
+    """The folder holding mav0/ for a sample: rendered now if missing or out of date."""
+    sample_dir = Path(sample_dir)
+    if not (sample_dir / "spec.yaml").is_file():
+        raise DataError(sample_dir / "spec.yaml", None, "a sample spec (sample_data/<name>/)")
+    out = sample_dir / RENDER_DIR
+    want = spec_hash(sample_dir)
+    stamp = out / HASH_FILE
+    if (out / "mav0").is_dir() and stamp.is_file() and stamp.read_text().strip() == want:
+        return out
+    generate(load_spec(sample_dir / "spec.yaml"), out, base_dir=sample_dir, progress=progress)
+    stamp.write_text(want + "\n")
+    return out

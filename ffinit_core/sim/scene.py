@@ -1,0 +1,169 @@
+"""Analytic scenes: axis-aligned boxes with procedural texture, sized around a trajectory.
+
+A scene is a list of boxes. The room is one box seen from the inside; furniture, posters,
+the outdoor ground slab and buildings are boxes seen from the outside. Every surface is
+axis-aligned, so a hit point has two in-plane coordinates, and the texture is a
+deterministic function of (box, face axis, in-plane coordinates): the same 3D point has the
+same brightness in every view, which keeps KLT and photometric checks honest.
+
+Kinds: room (structured, multi-scale texture), lowtex (nearly uniform walls), repetitive
+(periodic tiles), outdoor (ground + buildings, sky = no hit: depth 0, bright flat image).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ffinit_core.errors import ConfigError
+
+SCENES = ("room", "lowtex", "repetitive", "outdoor")
+TEXEL_M = 0.005  # texture resolution on surfaces: 5 mm per texel
+TEX_SIZE = 2048  # texels per side (periodic): 10.24 m before the pattern repeats
+ROOM_MARGIN_M = 1.2  # walls beyond the trajectory's extent (>= 1 m)
+CLEARANCE_M = 0.35  # objects keep at least this far from the trajectory's bounding box
+SKY_LEVEL = 235.0
+
+
+@dataclass(frozen=True, eq=False)
+class Box:
+    """Axis-aligned box lo..hi [3] (m). inside: seen from within (the room).
+
+    albedo: base grey level (0..255); contrast: texture amplitude (grey levels per unit of
+    the texture's std); offset [2]: texel offset, so faces do not share one patch;
+    pattern: 'noise' | 'tiles'.
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    inside: bool
+    albedo: float
+    contrast: float
+    offset: np.ndarray
+    pattern: str = "noise"
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Boxes, the periodic texture [TEX_SIZE, TEX_SIZE] float32 (zero mean, unit std),
+    its mip levels (each halving the resolution), and the sky level (no hit)."""
+
+    kind: str
+    boxes: list[Box]
+    texture: np.ndarray
+    mips: list[np.ndarray] = field(default_factory=list)
+    sky: float = SKY_LEVEL
+    tile_m: float = 0.25
+
+
+def _pink_texture(rng: np.random.Generator, size: int) -> list[np.ndarray]:
+    """Periodic multi-scale noise (wavelengths 2 cm .. 2.5 m, amplitude ~ wavelength^0.8),
+    and low-passed copies for the mip levels: same pattern, finer scales removed."""
+    import scipy.fft
+
+    white = rng.standard_normal((size, size)).astype(np.float32)
+    F = scipy.fft.rfft2(white, workers=2)
+    fy = np.fft.fftfreq(size).astype(np.float32)[:, None]
+    fx = np.fft.rfftfreq(size).astype(np.float32)[None, :]
+    f = np.sqrt(fx**2 + fy**2) / TEXEL_M  # cycles per metre
+    band = (f > 1 / 2.5) & (f < 1 / 0.02)
+    F = F * np.where(band, np.maximum(f, 1e-9) ** -1.3, 0.0).astype(np.float32)
+    levels = []
+    for lvl in range(5):
+        cut = 1 / (0.02 * 2**lvl) if lvl else np.inf
+        tex = scipy.fft.irfft2(F if lvl == 0 else F * (f < cut), s=(size, size), workers=2)
+        if lvl == 0:
+            scale = 1.0 / tex.std()
+        tex = tex * scale
+        # A soft threshold of the same field adds crisp blob edges: corners for KLT.
+        tex = 0.6 * tex + 0.5 * np.tanh(2.5 * tex)
+        levels.append(tex.astype(np.float32))
+    norm = 1.0 / levels[0].std()
+    return [lv * norm for lv in levels]
+
+
+def _room_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str) -> list[Box]:
+    """The room around the trajectory box [lo, hi], plus furniture and posters along the
+    walls (never inside the trajectory's box grown by CLEARANCE_M)."""
+    contrast = {"room": 38.0, "lowtex": 1.5, "repetitive": 30.0}[kind]
+    pattern = "tiles" if kind == "repetitive" else "noise"
+    r_lo, r_hi = lo - ROOM_MARGIN_M, hi + ROOM_MARGIN_M
+    boxes = [Box(r_lo, r_hi, True, 140.0, contrast, rng.uniform(0, TEX_SIZE, 2), pattern)]
+    n_obj = 8 if kind != "lowtex" else 3
+    for _ in range(n_obj):
+        axis = int(rng.integers(0, 2))  # against a wall of x or y
+        side = int(rng.integers(0, 2))
+        b_lo, b_hi = np.empty(3), np.empty(3)
+        depth = rng.uniform(0.3, ROOM_MARGIN_M - CLEARANCE_M)  # stays out of the keep-out box
+        if side == 0:
+            b_lo[axis], b_hi[axis] = r_lo[axis], r_lo[axis] + depth
+        else:
+            b_lo[axis], b_hi[axis] = r_hi[axis] - depth, r_hi[axis]
+        other = 1 - axis
+        width = rng.uniform(0.4, 1.6)
+        c = rng.uniform(r_lo[other] + width / 2, r_hi[other] - width / 2)
+        b_lo[other], b_hi[other] = c - width / 2, c + width / 2
+        b_lo[2] = r_lo[2]
+        b_hi[2] = r_lo[2] + rng.uniform(0.5, r_hi[2] - r_lo[2] - 0.3)
+        albedo = float(rng.uniform(70, 200))
+        boxes.append(Box(b_lo, b_hi, False, albedo, contrast, rng.uniform(0, TEX_SIZE, 2), pattern))
+    # Thin posters on the walls (1 cm proud): strong texture even in the degraded rooms.
+    n_post = 0 if kind == "lowtex" else 4
+    for _ in range(n_post):
+        axis, side = int(rng.integers(0, 2)), int(rng.integers(0, 2))
+        other = 1 - axis
+        b_lo, b_hi = np.empty(3), np.empty(3)
+        wall = r_lo[axis] if side == 0 else r_hi[axis]
+        b_lo[axis], b_hi[axis] = (wall, wall + 0.01) if side == 0 else (wall - 0.01, wall)
+        w, h = rng.uniform(0.4, 1.0, 2)
+        c = rng.uniform(r_lo[other] + w, r_hi[other] - w)
+        z = rng.uniform(r_lo[2] + 1.0, r_hi[2] - 0.4 - h)
+        b_lo[other], b_hi[other] = c - w / 2, c + w / 2
+        b_lo[2], b_hi[2] = z, z + h
+        boxes.append(Box(b_lo, b_hi, False, 120.0, 60.0, rng.uniform(0, TEX_SIZE, 2)))
+    return boxes
+
+
+def _outdoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> list[Box]:
+    """A ground slab 1.5 m below the trajectory and buildings 6-25 m around it."""
+    ground_z = lo[2] - 1.5
+    centre = (lo + hi) / 2
+    boxes = [
+        Box(
+            np.array([centre[0] - 45, centre[1] - 45, ground_z - 1.0]),
+            np.array([centre[0] + 45, centre[1] + 45, ground_z]),
+            False,
+            110.0,
+            30.0,
+            rng.uniform(0, TEX_SIZE, 2),
+        )
+    ]
+    for k in range(7):
+        ang = 2 * np.pi * (k + rng.uniform(0.1, 0.9)) / 7
+        dist = rng.uniform(6.0, 25.0) + np.max(hi - lo) / 2
+        size = rng.uniform(3.0, 10.0, 2)
+        c = centre[:2] + dist * np.array([np.cos(ang), np.sin(ang)])
+        height = rng.uniform(4.0, 15.0)
+        boxes.append(
+            Box(
+                np.array([c[0] - size[0] / 2, c[1] - size[1] / 2, ground_z]),
+                np.array([c[0] + size[0] / 2, c[1] + size[1] / 2, ground_z + height]),
+                False,
+                float(rng.uniform(80, 190)),
+                35.0,
+                rng.uniform(0, TEX_SIZE, 2),
+            )
+        )
+    return boxes
+
+
+def build_scene(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) -> Scene:
+    """The scene of kind around the trajectory's bounding box [traj_lo, traj_hi] (m)."""
+    if kind not in SCENES:
+        raise ConfigError("scene", kind, f"one of {list(SCENES)}")
+    rng = np.random.default_rng([seed, 7])
+    lo, hi = np.asarray(traj_lo, float), np.asarray(traj_hi, float)
+    levels = _pink_texture(np.random.default_rng([seed, 8]), TEX_SIZE)
+    boxes = _outdoor_boxes(rng, lo, hi) if kind == "outdoor" else _room_boxes(rng, lo, hi, kind)
+    return Scene(kind, boxes, levels[0], levels)

@@ -1,0 +1,67 @@
+"""Session fixtures shared by every test: small rendered synthetic sequences.
+
+``sim_dir(...)`` renders a sequence once per session per argument set and returns the folder
+holding mav0/; ``sim_seq(...)`` returns it read back as a ``types.Sequence``. Arguments:
+scene (room | lowtex | repetitive | outdoor), duration_s, imu_noise (white noise on/off),
+bias (initial biases and their random walk on/off), rig (tumvi | euroc), seed (motion, IMU
+and scene seeds), trajectory (None: handheld; or a replay dict {type: replay, gt_file,
+start_s}). A 3 s TUM-VI sequence renders in a few seconds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+ROOM1_GT = SHARED_DATA / "tumvi_gt" / "dataset-room1_512_16.csv"
+
+
+def sim_spec(
+    scene: str = "room",
+    duration_s: float = 3.0,
+    imu_noise: bool = True,
+    bias: bool = True,
+    rig: str = "tumvi",
+    seed: int = 0,
+    trajectory: dict | None = None,
+) -> dict:
+    """The simulator spec the fixtures render (also usable directly with sim.generate)."""
+    return {
+        "name": f"test_{rig}_{scene}_{seed}",
+        "rig": rig,
+        "scene": scene,
+        "duration_s": duration_s,
+        "trajectory": dict(trajectory) if trajectory else {"type": "handheld", "seed": seed},
+        "imu": {"noise": imu_noise, "initial_bias": bias, "bias_walk": bias},
+        "seeds": {"motion": seed, "imu": seed, "scene": seed},
+    }
+
+
+@pytest.fixture(scope="session")
+def sim_dir(tmp_path_factory):
+    """Factory: sim_dir(scene="room", duration_s=3.0, imu_noise=True, bias=True,
+    rig="tumvi", seed=0, trajectory=None) -> Path of the folder holding mav0/."""
+    from ffinit_core.sim import generate
+
+    cache: dict[str, Path] = {}
+
+    def make(**kwargs) -> Path:
+        spec = sim_spec(**kwargs)
+        key = repr(sorted(spec.items()))
+        if key not in cache:
+            out = tmp_path_factory.mktemp("sim") / spec["name"]
+            cache[key] = generate(spec, out)
+        return cache[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def sim_seq(sim_dir):
+    """Factory with sim_dir's arguments -> the sequence read back (types.Sequence)."""
+    from ffinit_core.io.asl import read_sequence
+
+    return lambda **kwargs: read_sequence(sim_dir(**kwargs))
