@@ -88,17 +88,26 @@ def resolve_sequence(seq: str | Path, data_root: Path | str | None = None) -> Pa
     )
 
 
+def _find_ensure_rendered():
+    """The simulator's on-demand renderer, when it exists (imported lazily: io must not
+    depend on the simulator)."""
+    for module in ("ffinit_core.sim", "ffinit_core.sim.samples"):
+        try:
+            ensure = getattr(importlib.import_module(module), "ensure_rendered", None)
+        except ImportError:
+            ensure = None
+        if ensure is not None:
+            return ensure
+    return None
+
+
 def _render_sample(sample_dir: Path) -> Path:
     """Shipped frames as they are, else the simulator's on-demand render (cached)."""
-    try:
-        sim = importlib.import_module("ffinit_core.sim")
-    except ImportError:
-        sim = None
-    ensure = getattr(sim, "ensure_rendered", None)
-    if ensure is not None:
-        return Path(ensure(sample_dir))
     if _holds_mav0(sample_dir):
         return sample_dir
+    ensure = _find_ensure_rendered()
+    if ensure is not None:
+        return Path(ensure(sample_dir))
     raise DataError(
         sample_dir, None, "rendered frames (mav0/) or ffinit_core.sim.ensure_rendered", "neither"
     )
