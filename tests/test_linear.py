@@ -41,10 +41,18 @@ def make_case(n_frames=5, K=60, seed=0, window_s=0.5, true_scale=2.7, outlier_ra
     v0 = rng.normal(0, 0.8, 3)
     acc = rng.normal(0, 1.5, 3)
     R_G_I = [(R0 * Rotation.from_rotvec(w * ti)).as_matrix() for ti in t]
-    p_G_I = np.array([v0 * ti + 0.5 * acc * ti**2 for ti in t])
-    v_G_I = np.array([v0 + acc * ti for ti in t])
+    # handheld-like: constant acceleration plus a 1.5-2.5 Hz sway (jerk breaks the
+    # s -> 0 degeneracy in which a quadratic trajectory explains every row)
+    amp = rng.normal(0, 0.04, 3)
+    om = 2 * np.pi * rng.uniform(1.5, 2.5, 3)
+    ph = rng.uniform(0, 2 * np.pi, 3)
+    p_G_I = np.array(
+        [v0 * ti + 0.5 * acc * ti**2 + amp * (np.sin(om * ti + ph) - np.sin(ph)) for ti in t]
+    )
+    v_G_I = np.array([v0 + acc * ti + amp * om * np.cos(om * ti + ph) for ti in t])
     R_I0_G = R_G_I[0].T
     R_I0_Ii = np.array([R_I0_G @ R for R in R_G_I])
+    v0 = v_G_I[0]
     alpha = np.array(
         [R_I0_G @ (p_G_I[i] - v0 * t[i] + 0.5 * G_G * t[i] ** 2) for i in range(n_frames)]
     )

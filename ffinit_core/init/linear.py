@@ -34,11 +34,15 @@ _BLOCK = 4  # [s, v] block eliminated by the Schur complement
 
 
 def _H(samples: Samples, preint: Preintegration, R_C_I: np.ndarray) -> np.ndarray:
-    """H [M,2,3] = [[1,0,-u],[0,1,-v]] R_C_I R_Ii_I0 for every sample."""
+    """H [M,3,3]: rows [1,0,-u], [0,1,-v], [0,0,1] times R_C_I R_Ii_I0, for every sample.
+
+    The first two rows are the paper's H; the third gives the sample's depth in its camera.
+    """
     M = len(samples)
-    P = np.zeros((M, 2, 3))
+    P = np.zeros((M, 3, 3))
     P[:, 0, 0] = 1.0
     P[:, 1, 1] = 1.0
+    P[:, 2, 2] = 1.0
     P[:, 0, 2] = -samples.uv[:, 0]
     P[:, 1, 2] = -samples.uv[:, 1]
     R_Ii_I0 = np.transpose(preint.R_I0_Ii, (0, 2, 1))[samples.frame]  # [M,3,3]
@@ -54,9 +58,9 @@ def build_linear_system(samples: Samples, preint: Preintegration, calib, config)
     R_I_C = np.asarray(calib.R_I_C, dtype=float)
     p_I_C = np.asarray(calib.p_I_C, dtype=float)
     M = len(samples)
-    H = _H(samples, preint, R_I_C.T)  # [M,2,3]
+    H = _H(samples, preint, R_I_C.T)  # [M,3,3]
     dt = preint.dt_s[samples.frame]  # [M]
-    A = np.empty((M, 2, N_STATE))
+    A = np.empty((M, 3, N_STATE))
     A[:, :, 0] = np.einsum("mij,mj->mi", H, samples.points_C0.astype(float) @ R_I_C.T)
     A[:, :, 1:4] = -dt[:, None, None] * H
     A[:, :, 4:7] = 0.5 * (dt**2)[:, None, None] * H
@@ -64,9 +68,12 @@ def build_linear_system(samples: Samples, preint: Preintegration, calib, config)
     c_frame = preint.alpha_I0 + preint.R_I0_Ii @ p_I_C - p_I_C  # [N,3]
     b = np.einsum("mij,mj->mi", H, c_frame[samples.frame])
     w = np.repeat(np.sqrt(np.maximum(samples.conf.astype(float), 0.0)), 2)
-    A = A.reshape(2 * M, N_STATE)
-    b = b.reshape(2 * M)
-    return analyse_system(A, b, w, config.rank_rtol)
+    system = analyse_system(
+        A[:, :2].reshape(2 * M, N_STATE), b[:, :2].reshape(2 * M), w, config.rank_rtol
+    )
+    system.depth_A = A[:, 2].copy()
+    system.depth_b = b[:, 2].copy()
+    return system
 
 
 def analyse_system(A: np.ndarray, b: np.ndarray, w: np.ndarray, rank_rtol: float) -> LinearSystem:
@@ -151,6 +158,11 @@ def _secular_g(D: np.ndarray, d: np.ndarray, gravity: float, lam0: np.ndarray | 
     Solves sum e_j² / (Λ_j - λ)² = gravity² for the root left of Λ_min by Newton steps on
     1/|g(λ)| - 1/gravity (concave there, so steps from the left never overshoot).
     """
+    with np.errstate(all="ignore"):  # singular RANSAC hypotheses come out as NaN rows
+        return _secular_g_impl(D, d, gravity, lam0)
+
+
+def _secular_g_impl(D, d, gravity, lam0):
     lam_D, Q = np.linalg.eigh(D)  # ascending
     e = np.einsum("...ji,...j->...i", Q, d)
     en = np.linalg.norm(e, axis=-1)
@@ -253,6 +265,13 @@ def sample_residuals(system: LinearSystem, x: np.ndarray, weighted: bool = False
         R = R * system.weights
     R = R.reshape(*R.shape[:-1], -1, 2)
     return np.sqrt(np.sum(R * R, axis=-1))
+
+
+def sample_depths(system: LinearSystem, x: np.ndarray) -> np.ndarray | None:
+    """Depth of each sample in the camera that sees it, [M] or [B,M]; None if not built."""
+    if system.depth_A is None or system.depth_b is None:
+        return None
+    return np.asarray(x) @ system.depth_A.T - system.depth_b
 
 
 def mean_weighted_residual(system: LinearSystem, x: np.ndarray, sample_mask=None) -> float:

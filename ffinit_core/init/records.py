@@ -140,6 +140,11 @@ class LinearSystem:
     cond: float
     cond_block: float
     rank: int
+    # Added by the linear stage (optional, additive): depth of each sample in the camera that
+    # sees it, z = depth_A @ x - depth_b [M] (third row of the projection), for RANSAC's
+    # cheirality test.
+    depth_A: np.ndarray | None = None
+    depth_b: np.ndarray | None = None
 
 
 @dataclass

@@ -1,0 +1,173 @@
+"""RANSAC over the rows of the feature-free linear system (paper Alg. 1, DESIGN §5).
+
+Each hypothesis is solved from ``ransac_samples_per_frame`` random samples of every frame;
+a sample is an inlier when its unweighted 2-row residual norm is below tau and its point lies
+in front of the camera that sees it (see MIN_DEPTH_M). The winner has
+the most inliers (ties: lower mean inlier residual) or, as in the paper's Alg. 1, the lowest
+residual after a refit on its inliers (among hypotheses reaching the minimum inlier ratio:
+the literal rule would prefer tiny inlier sets). Hypotheses are processed in order, so "stop early
+above 95 %" means: the first hypothesis over the ratio ends the search.
+
+``run_ransac`` solves all hypotheses of a chunk as one batched computation (normal equations
+of every subset from one matrix product, then a batched constrained solve);
+``run_ransac_loop`` is the plain loop over the same random subsets, kept as the reference
+for tests and for the benchmark's speed ratio. Both return the same result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ffinit_core.init.linear import (
+    normal_equations,
+    sample_depths,
+    sample_residuals,
+    solve_constrained,
+    solve_constrained_batch,
+)
+from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Samples
+
+_CHUNK = 50  # hypotheses per batch: early stops save work, chunks keep numpy efficient
+
+#: A sample counts as an inlier only if its point lies at least this far in front of the
+#: camera that sees it (cheirality with a margin). The rows are metric, so shrinking the
+#: point map towards C0 (s -> 0) leaves only the misfit of a quadratic to the IMU
+#: translation, a few cm over 0.5 s: below tau for nearly every sample, outliers included.
+#: Those collapsed hypotheses put the points next to (or behind) the cameras.
+MIN_DEPTH_M = 0.1
+
+
+def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) -> np.ndarray:
+    """Boolean [iterations, M]: per_frame random samples of every frame (all when fewer)."""
+    rng = np.random.default_rng(seed)
+    M = frame.shape[0]
+    keys = rng.random((iterations, M))
+    mask = np.zeros((iterations, M), dtype=bool)
+    for f in np.unique(frame):
+        cols = np.flatnonzero(frame == f)
+        if cols.size <= per_frame:
+            mask[:, cols] = True
+            continue
+        kth = np.partition(keys[:, cols], per_frame - 1, axis=1)[:, per_frame - 1 : per_frame]
+        mask[:, cols] = keys[:, cols] <= kth
+    return mask
+
+
+def inlier_mask(system: LinearSystem, X: np.ndarray, tau: float) -> np.ndarray:
+    """Inliers [M] or [B,M]: 2-row residual norm < tau and depth > MIN_DEPTH_M."""
+    inl = sample_residuals(system, X) < tau  # NaN (singular hypothesis) -> False
+    z = sample_depths(system, X)
+    if z is not None:
+        inl &= z > MIN_DEPTH_M
+    return inl
+
+
+def _weighted(system: LinearSystem) -> tuple[np.ndarray, np.ndarray]:
+    return system.A * system.weights[:, None], system.b * system.weights
+
+
+def _scores(res: np.ndarray, inl: np.ndarray):
+    """(inlier count, mean inlier residual) per hypothesis from residuals [B, M]."""
+    cnt = inl.sum(axis=1)
+    mean_res = np.where(cnt > 0, np.where(inl, res, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.inf)
+    return cnt, mean_res
+
+
+def _refit_rms(system, A_w, b_w, inl: np.ndarray, gravity: float) -> np.ndarray:
+    """RMS weighted row residual over each hypothesis' inliers after refitting on them."""
+    N, r = normal_equations(A_w, b_w, inl)
+    X = solve_constrained_batch(N, r, gravity)
+    R = (X @ A_w.T - b_w[None]) ** 2  # [B, 2M]
+    R = R.reshape(R.shape[0], -1, 2).sum(axis=2)
+    cnt = inl.sum(axis=1)
+    rms = np.sqrt(np.where(inl, R, 0.0).sum(axis=1) / np.maximum(2 * cnt, 1))
+    return np.where(np.isfinite(rms) & (cnt > 0), rms, np.inf)
+
+
+def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config):
+    M = best_mask.shape[0]
+    ratio = float(best_mask.sum()) / M if M else 0.0
+    if ratio < config.ransac_min_inlier_ratio:
+        return Failure(
+            "lin",
+            "lin.ransac_inliers",
+            f"RANSAC inlier ratio {100 * ratio:.1f} % < {100 * config.ransac_min_inlier_ratio:g} %",
+            ratio,
+            float(config.ransac_min_inlier_ratio),
+        )
+    return RansacResult(best_mask, ratio, iterations, float(best_score))
+
+
+def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
+    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation."""
+    A_w, b_w = _weighted(system)
+    M = len(samples)
+    Q = config.ransac_iterations
+    subsets = draw_subsets(samples.frame, Q, config.ransac_samples_per_frame, config.seed)
+    tau = config.ransac_threshold
+    by_residual = config.ransac_select == "residual"
+    best = None  # (key tuple, mask, score)
+    done = 0
+    for q0 in range(0, Q, _CHUNK):
+        sub = subsets[q0 : q0 + _CHUNK]
+        N, r = normal_equations(A_w, b_w, sub)
+        X = solve_constrained_batch(N, r, config.gravity)
+        res = sample_residuals(system, X)  # [b, M] unweighted
+        inl = inlier_mask(system, X, tau)
+        cnt, mean_res = _scores(res, inl)
+        over = np.flatnonzero(cnt > config.ransac_early_stop * M)
+        stop = int(over[0]) + 1 if over.size else sub.shape[0]
+        cnt, mean_res, inl = cnt[:stop], mean_res[:stop], inl[:stop]
+        if by_residual:
+            score = _refit_rms(system, A_w, b_w, inl, config.gravity)
+            # Alg. 1 literally prefers tiny inlier sets; only those that could pass compete
+            score = np.where(cnt >= config.ransac_min_inlier_ratio * M, score, np.inf)
+            j = int(np.argmin(score))
+            cand = ((score[j],), inl[j], float(score[j]))
+        else:
+            j = int(np.lexsort((mean_res, -cnt))[0])
+            cand = ((-int(cnt[j]), mean_res[j]), inl[j], float(cnt[j]) / M)
+        if best is None or cand[0] < best[0]:
+            best = cand
+        done = q0 + stop
+        if over.size:
+            break
+    return _finish(best[1].copy(), best[2], done, config)
+
+
+def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
+    """Reference implementation: one hypothesis at a time, same subsets and same choice."""
+    A_w, b_w = _weighted(system)
+    M = len(samples)
+    subsets = draw_subsets(
+        samples.frame, config.ransac_iterations, config.ransac_samples_per_frame, config.seed
+    )
+    tau = config.ransac_threshold
+    best_key, best_mask, best_score, done = None, np.zeros(M, dtype=bool), 0.0, 0
+    for q in range(config.ransac_iterations):
+        rows = np.repeat(subsets[q], 2)
+        try:
+            x = solve_constrained(A_w[rows], b_w[rows], config.gravity)
+        except np.linalg.LinAlgError:
+            x = np.full(7, np.nan)
+        res = sample_residuals(system, x)
+        inl = inlier_mask(system, x, tau)
+        cnt = int(inl.sum())
+        done = q + 1
+        if config.ransac_select == "residual":
+            rows_i = np.repeat(inl, 2)
+            try:
+                xi = solve_constrained(A_w[rows_i], b_w[rows_i], config.gravity)
+                rms = float(np.sqrt(np.mean((A_w[rows_i] @ xi - b_w[rows_i]) ** 2)))
+            except np.linalg.LinAlgError:
+                rms = np.inf
+            ok = np.isfinite(rms) and cnt > 0 and cnt >= config.ransac_min_inlier_ratio * M
+            key, score = (rms if ok else np.inf,), rms
+        else:
+            mean_res = float(res[inl].mean()) if cnt else np.inf
+            key, score = (-cnt, mean_res), cnt / M
+        if best_key is None or key < best_key:
+            best_key, best_mask, best_score = key, inl, score
+        if cnt > config.ransac_early_stop * M:
+            break
+    return _finish(best_mask.copy(), best_score, done, config)

@@ -1,0 +1,97 @@
+"""Confidence-driven sampling of the point map (DESIGN §5, paper §IV-A).
+
+Cells below the confidence threshold are dropped; the model grid is split into
+ceil(sqrt K) x ceil(K / ceil(sqrt K)) patches and each patch gives its highest-confidence
+valid cell, so samples cover the image instead of piling up where the model is most sure.
+Frame 0 gives nothing: its rows are identically zero (the point lies on its own ray).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ffinit_core.init.records import Failure, Samples
+
+
+@lru_cache(maxsize=32)
+def patch_edges(height: int, width: int, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row edges of the patch grid: nx = ceil(sqrt K) across, ny = ceil(K / nx)."""
+    nx = math.ceil(math.sqrt(K))
+    ny = math.ceil(K / nx)
+    xs = np.linspace(0, width, min(nx, width) + 1).round().astype(int)
+    ys = np.linspace(0, height, min(ny, height) + 1).round().astype(int)
+    return xs, ys
+
+
+def _patch_argmax(c: np.ndarray, xs: np.ndarray, ys: np.ndarray):
+    """Per patch of c [N,H,W]: (best value [N,P], row [N,P], col [N,P]) in two reduction levels.
+
+    First the maximum of every row segment (one reduceat over columns), then the best row of
+    every patch on that small array, then the column inside that row segment.
+    """
+    N, H, W = c.shape
+    nx, ny = len(xs) - 1, len(ys) - 1
+    seg_max = np.maximum.reduceat(c, xs[:-1], axis=2)  # [N,H,nx]
+    # best row inside each patch row-block: pad blocks to the same height
+    hmax = int(np.max(np.diff(ys)))
+    rows = ys[:-1, None] + np.arange(hmax)[None]  # [ny,hmax]
+    valid_row = rows < ys[1:, None]
+    rows_c = np.minimum(rows, H - 1)
+    blk = seg_max[:, rows_c, :]  # [N,ny,hmax,nx]
+    blk = np.where(valid_row[None, :, :, None], blk, -np.inf)
+    r_in = np.argmax(blk, axis=2)  # [N,ny,nx]
+    best = np.take_along_axis(blk, r_in[:, :, None, :], axis=2)[:, :, 0, :]
+    row = rows_c[np.arange(ny)[None, :, None], r_in]  # [N,ny,nx]
+    # column inside the row segment of the best row
+    wmax = int(np.max(np.diff(xs)))
+    cols = xs[:-1, None] + np.arange(wmax)[None]  # [nx,wmax]
+    valid_col = cols < xs[1:, None]
+    cols_c = np.minimum(cols, W - 1)
+    n_idx = np.arange(N)[:, None, None, None]
+    seg = c[n_idx, row[..., None], cols_c[None, None, :, :]]  # [N,ny,nx,wmax]
+    seg = np.where(valid_col[None, None], seg, -np.inf)
+    col = cols_c[np.arange(nx)[None, None, :], np.argmax(seg, axis=3)]
+    return best.reshape(N, -1), row.reshape(N, -1), col.reshape(N, -1)
+
+
+def sample_points(prediction, camera, config) -> Samples | Failure:
+    """Samples of frames 1..N-1: one per patch, at most K per frame, conf >= threshold.
+
+    camera: the model grid (PinholeGrid: unproject(px [M,2]) -> rays with z = 1).
+    Fails obs.too_few_samples when fewer than config.min_samples remain over all frames.
+    """
+    conf = np.asarray(prediction.conf)[1:]
+    pts = np.asarray(prediction.points_C0)[1:]
+    N1, H, W = conf.shape
+    xs, ys = patch_edges(H, W, config.K)
+    thr = max(float(config.conf_threshold), np.finfo(np.float32).tiny)
+    c = np.where(conf >= thr, conf, -np.inf).astype(np.float32, copy=False)
+    best, row, col = _patch_argmax(c, xs, ys)
+    frame = np.broadcast_to(np.arange(1, N1 + 1)[:, None], best.shape)
+    keep = np.isfinite(best)
+    if best.shape[1] > config.K:  # more patches than K: the K most confident of each frame
+        order = np.argsort(-np.where(keep, best, -np.inf), axis=1, kind="stable")
+        rank = np.empty_like(order)
+        np.put_along_axis(rank, order, np.arange(best.shape[1])[None], axis=1)
+        keep &= rank < config.K
+    f, r, cc = frame[keep], row[keep], col[keep]
+    p = pts[f - 1, r, cc].astype(float)
+    finite = np.all(np.isfinite(p), axis=1)  # real models may put NaN under a positive conf
+    f, r, cc, p = f[finite], r[finite], cc[finite], p[finite]
+    cf = conf[f - 1, r, cc].astype(float)
+    if f.shape[0] < config.min_samples:
+        return Failure(
+            "obs",
+            "obs.too_few_samples",
+            f"only {f.shape[0]} samples with confidence >= {config.conf_threshold:g} "
+            f"< {config.min_samples}",
+            float(f.shape[0]),
+            float(config.min_samples),
+        )
+    pixel = np.column_stack([cc, r]).astype(float)
+    rays = np.asarray(camera.unproject(pixel), dtype=float)
+    uv = rays[:, :2] / rays[:, 2:3]
+    return Samples(f.astype(np.int64), pixel, uv, p, cf)
