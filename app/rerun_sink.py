@@ -33,10 +33,8 @@ from ffinit_core.errors import ConfigError
 from ffinit_core.init.records import (
     Failure,
     InitResult,
-    LinearSolution,
     LinearSystem,
     RansacResult,
-    RefinedSolution,
     Regions,
     Samples,
     Truth,
@@ -218,6 +216,7 @@ class RerunSink:
         self._records: dict[str, Any] = {}
         self.attempt = -1
         self.request_count = 0
+        self.last_scene: AttemptScene | None = None
         self._log_static()
 
     # ----------------------------------------------------------------- plumbing
@@ -329,148 +328,69 @@ class RerunSink:
             self._emit(f"camera/kf{i}/image", image)
 
     def _log_result(self, result: InitResult) -> None:
-        window = result.window or self._records.get("window")
-        n_kf = len(window.t_ns) if window is not None else 0
-        R_W_I0, scale = self._display_frame(result)
-        samples: Samples | None = self._records.get("samples")
-        ransac: RansacResult | None = self._records.get("ransac")
-        regions: Regions | None = self._records.get("regions")
-        if samples is not None:
-            self._log_samples(samples, ransac, regions, R_W_I0, scale, n_kf)
-        prediction = self._records.get("prediction")
-        if prediction is not None:
-            self._log_all_points(prediction, R_W_I0, scale)
-        if regions is not None:
-            self._log_scale_grid(regions, result, R_W_I0, scale)
-        self._log_gravity(result, R_W_I0)
-        self._log_keyframes(result, R_W_I0)
+        scene = attempt_scene(result, self._records, self.R_I_C, self.p_I_C, self.points_stride)
+        self.last_scene = scene
+        if scene.sampled is not None:
+            class_ids = np.where(scene.inlier, CLASS_INLIER, CLASS_OUTLIER).astype(np.uint16)
+            self._emit(
+                "world/points/sampled", rr.Points3D(scene.sampled, class_ids=class_ids, radii=0.01)
+            )
+            if scene.region_index is not None:
+                colors = palette(scene.n_regions)[scene.region_index]
+                self._emit(
+                    "world/points/regions",
+                    rr.Points3D(scene.sampled[scene.inlier], colors=colors, radii=0.012),
+                )
+            samples: Samples = self._records["samples"]
+            for i in range(scene.n_keyframes):
+                sel = np.asarray(samples.frame) == i
+                self._emit(
+                    f"camera/kf{i}/samples",
+                    rr.Points2D(
+                        np.asarray(samples.pixel)[sel], class_ids=class_ids[sel], radii=2.0
+                    ),
+                )
+        if scene.points_all is not None:
+            colors = palette(max(scene.n_keyframes, 1))[scene.points_all_frame]
+            self._emit(
+                "world/points/all", rr.Points3D(scene.points_all, colors=colors, radii=0.005)
+            )
+        if scene.grid_strips is not None:
+            self._emit(
+                "world/scale_grid",
+                rr.LineStrips3D(
+                    scene.grid_strips,
+                    labels=scene.grid_labels,
+                    colors=GREY,
+                    radii=0.004,
+                    show_labels=True,
+                ),
+            )
+        for name, vec in scene.gravity.items():
+            v = np.zeros((0, 3)) if vec is None else vec[None]
+            self._emit(
+                f"world/gravity/{name}",
+                rr.Arrows3D(
+                    origins=np.zeros_like(v),
+                    vectors=v,
+                    colors=GRAVITY_COLORS[name],
+                    labels=[name] * len(v),
+                    radii=0.01,
+                ),
+            )
+        for which, (R_W_C, p_W_C) in scene.cameras.items():
+            self._log_frusta(which, R_W_C, p_W_C, BLUE if which == "estimate" else GREEN)
         self._log_errors(result.errors)
         for stage, ms in (result.timing_ms or {}).items():
             if ms is not None:
                 self._emit(f"diagnostics/timing_ms/{stage}", rr.Scalars(float(ms)))
         self._log_failure(result.failure)
 
-    def _display_frame(self, result: InitResult) -> tuple[np.ndarray, float]:
-        """R_W_I0 and the scale used to put predicted points into W (metric)."""
-        est = result.refined or result.linear
-        truth = result.truth
-        if est is not None:
-            R = np.asarray(est.R_G_Ii[0]) if est.R_G_Ii is not None else np.eye(3)
-        elif truth is not None:
-            R = gravity_aligned_rotation(truth.g_I0)
-        else:
-            R = np.eye(3)
-        if result.refined is not None:
-            s = result.refined.scale
-        elif result.linear is not None:
-            s = result.linear.scale
-        elif truth is not None and truth.scale is not None:
-            s = truth.scale
-        else:
-            s = 1.0
-        return R, float(s)
-
-    def _to_world(self, points_C0: np.ndarray, R_W_I0: np.ndarray, scale: float) -> np.ndarray:
-        p_I0 = scale * np.asarray(points_C0, float) @ self.R_I_C.T + self.p_I_C
-        return p_I0 @ R_W_I0.T
-
-    def _log_samples(self, samples, ransac, regions, R_W_I0, scale, n_kf) -> None:
-        mask = (
-            np.asarray(ransac.inlier_mask, bool)
-            if ransac is not None
-            else np.ones(len(samples), bool)
-        )
-        class_ids = np.where(mask, CLASS_INLIER, CLASS_OUTLIER).astype(np.uint16)
-        P_W = self._to_world(samples.points_C0, R_W_I0, scale)
-        self._emit("world/points/sampled", rr.Points3D(P_W, class_ids=class_ids, radii=0.01))
-        if regions is not None and len(regions.index) == int(mask.sum()):
-            colors = palette(regions.n * regions.n)[np.asarray(regions.index, int)]
-            self._emit("world/points/regions", rr.Points3D(P_W[mask], colors=colors, radii=0.012))
-        for i in range(n_kf):
-            sel = np.asarray(samples.frame) == i
-            self._emit(
-                f"camera/kf{i}/samples",
-                rr.Points2D(np.asarray(samples.pixel)[sel], class_ids=class_ids[sel], radii=2.0),
-            )
-
-    def _log_all_points(self, prediction, R_W_I0, scale) -> None:
-        k = max(1, self.points_stride)
-        pts = np.asarray(prediction.points_C0)[:, ::k, ::k]
-        conf = np.asarray(prediction.conf)[:, ::k, ::k]
-        frame = np.broadcast_to(np.arange(pts.shape[0])[:, None, None], conf.shape)
-        valid = (conf > 0) & np.all(np.isfinite(pts), axis=-1)
-        colors = palette(pts.shape[0])[frame[valid]]
-        P_W = self._to_world(pts[valid], R_W_I0, scale)
-        self._emit("world/points/all", rr.Points3D(P_W, colors=colors, radii=0.005))
-
-    def _log_scale_grid(self, regions: Regions, result: InitResult, R_W_I0, scale) -> None:
-        n = int(regions.n)
-        (a0, a1), (b0, b1) = np.asarray(regions.bounds, float)
-        ea, eb = np.asarray(regions.axes, float)
-        c = np.asarray(regions.center, float)
-        scales = _region_scales(result, n)
-        truth_s = result.truth.scale if result.truth is not None else None
-        strips, labels = [], []
-        for ia in range(n):
-            for ib in range(n):
-                lo_a, hi_a = a0 + (a1 - a0) * ia / n, a0 + (a1 - a0) * (ia + 1) / n
-                lo_b, hi_b = b0 + (b1 - b0) * ib / n, b0 + (b1 - b0) * (ib + 1) / n
-                corners = [(lo_a, lo_b), (hi_a, lo_b), (hi_a, hi_b), (lo_a, hi_b), (lo_a, lo_b)]
-                P_C0 = np.array([c + u * ea + v * eb for u, v in corners])
-                strips.append(self._to_world(P_C0, R_W_I0, scale))
-                s = scales[ia * n + ib]
-                label = f"s{ia * n + ib}={s:.3f}"
-                if truth_s:
-                    label += f" ({100.0 * (s / truth_s - 1.0):+.1f}%)"
-                labels.append(label)
-        self._emit(
-            "world/scale_grid",
-            rr.LineStrips3D(strips, labels=labels, colors=GREY, radii=0.004, show_labels=True),
-        )
-
-    def _log_gravity(self, result: InitResult, R_W_I0: np.ndarray) -> None:
-        """Arrows of the physical gravity direction (-g_I0, 1 m) from the I0 origin."""
-        g = {
-            "linear": result.linear.g_I0 if result.linear is not None else None,
-            "refined": result.refined.g_I0 if result.refined is not None else None,
-            "truth": result.truth.g_I0 if result.truth is not None else None,
-        }
-        for name, g_I0 in g.items():
-            vec = (
-                np.zeros((0, 3))
-                if g_I0 is None
-                else (-GRAVITY_ARROW_M * R_W_I0 @ np.asarray(g_I0) / np.linalg.norm(g_I0))[None]
-            )
-            self._emit(
-                f"world/gravity/{name}",
-                rr.Arrows3D(
-                    origins=np.zeros_like(vec),
-                    vectors=vec,
-                    colors=GRAVITY_COLORS[name],
-                    labels=[name] * len(vec),
-                    radii=0.01,
-                ),
-            )
-
-    def _log_keyframes(self, result: InitResult, R_W_I0: np.ndarray) -> None:
-        est = result.refined or result.linear
-        if est is not None:
-            self._log_frusta("estimate", np.asarray(est.R_G_Ii), np.asarray(est.p_G_Ii), BLUE)
-        truth: Truth | None = result.truth
-        if truth is not None and truth.R_G_Ii is not None:
-            R_G_I0_true = np.asarray(truth.R_G_Ii[0])
-            R_W_G = R_W_I0 @ R_G_I0_true.T  # truth seen from I0, placed like the estimate
-            R = np.einsum("ab,nbc->nac", R_W_G, np.asarray(truth.R_G_Ii))
-            p = np.asarray(truth.p_G_Ii) @ R_W_G.T
-            self._log_frusta("truth", R, p, GREEN)
-
-    def _log_frusta(self, which: str, R_W_Ii: np.ndarray, p_W_Ii: np.ndarray, color) -> None:
+    def _log_frusta(self, which: str, R_W_C: np.ndarray, p_W_C: np.ndarray, color) -> None:
         K, width, height = self._grid_camera()
-        for i in range(R_W_Ii.shape[0]):
-            R_W_C = R_W_Ii[i] @ self.R_I_C
-            p_W_C = R_W_Ii[i] @ self.p_I_C + p_W_Ii[i]
+        for i in range(R_W_C.shape[0]):
             path = f"world/keyframes/{which}/kf{i}"
-            self._emit(path, rr.Transform3D(translation=p_W_C, mat3x3=R_W_C))
+            self._emit(path, rr.Transform3D(translation=p_W_C[i], mat3x3=R_W_C[i]))
             self._emit(
                 path,
                 rr.Pinhole(
@@ -518,18 +438,9 @@ class RerunSink:
     # ----------------------------------------------------------------- compare and overview
     def log_compare(self, results: dict[str, InitResult]) -> None:
         """FF, SC and Dong-Si on the same window: their gravity arrows, errors and timings."""
-        R_W_I0 = None
+        arrows = compare_gravity(results)
         for method, res in results.items():
-            if R_W_I0 is None and (res.refined or res.linear) is not None:
-                R_W_I0 = self._display_frame(res)[0]
-        R_W_I0 = np.eye(3) if R_W_I0 is None else R_W_I0
-        for method, res in results.items():
-            est = res.refined or res.linear
-            vec = (
-                np.zeros((0, 3))
-                if est is None
-                else (-GRAVITY_ARROW_M * R_W_I0 @ est.g_I0 / np.linalg.norm(est.g_I0))[None]
-            )
+            vec = np.zeros((0, 3)) if arrows[method] is None else arrows[method][None]
             self._emit(
                 f"world/compare/{method}",
                 rr.Arrows3D(
@@ -574,6 +485,158 @@ class RerunSink:
                 self.target.apply(op)
         if self.book is not None:
             self.book.commit(ops)
+
+
+@dataclass
+class AttemptScene:
+    """The geometry of one attempt in the display frame W (see the module docstring).
+
+    sampled [M,3] with inlier [M]; region_index [inliers] into n_regions colours;
+    points_all [P,3] with points_all_frame [P]; grid_strips [n*n] closed 5-point outlines
+    with grid_labels; gravity {linear, refined, truth}: -g/|g| in W (1 m) or None;
+    cameras {estimate, truth}: (R_W_C [N,3,3], p_W_C [N,3]).
+    """
+
+    R_W_I0: np.ndarray
+    scale: float
+    n_keyframes: int = 0
+    sampled: np.ndarray | None = None
+    inlier: np.ndarray | None = None
+    region_index: np.ndarray | None = None
+    n_regions: int = 0
+    points_all: np.ndarray | None = None
+    points_all_frame: np.ndarray | None = None
+    grid_strips: list[np.ndarray] | None = None
+    grid_labels: list[str] | None = None
+    gravity: dict[str, np.ndarray | None] = field(default_factory=dict)
+    cameras: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+
+def display_frame(result: InitResult) -> tuple[np.ndarray, float]:
+    """R_W_I0 and the scale that makes predicted points metric: refined, else linear, else
+    the truth (gravity-aligned by Gram-Schmidt), else identity and 1."""
+    est = result.refined or result.linear
+    truth = result.truth
+    if est is not None and est.R_G_Ii is not None:
+        R = np.asarray(est.R_G_Ii[0], float)
+    elif truth is not None:
+        R = gravity_aligned_rotation(truth.g_I0)
+    else:
+        R = np.eye(3)
+    if result.refined is not None:
+        s = result.refined.scale
+    elif result.linear is not None:
+        s = result.linear.scale
+    elif truth is not None and truth.scale is not None:
+        s = truth.scale
+    else:
+        s = 1.0
+    return R, float(s)
+
+
+def to_world(points_C0, R_W_I0, scale, R_I_C, p_I_C) -> np.ndarray:
+    """p_W = R_W_I0 (s R_I_C p̄ + p_I_C): predicted C0 points, metric, in W."""
+    p_I0 = scale * np.asarray(points_C0, float) @ np.asarray(R_I_C).T + np.asarray(p_I_C)
+    return p_I0 @ R_W_I0.T
+
+
+def _down(g_I0, R_W_I0) -> np.ndarray | None:
+    if g_I0 is None:
+        return None
+    return -GRAVITY_ARROW_M * R_W_I0 @ np.asarray(g_I0, float) / np.linalg.norm(g_I0)
+
+
+def attempt_scene(result: InitResult, records: dict[str, Any], R_I_C, p_I_C, stride: int = 8):
+    """Everything 3D of an attempt (for Rerun and the viser scene alike)."""
+    R_W_I0, scale = display_frame(result)
+    window = result.window or records.get("window")
+    scene = AttemptScene(R_W_I0, scale, len(window.t_ns) if window is not None else 0)
+    samples: Samples | None = records.get("samples")
+    ransac: RansacResult | None = records.get("ransac")
+    regions: Regions | None = records.get("regions")
+    if samples is not None:
+        scene.sampled = to_world(samples.points_C0, R_W_I0, scale, R_I_C, p_I_C)
+        scene.inlier = (
+            np.asarray(ransac.inlier_mask, bool)
+            if ransac is not None
+            else np.ones(len(samples), bool)
+        )
+        if regions is not None and len(regions.index) == int(scene.inlier.sum()):
+            scene.region_index = np.asarray(regions.index, int)
+            scene.n_regions = int(regions.n) ** 2
+    prediction = records.get("prediction")
+    if prediction is not None:
+        k = max(1, int(stride))
+        pts = np.asarray(prediction.points_C0)[:, ::k, ::k]
+        conf = np.asarray(prediction.conf)[:, ::k, ::k]
+        frame = np.broadcast_to(np.arange(pts.shape[0])[:, None, None], conf.shape)
+        valid = (conf > 0) & np.all(np.isfinite(pts), axis=-1)
+        scene.points_all = to_world(pts[valid], R_W_I0, scale, R_I_C, p_I_C)
+        scene.points_all_frame = frame[valid]
+        scene.n_keyframes = max(scene.n_keyframes, pts.shape[0])
+    if regions is not None:
+        scene.grid_strips, scene.grid_labels = _scale_grid(
+            regions, result, R_W_I0, scale, R_I_C, p_I_C
+        )
+    scene.gravity = {
+        "linear": _down(result.linear.g_I0 if result.linear is not None else None, R_W_I0),
+        "refined": _down(result.refined.g_I0 if result.refined is not None else None, R_W_I0),
+        "truth": _down(result.truth.g_I0 if result.truth is not None else None, R_W_I0),
+    }
+    R_I_C, p_I_C = np.asarray(R_I_C, float), np.asarray(p_I_C, float)
+
+    def cams(R_W_Ii: np.ndarray, p_W_Ii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return R_W_Ii @ R_I_C, R_W_Ii @ p_I_C + p_W_Ii
+
+    est = result.refined or result.linear
+    if est is not None:
+        scene.cameras["estimate"] = cams(np.asarray(est.R_G_Ii), np.asarray(est.p_G_Ii))
+    truth: Truth | None = result.truth
+    if truth is not None and truth.R_G_Ii is not None:
+        R_W_G = (
+            R_W_I0 @ np.asarray(truth.R_G_Ii[0]).T
+        )  # truth seen from I0, placed like the estimate
+        R = np.einsum("ab,nbc->nac", R_W_G, np.asarray(truth.R_G_Ii))
+        scene.cameras["truth"] = cams(R, np.asarray(truth.p_G_Ii) @ R_W_G.T)
+    return scene
+
+
+def _scale_grid(regions: Regions, result: InitResult, R_W_I0, scale, R_I_C, p_I_C):
+    """The n x n region outlines on the principal plane, labelled with their scales."""
+    n = int(regions.n)
+    (a0, a1), (b0, b1) = np.asarray(regions.bounds, float)
+    ea, eb = np.asarray(regions.axes, float)
+    c = np.asarray(regions.center, float)
+    scales = _region_scales(result, n)
+    truth_s = result.truth.scale if result.truth is not None else None
+    strips, labels = [], []
+    for ia in range(n):  # region index ia * n + ib, as ffinit_core.init.regions assigns it
+        for ib in range(n):
+            lo_a, hi_a = a0 + (a1 - a0) * ia / n, a0 + (a1 - a0) * (ia + 1) / n
+            lo_b, hi_b = b0 + (b1 - b0) * ib / n, b0 + (b1 - b0) * (ib + 1) / n
+            corners = [(lo_a, lo_b), (hi_a, lo_b), (hi_a, hi_b), (lo_a, hi_b), (lo_a, lo_b)]
+            P_C0 = np.array([c + u * ea + v * eb for u, v in corners])
+            strips.append(to_world(P_C0, R_W_I0, scale, R_I_C, p_I_C))
+            s = scales[ia * n + ib]
+            label = f"s{ia * n + ib}={s:.3f}"
+            if truth_s:
+                label += f" ({100.0 * (s / truth_s - 1.0):+.1f}%)"
+            labels.append(label)
+    return strips, labels
+
+
+def compare_gravity(results: dict[str, InitResult]) -> dict[str, np.ndarray | None]:
+    """Each method's gravity (-g, 1 m) in the W of the first method that estimated one."""
+    R_W_I0 = np.eye(3)
+    for res in results.values():
+        if (res.refined or res.linear) is not None:
+            R_W_I0 = display_frame(res)[0]
+            break
+    out = {}
+    for method, res in results.items():
+        est = res.refined or res.linear
+        out[method] = _down(est.g_I0 if est is not None else None, R_W_I0)
+    return out
 
 
 def _region_scales(result: InitResult, n: int) -> np.ndarray:

@@ -34,7 +34,27 @@ K = np.array([[50.0, 0, W / 2], [0, 50.0, H / 2], [0, 0, 1]])
 def fake_sequence(t0_ns: int = 1_000_000_000) -> SimpleNamespace:
     R_I_C = np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]])  # camera looking along IMU x
     calib = SimpleNamespace(R_I_C=R_I_C, p_I_C=np.array([0.01, 0.02, 0.0]))
-    return SimpleNamespace(name="fake", t0_ns=t0_ns, calib=calib, dataset="tumvi")
+    frames = SimpleNamespace(t_ns=t0_ns + np.arange(0, 60) * 50_000_000)  # 3 s at 20 Hz
+    return SimpleNamespace(name="fake", t0_ns=t0_ns, calib=calib, dataset="tumvi", frames=frames)
+
+
+def fake_initialize(sequence, t_new_ns, config, model=None, observers=()):
+    """Stand-in for pipeline.initialize: reports a fake attempt built from the config.
+
+    grid_n sets the regions, keyframes the keyframe count; K < 30 fails like too few
+    samples (obs.few_samples), as the real sampling stage would.
+    """
+    fail = None
+    if config.K < 30:
+        fail = Failure("obs", "obs.few_samples", f"{config.K * 4} samples < 50", config.K * 4, 50)
+    stages = fake_attempt(n_kf=config.keyframes, n=config.grid_n, fail=fail, t_new_ns=t_new_ns)
+    result = stages[-1][1]
+    result.params = config.to_dict()
+    result.method = config.method
+    for stage, record in stages:
+        for obs in observers:
+            obs.on_stage(stage, record)
+    return result
 
 
 def fake_grid() -> SimpleNamespace:

@@ -1,0 +1,540 @@
+"""The viser control panel: controls, a 3D scene of the current attempt, status, overview.
+
+Callbacks never compute: every change builds a ``Request`` from the handles and posts it to
+the one ``LatestWorker``; the worker runs the newest request, logs it to Rerun through the
+sink and then redraws the scene and the status here (``apply``). The sequence overview runs
+in the same worker between requests. The Rerun web viewer is embedded in a docked panel.
+"""
+
+from __future__ import annotations
+
+import html
+import threading
+import time
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+from scipy.spatial.transform import Rotation
+
+from app.overview import OUTCOME_COLORS, OverviewJob, counts, outcome_of, strip_html
+from app.rerun_sink import (
+    BLUE,
+    GRAVITY_COLORS,
+    GREEN,
+    METHOD_COLORS,
+    RED,
+    attempt_scene,
+    compare_gravity,
+    palette,
+)
+from app.worker import AttemptOutcome, AttemptRunner, LatestWorker, Request
+from ffinit_core.init.records import METHODS
+
+SYNTHETIC_NOTE = (
+    "**Synthetic data, emulated model.** The sequences are rendered by the simulator and the "
+    "point maps come from an emulator of a feed-forward model (no real network runs here)."
+)
+#: Panel control -> InitConfig field.
+CONTROL_FIELDS = (
+    "K",
+    "window_s",
+    "keyframes",
+    "grid_n",
+    "ransac",
+    "ransac_iterations",
+    "ransac_threshold",
+    "conf_threshold",
+    "method",
+    "model",
+    "seed",
+)
+DEFAULT_MODELS = ("perfect", "vggt", "pi3")
+
+
+def model_profiles() -> tuple[str, ...]:
+    """Emulator profile names (the emulator's own list when it exposes one)."""
+    try:
+        from ffinit_core.models import emulator
+
+        for name in ("PROFILES", "EMULATOR_PROFILES"):
+            profiles = getattr(emulator, name, None)
+            if profiles:
+                return tuple(profiles)
+    except Exception:  # noqa: BLE001 - the emulator may not exist yet
+        pass
+    return DEFAULT_MODELS
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "–"
+    return f"{value:.{digits}g}{unit}"
+
+
+def status_html(outcome: AttemptOutcome | None, pending: bool = False) -> str:
+    """Success / failure category and reason in large letters, errors and timings."""
+    if outcome is None:
+        return '<div id="ffinit-status" data-attempt="-1">waiting for the first attempt…</div>'
+    res = outcome.result
+    head = f"attempt {outcome.attempt} · window {outcome.window_index}"
+    if res is not None:
+        head += f" · t = {res.t_new_s:.2f} s · {res.method} · {res.model}"
+    if res is None:
+        kind, color, title, reason, message = "error", "#000", "ERROR", "bad request", outcome.error
+    elif res.success:
+        kind, color, title, reason, message = (
+            "success",
+            OUTCOME_COLORS["success"],
+            "SUCCESS",
+            "",
+            "",
+        )
+    else:
+        f = res.failure
+        kind = outcome_of(res)
+        color, title, reason, message = (
+            OUTCOME_COLORS.get(kind, "#000"),
+            f"FAILED · {f.category}",
+            f.reason,
+            f.message,
+        )
+        if f.measured is not None and f.threshold is not None:
+            message += f" (measured {f.measured:.4g} vs threshold {f.threshold:.4g})"
+    rows = ""
+    if res is not None:
+        e = res.errors or {}
+        for key, unit, label in (
+            ("gravity_deg", "°", "gravity"),
+            ("velocity_mps", " m/s", "velocity"),
+            ("scale_pct", " %", "scale"),
+        ):
+            rows += (
+                f"<tr><td>{label}</td><td>{_fmt(e.get(key + '_linear'), unit)}</td>"
+                f"<td>{_fmt(e.get(key + '_refined'), unit)}</td></tr>"
+            )
+    timing = ""
+    if res is not None and res.timing_ms:
+        timing = " · ".join(f"{k} {_fmt(v, ' ms', 3)}" for k, v in res.timing_ms.items())
+    compare = ""
+    if outcome.compare:
+        compare = "<table style='width:100%'><tr><th>method</th><th>outcome</th><th>gravity</th><th>ms</th></tr>"
+        for method, r in outcome.compare.items():
+            g = (r.errors or {}).get("gravity_deg_refined") or (r.errors or {}).get(
+                "gravity_deg_linear"
+            )
+            out = "success" if r.success else (r.failure.reason if r.failure else "?")
+            compare += (
+                f"<tr><td style='color:rgb{METHOD_COLORS.get(method, (0, 0, 0))}'>{method}</td>"
+                f"<td>{html.escape(out)}</td><td>{_fmt(g, '°')}</td>"
+                f"<td>{_fmt((r.timing_ms or {}).get('total'), '', 3)}</td></tr>"
+            )
+        compare += "</table>"
+    busy = " <span style='color:#888'>(running…)</span>" if pending else ""
+    return (
+        f'<div id="ffinit-status" data-attempt="{outcome.attempt}" data-outcome="{kind}">'
+        f'<div style="font-size:2.1em;font-weight:800;color:{color};line-height:1.1">{title}</div>'
+        f'<div style="font-size:1.25em;font-weight:600;color:{color}">{html.escape(reason)}</div>'
+        f'<div style="font-size:0.95em">{html.escape(message or "")}</div>'
+        f'<div style="font-size:0.8em;color:#555">{html.escape(head)}{busy}</div>'
+        "<table style='width:100%;font-size:0.85em'><tr><th></th><th>linear</th><th>refined</th></tr>"
+        f"{rows}</table>"
+        f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div>{compare}</div>'
+    )
+
+
+class VizPanel:
+    """The controls, scene and status of one ``ffinit-viz`` session."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        runner: AttemptRunner,
+        *,
+        sink: Any = None,
+        book: Any = None,
+        start: dict[str, Any] | None = None,
+        window_index: int = 0,
+        rerun_viewer_url: str | None = None,
+        save_path: Path | None = None,
+        force: bool = False,
+        auto_run: bool = True,
+        overview: bool = True,
+        on_applied: Callable[[AttemptOutcome], None] | None = None,
+    ):
+        self.server = server
+        self.runner = runner
+        self.sink = sink
+        self.book = book
+        self.save_path = save_path
+        self.force = force
+        self.on_applied = on_applied
+        self.outcomes: list[AttemptOutcome] = []
+        self.latencies_ms: list[float] = []
+        self._request_id = 0
+        self._lock = threading.Lock()
+        self._closed = False
+        self._nodes: dict[str, Any] = {}
+        self._overview: OverviewJob | None = None
+        self._overview_drawn = 0.0
+        self.worker = LatestWorker(
+            self._handle,
+            on_dropped=self._dropped,
+            on_error=self._error,
+            idle_step=self._overview_step,
+        )
+        config = runner.config(dict(start or {}))
+        self._build_gui(config, window_index, auto_run, overview, rerun_viewer_url)
+        server.scene.set_up_direction("+z")
+        self._play_thread = threading.Thread(target=self._play_loop, daemon=True)
+        self._play_thread.start()
+        if overview:
+            self.restart_overview()
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self, cfg, window_index: int, auto_run: bool, overview: bool, rerun_url) -> None:
+        gui = self.server.gui
+        seq = self.runner.sequence
+        gui.configure_theme(control_width="large", show_share_button=False)
+        gui.add_markdown(f"### ffinit-viz · {html.escape(getattr(seq, 'name', '?'))}")
+        gui.add_markdown(SYNTHETIC_NOTE)
+        n = max(len(self.runner.windows({"window_s": cfg.window_s})), 1)
+        with gui.add_folder("Window"):
+            self.h_window = gui.add_slider(
+                "window", 0, n - 1, 1, int(np.clip(window_index, 0, n - 1))
+            )
+            self.h_play = gui.add_checkbox("play", False)
+            self.h_next_fail = gui.add_button("next failure →")
+        with gui.add_folder("Initializer"):
+            self.h_K = gui.add_slider("K (points / frame)", 10, 400, 10, int(cfg.K))
+            self.h_window_s = gui.add_slider(
+                "window length [s]", 0.2, 2.0, 0.05, float(cfg.window_s)
+            )
+            self.h_keyframes = gui.add_slider("keyframes", 2, 10, 1, int(cfg.keyframes))
+            self.h_grid_n = gui.add_slider("grid n", 1, 5, 1, int(cfg.grid_n))
+            self.h_ransac = gui.add_checkbox("RANSAC", bool(cfg.ransac))
+            self.h_ransac_iterations = gui.add_number(
+                "iterations", int(cfg.ransac_iterations), min=1, step=1
+            )
+            self.h_ransac_threshold = gui.add_number(
+                "threshold", float(cfg.ransac_threshold), min=1e-5, step=0.001
+            )
+            self.h_conf_threshold = gui.add_number(
+                "confidence threshold", float(cfg.conf_threshold), min=0.0, step=0.05
+            )
+            self.h_method = gui.add_dropdown("method", METHODS, initial_value=cfg.method)
+            models = model_profiles()
+            if cfg.model not in models:
+                models = (cfg.model, *models)
+            self.h_model = gui.add_dropdown("model profile", models, initial_value=cfg.model)
+            self.h_seed = gui.add_number("seed", int(cfg.seed), step=1)
+        with gui.add_folder("Run"):
+            self.h_run = gui.add_button("Run", color="blue")
+            self.h_auto = gui.add_checkbox("auto-run", auto_run)
+            self.h_compare = gui.add_checkbox("compare ff / sc / dongsi", False)
+            self.h_overview_on = gui.add_checkbox("sequence overview", overview)
+            self.h_save = gui.add_button("Save recording")
+            self.h_saved = gui.add_markdown("")
+        self.h_status = gui.add_html(status_html(None))
+        with gui.add_folder("Sequence overview"):
+            self.h_overview = gui.add_html(strip_html([], n))
+        self._controls = {
+            "K": self.h_K,
+            "window_s": self.h_window_s,
+            "keyframes": self.h_keyframes,
+            "grid_n": self.h_grid_n,
+            "ransac": self.h_ransac,
+            "ransac_iterations": self.h_ransac_iterations,
+            "ransac_threshold": self.h_ransac_threshold,
+            "conf_threshold": self.h_conf_threshold,
+            "method": self.h_method,
+            "model": self.h_model,
+            "seed": self.h_seed,
+        }
+        for handle in self._controls.values():
+            handle.on_update(lambda _e: self._changed(config_changed=True))
+        self.h_window.on_update(lambda _e: self._changed(config_changed=False))
+        self.h_compare.on_update(lambda _e: self._changed(config_changed=False))
+        self.h_run.on_click(lambda _e: self.request_run())
+        self.h_save.on_click(lambda _e: threading.Thread(target=self.save, daemon=True).start())
+        self.h_next_fail.on_click(lambda _e: self.jump_to_next_failure())
+        self.h_overview_on.on_update(lambda _e: self.restart_overview())
+        if rerun_url:
+            panel = gui.add_panel()
+            with panel.add_tab("Rerun viewer"):
+                gui.add_html(
+                    f'<iframe id="ffinit-rerun" title="Rerun viewer" src="{html.escape(rerun_url)}" '
+                    'style="width:100%;height:86vh;border:0" allow="fullscreen"></iframe>'
+                )
+            panel.dock_right()
+            panel.set_width(720)
+
+    def params(self) -> dict[str, Any]:
+        """The InitConfig overrides the handles hold now."""
+        values = {name: h.value for name, h in self._controls.items()}
+        for name in ("K", "keyframes", "grid_n", "ransac_iterations", "seed"):
+            values[name] = int(values[name])
+        for name in ("window_s", "ransac_threshold", "conf_threshold"):
+            values[name] = float(values[name])
+        values["ransac"] = bool(values["ransac"])
+        return values
+
+    # ------------------------------------------------------------------ requests (light)
+    def _changed(self, config_changed: bool) -> None:
+        if config_changed:
+            self._resize_window_slider()
+            self.restart_overview()
+        if self.h_auto.value:
+            self.request_run()
+
+    def request_run(self) -> int:
+        """Post the current handles as a request (what Run and auto-run do); returns its id."""
+        with self._lock:  # read and submit together: the last submitter holds the newest values
+            self._request_id += 1
+            rid = self._request_id
+            request = Request(
+                rid, int(self.h_window.value), self.params(), bool(self.h_compare.value)
+            )
+            self.worker.submit(request)
+        return rid
+
+    def _resize_window_slider(self) -> None:
+        try:
+            n = len(self.runner.windows(self.params()))
+        except Exception:  # noqa: BLE001 - a bad value shows up when the attempt runs
+            return
+        if n >= 1 and self.h_window.max != n - 1:
+            self.h_window.max = n - 1
+            if self.h_window.value > n - 1:
+                self.h_window.value = n - 1
+
+    # ------------------------------------------------------------------ worker side
+    def _handle(self, request: Request) -> None:
+        outcome = self.runner.run(request.window_index, request.params, request.compare)
+        if self.sink is not None:
+            self.sink.log_request(request.request_id, request.params, "ran")
+        self.apply(outcome)
+        self.latencies_ms.append((time.perf_counter() - request.submitted) * 1e3)
+        self.outcomes.append(outcome)
+        if self.on_applied is not None:
+            self.on_applied(outcome)
+
+    def _dropped(self, request: Request) -> None:
+        if self.sink is not None:
+            self.sink.log_request(request.request_id, request.params, "dropped")
+
+    def _error(self, request: Request, exc: BaseException) -> None:
+        outcome = AttemptOutcome(
+            -1, request.window_index, 0, request.params, None, f"{type(exc).__name__}: {exc}"
+        )
+        if self.sink is not None:
+            self.sink.log_exception(exc)
+        self.h_status.content = status_html(outcome)
+
+    def apply(self, outcome: AttemptOutcome) -> None:
+        """Redraw the scene and the status for a finished attempt."""
+        self.h_status.content = status_html(outcome)
+        self.draw_scene(outcome)
+        if self._overview is not None:
+            self._draw_overview()
+
+    # ------------------------------------------------------------------ scene
+    def _node(self, name: str, add: Callable[[], Any], keep: set[str]) -> None:
+        self._nodes[name] = add()
+        keep.add(name)
+
+    def draw_scene(self, outcome: AttemptOutcome) -> None:
+        scene, keep = self.server.scene, set()
+        res = outcome.result
+        calib = getattr(self.runner.sequence, "calib", None)
+        if res is not None and calib is not None:
+            geo = attempt_scene(res, outcome.records, calib.R_I_C, calib.p_I_C, stride=8)
+            if geo.points_all is not None and len(geo.points_all):
+                cols = palette(max(geo.n_keyframes, 1))[geo.points_all_frame] // 2 + 100
+                self._node(
+                    "/attempt/points/all",
+                    lambda: scene.add_point_cloud(
+                        "/attempt/points/all",
+                        geo.points_all.astype(np.float32),
+                        cols,
+                        point_size=0.01,
+                    ),
+                    keep,
+                )
+            if geo.sampled is not None and len(geo.sampled):
+                cols = np.where(geo.inlier[:, None], np.array(GREEN), np.array(RED)).astype(
+                    np.uint8
+                )
+                self._node(
+                    "/attempt/points/sampled",
+                    lambda: scene.add_point_cloud(
+                        "/attempt/points/sampled",
+                        geo.sampled.astype(np.float32),
+                        cols,
+                        point_size=0.03,
+                    ),
+                    keep,
+                )
+            if geo.grid_strips:
+                segs = np.concatenate([np.stack([s[:-1], s[1:]], 1) for s in geo.grid_strips])
+                self._node(
+                    "/attempt/scale_grid",
+                    lambda: scene.add_line_segments(
+                        "/attempt/scale_grid",
+                        segs.astype(np.float32),
+                        (90, 90, 90),
+                        thickness=0.004,
+                    ),
+                    keep,
+                )
+            for name, vec in geo.gravity.items():
+                if vec is not None:
+                    pts = np.array([[np.zeros(3), vec]], np.float32)
+                    self._node(
+                        f"/attempt/gravity/{name}",
+                        lambda p=pts, c=GRAVITY_COLORS[name], n=name: scene.add_arrows(
+                            f"/attempt/gravity/{n}",
+                            p,
+                            c,
+                            shaft_radius=0.01,
+                            head_radius=0.03,
+                            head_length=0.08,
+                        ),
+                        keep,
+                    )
+            grid = getattr(self.runner, "grid", None)
+            fov, aspect = 1.1, 518 / 392
+            if grid is not None:
+                fov, aspect = 2 * np.arctan(grid.height / (2 * grid.fy)), grid.width / grid.height
+            for which, (R_W_C, p_W_C) in geo.cameras.items():
+                color = BLUE if which == "estimate" else GREEN
+                for i in range(len(p_W_C)):
+                    q = Rotation.from_matrix(R_W_C[i]).as_quat()
+                    wxyz = (q[3], q[0], q[1], q[2])
+                    name = f"/attempt/keyframes/{which}/kf{i}"
+                    self._node(
+                        name,
+                        lambda nm=name, w=wxyz, p=p_W_C[i], c=color: scene.add_camera_frustum(
+                            nm,
+                            float(fov),
+                            float(aspect),
+                            scale=0.08,
+                            color=c,
+                            wxyz=w,
+                            position=p,
+                            thickness=0.004,
+                        ),
+                        keep,
+                    )
+        if outcome.compare:
+            for method, vec in compare_gravity(outcome.compare).items():
+                if vec is not None:
+                    pts = np.array([[np.zeros(3), vec * 0.9]], np.float32)
+                    name = f"/attempt/compare/{method}"
+                    self._node(
+                        name,
+                        lambda nm=name, p=pts, c=METHOD_COLORS.get(method, (0, 0, 0)): (
+                            scene.add_arrows(
+                                nm, p, c, shaft_radius=0.006, head_radius=0.02, head_length=0.06
+                            )
+                        ),
+                        keep,
+                    )
+        for name in [n for n in self._nodes if n not in keep]:
+            self._nodes.pop(name).remove()
+
+    # ------------------------------------------------------------------ overview
+    def restart_overview(self) -> None:
+        """Start the overview of the current configuration (cancels the previous one)."""
+        if self._overview is not None:
+            self._overview.cancelled = True
+        if not self.h_overview_on.value:
+            self._overview = None
+            return
+        try:
+            self._overview = OverviewJob(self.runner, self.params(), self.sink)
+        except Exception:  # noqa: BLE001 - a bad parameter shows in the status instead
+            self._overview = None
+            return
+        self._draw_overview(force=True)
+        self.worker.wake()
+
+    def _overview_step(self) -> bool:
+        job = self._overview
+        if job is None or job.done:
+            return False
+        more = job.step()
+        self._draw_overview(force=not more)
+        return more
+
+    def _draw_overview(self, force: bool = False) -> None:
+        job = self._overview
+        if job is None or (not force and time.monotonic() - self._overview_drawn < 0.5):
+            return
+        self._overview_drawn = time.monotonic()
+        self.h_overview.content = strip_html(job.snapshot(), job.total, int(self.h_window.value))
+
+    def overview_counts(self) -> dict[str, int] | None:
+        return counts(self._overview.snapshot()) if self._overview is not None else None
+
+    def jump_to_next_failure(self) -> None:
+        """Move the window slider to the next window the overview found failing."""
+        if self._overview is None:
+            return
+        current = int(self.h_window.value)
+        fails = [e.window_index for e in self._overview.snapshot() if e.outcome != "success"]
+        after = [i for i in fails if i > current] or fails
+        if after:
+            self.h_window.value = after[0]
+
+    # ------------------------------------------------------------------ play, save, close
+    def _play_loop(self) -> None:
+        while not self._closed:
+            time.sleep(0.25)
+            if self.h_play.value and self.worker.idle():
+                n = int(self.h_window.max) + 1
+                self.h_window.value = (int(self.h_window.value) + 1) % max(n, 1)
+
+    def save(self, path: Path | None = None) -> Path | None:
+        """Write the session's .rrd (temporary file renamed once its stream is closed)."""
+        if self.book is None:
+            return None
+        from layouts.blueprints import overview as overview_layout
+
+        target = Path(path or self.save_path or default_save_path(self.runner.sequence))
+        if target.exists() and not self.force and path is None:
+            target = unused_path(target)
+        try:
+            out = self.book.save(target, force=self.force, blueprint=overview_layout())
+            self.h_saved.content = f"saved `{out}` ({len(self.book)} units)"
+            return out
+        except Exception as exc:  # noqa: BLE001 - shown, the app keeps running
+            self.h_saved.content = f"**not saved:** {html.escape(str(exc))}"
+            return None
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        return self.worker.wait_idle(timeout)
+
+    def close(self) -> None:
+        self._closed = True
+        if self._overview is not None:
+            self._overview.cancelled = True
+        self.worker.stop()
+
+
+def default_save_path(sequence: Any) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return Path("recordings") / f"ffinit-{getattr(sequence, 'name', 'seq')}-{stamp}.rrd"
+
+
+def unused_path(path: Path) -> Path:
+    """path, or path-1, path-2, ... : the first that does not exist (never overwrite)."""
+    k = 1
+    candidate = path
+    while candidate.exists():
+        candidate = path.with_name(f"{path.stem}-{k}{path.suffix}")
+        k += 1
+    return candidate

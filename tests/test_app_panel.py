@@ -1,0 +1,132 @@
+"""The viser panel driven in-process: handle values -> worker -> attempt -> Rerun log."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import viser
+
+from app.overview import counts, run_overview
+from app.rerun_sink import RecordingBook, RerunSink, column, new_stream, read_rrd
+from app.viser_panel import VizPanel, status_html
+from app.worker import AttemptRunner, LatestWorker, Request
+
+try:
+    from tests.test_app_fakes import fake_initialize, fake_sequence
+except ImportError:  # pragma: no cover
+    from test_app_fakes import fake_initialize, fake_sequence
+
+
+@pytest.fixture
+def panel():
+    seq = fake_sequence()
+    book = RecordingBook()
+    sink = RerunSink(new_stream(book.recording_id), sequence=seq, book=book)
+    runner = AttemptRunner(seq, sink, initialize=fake_initialize, make_model=lambda *a: None)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    p = VizPanel(server, runner, sink=sink, book=book, overview=False, auto_run=True)
+    yield p
+    p.close()
+    server.stop()
+
+
+def test_handle_change_runs_attempt_with_new_params(panel, tmp_path):
+    panel.h_grid_n.value = 4
+    panel.h_keyframes.value = 3
+    assert panel.wait_idle(20)
+    last = panel.outcomes[-1]
+    assert last.params["grid_n"] == 4 and last.params["keyframes"] == 3
+    assert last.result.success
+    assert 'data-outcome="success"' in panel.h_status.content
+    # the scene shows the new attempt: 3 estimate and 3 truth frusta, the grid, 3 arrows
+    frusta = [n for n in panel._nodes if "/keyframes/" in n]
+    assert len(frusta) == 6
+    assert {"/attempt/gravity/linear", "/attempt/gravity/refined", "/attempt/gravity/truth"} <= set(
+        panel._nodes
+    )
+    # Run with auto-run off: only the button starts the attempt, with the handles' values
+    panel.h_auto.value = False
+    n_before = len(panel.outcomes)
+    panel.h_K.value = 20  # the fake fails like too few samples below K = 30
+    assert panel.wait_idle(20) and len(panel.outcomes) == n_before
+    panel.h_run.value = True  # a click
+    assert panel.wait_idle(20)
+    last = panel.outcomes[-1]
+    assert last.params["K"] == 20 and last.result.failure.reason == "obs.few_samples"
+    assert "obs.few_samples" in panel.h_status.content and "FAILED" in panel.h_status.content
+    ent = read_rrd(panel.save(tmp_path / "p.rrd"))
+    params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
+    assert params[-1]["K"] == 20 and params[-1]["grid_n"] == 4
+
+
+def test_fifty_rapid_changes_last_applied_none_lost(panel, tmp_path):
+    assert panel.wait_idle(20)
+    for k in range(1, 51):
+        panel.h_seed.value = k
+    assert panel.wait_idle(60)
+    assert panel.outcomes[-1].params["seed"] == 50
+    ent = read_rrd(panel.save(tmp_path / "r.rrd"))
+    batches = ent["diagnostics/requests"]
+    rid = column(batches, "request_id")
+    status = column(batches, "status")
+    seeds = [json.loads(p[0])["seed"] for p in column(batches, "params_json")]
+    by_id = {r[0]: (s[0], sd) for r, s, sd in zip(rid, status, seeds, strict=True)}
+    # every request (the 50 changes) is in the parameter log exactly once, ran or dropped
+    assert len(rid) == len(by_id) == 50
+    assert sorted(sd for _, sd in by_id.values()) == list(range(1, 51))
+    assert by_id[max(by_id)] == ("ran", 50)
+    ran = [sd for s, sd in by_id.values() if s == "ran"]
+    attempted = [json.loads(p[0])["seed"] for p in column(ent["diagnostics/params"], "params_json")]
+    assert sorted(ran) == sorted(attempted)  # every attempt that ran is logged with its params
+    assert panel.worker.ran + panel.worker.dropped == 50
+
+
+def test_exception_in_attempt_is_shown_and_app_keeps_running():
+    seq = fake_sequence()
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("emulator exploded")
+
+    runner = AttemptRunner(seq, None, initialize=boom, make_model=lambda *a: None)
+    out = runner.run(3, {})
+    assert out.result.failure.category == "error" and "emulator exploded" in out.error
+    assert "emulator exploded" in status_html(out)
+    runner._initialize = fake_initialize
+    assert runner.run(3, {}).result.success
+
+
+def test_worker_latest_request_wins():
+    seen, dropped = [], []
+    import threading
+
+    gate = threading.Event()
+
+    def handle(req):
+        gate.wait(5)
+        seen.append(req.request_id)
+
+    w = LatestWorker(handle, on_dropped=lambda r: dropped.append(r.request_id))
+    w.submit(Request(1, 0, {}))
+    import time
+
+    time.sleep(0.2)  # request 1 is running and blocked
+    for k in range(2, 7):
+        w.submit(Request(k, 0, {}))
+    gate.set()
+    assert w.wait_idle(5)
+    w.stop()
+    assert seen == [1, 6] and dropped == [2, 3, 4, 5]
+
+
+def test_overview_counts_agree_with_one_by_one():
+    seq = fake_sequence()
+    runner = AttemptRunner(seq, None, initialize=fake_initialize, make_model=lambda *a: None)
+    params = {"K": 20}
+    entries = run_overview(runner, params)
+    ends = runner.windows(params)
+    assert len(entries) == len(ends) == 50  # 3 s at 20 Hz, the first 0.5 s have no window
+    singles = [runner.run(i, params).result for i in range(len(ends))]
+    outcome = ["success" if r.success else r.failure.category for r in singles]
+    c = counts(entries)
+    assert c["obs"] == outcome.count("obs") == 50 and sum(c.values()) == 50
