@@ -42,7 +42,13 @@ class Renderer:
         self._offset = np.stack([b.offset for b in boxes]).astype(np.float32)
         self._tiles = np.array([b.pattern == "tiles" for b in boxes])
         # Faces along different axes of one box sample different texture patches.
-        self._face_off = np.array([[0, 0], [517, 1031], [1277, 263]], dtype=np.float32)
+        face_off = np.array([[0, 0], [517, 1031], [1277, 263]], dtype=np.float32)
+        # Tables indexed by box * 3 + face axis.
+        off = (self._offset[:, None, :] + face_off[None]).reshape(-1, 2)
+        self._off_u, self._off_v = off[:, 0].copy(), off[:, 1].copy()
+        self._albedo3 = np.repeat(self._albedo, 3)
+        self._contrast3 = np.repeat(self._contrast, 3)
+        self._shade3 = np.tile(_FACE_SHADE, len(boxes))
 
     def render(self, R_G_C: np.ndarray, p_G_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Image and z-depth of the camera at pose (R_G_C [3,3], p_G_C [3])."""
@@ -61,9 +67,8 @@ class Renderer:
             self._intersect(box, k, o, d, inv, t_best, axis, box_id)
         hit = box_id >= 0
         image = np.full(n, self.scene.sky, dtype=np.float32)
-        idx = np.nonzero(hit)[0]
-        if idx.size:
-            image[idx] = self._shade(idx, o, dc, t_best, axis, box_id)
+        if np.any(hit):
+            image = np.where(hit, self._shade(hit, o, dc, t_best, axis, box_id), image)
         depth = np.where(hit, t_best * self.rays_C[:, 2], np.float32(0.0))
         depth[depth < 0] = 0.0
         h, w = self.camera.height, self.camera.width
@@ -109,38 +114,44 @@ class Renderer:
         axis[upd] = ax[ok]
         box_id[upd] = k
 
-    def _shade(self, idx, o, dc, t_best, axis, box_id) -> np.ndarray:
-        """Grey level of the hits idx: albedo + contrast * texture(hit point), face-shaded."""
-        t = t_best[idx]
-        ax = axis[idx]
-        X = [o[j] + t * dc[j][idx] for j in range(3)]
+    def _shade(self, hit, o, dc, t_best, axis, box_id) -> np.ndarray:
+        """Grey level of every pixel: albedo + contrast * texture(hit point), face-shaded
+        (computed on whole images: cheaper than gathering the hit pixels)."""
+        h, w = self.camera.height, self.camera.width
+        t = np.where(hit, t_best, np.float32(0.0))
+        X = [o[j] + t * dc[j] for j in range(3)]
+        is0, is2 = axis == 0, axis == 2
         # In-plane coordinates of the face: x faces (y, z), y faces (x, z), z faces (x, y).
-        q0 = np.where(ax == 0, X[1], X[0])
-        q1 = np.where(ax == 2, X[1], X[2])
-        bid = box_id[idx]
-        albedo, contrast = self._albedo[bid], self._contrast[bid]
-        off = self._offset[bid] + self._face_off[ax]
+        q0 = np.where(is0, X[1], X[0])
+        q1 = np.where(is2, X[1], X[2])
+        code = np.maximum(box_id, 0).astype(np.int32) * 3 + axis
         inv_texel = np.float32(1.0 / TEXEL_M)
-        uv = np.stack(
-            [
-                np.mod(q0 * inv_texel + off[:, 0], TEX_SIZE),
-                np.mod(q1 * inv_texel + off[:, 1], TEX_SIZE),
-            ],
-            -1,
-        ).astype(np.float32)
-        d_ax = np.where(ax == 0, dc[0][idx], np.where(ax == 1, dc[1][idx], dc[2][idx]))
-        footprint = t * self.pixel_angle / np.maximum(np.abs(d_ax), np.float32(0.05))
-        level = np.digitize(footprint * inv_texel, _MIP_EDGES)
-        tex = np.empty(idx.shape[0], dtype=np.float32)
-        for lvl in np.unique(level):
-            m = level == lvl  # mips keep the full grid, finer scales removed (FFT low-pass)
-            tex[m] = _sample(self.scene.mips[lvl], uv[m])
-        tiles = self._tiles[bid]
+        u = q0 * inv_texel + self._off_u[code]
+        v = q1 * inv_texel + self._off_v[code]
+        # Periodic texture: wrap into [0, TEX_SIZE) (cv2.remap's fixed point needs |x| < 2^15).
+        size = np.float32(TEX_SIZE)
+        u -= np.floor(u * np.float32(1.0 / TEX_SIZE)) * size
+        v -= np.floor(v * np.float32(1.0 / TEX_SIZE)) * size
+        u, v = u.reshape(h, w), v.reshape(h, w)
+        d_ax = np.where(is0, dc[0], np.where(is2, dc[2], dc[1]))
+        footprint = t * (self.pixel_angle * inv_texel) / np.maximum(np.abs(d_ax), 0.05)
+        level = np.digitize(footprint, _MIP_EDGES).reshape(h, w)
+        present = np.bincount(level[hit.reshape(h, w)].ravel(), minlength=5)
+        tex = None
+        for lvl in np.nonzero(present)[0]:
+            # mips keep the full grid, finer scales removed (FFT low-pass)
+            t_l = cv2.remap(
+                self.scene.mips[lvl], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+            )
+            tex = t_l if tex is None else np.where(level == lvl, t_l, tex)
+        tex = np.zeros((h, w), np.float32) if tex is None else tex
+        tex = tex.reshape(-1)
+        tiles = self._tiles[code // 3] & hit
         if np.any(tiles):
-            w = np.float32(2 * np.pi / self.scene.tile_m)
-            pat = np.tanh(4.0 * np.sin(w * q0[tiles]) * np.sin(w * q1[tiles]))
+            k = np.float32(2 * np.pi / self.scene.tile_m)
+            pat = np.tanh(4.0 * np.sin(k * q0[tiles]) * np.sin(k * q1[tiles]))
             tex[tiles] = pat + 0.1 * tex[tiles]
-        return (albedo + contrast * tex) * _FACE_SHADE[ax]
+        return (self._albedo3[code] + self._contrast3[code] * tex) * self._shade3[code]
 
 
 def _sample(tex: np.ndarray, uv: np.ndarray, cols: int = 1024) -> np.ndarray:

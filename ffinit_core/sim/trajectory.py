@@ -20,7 +20,7 @@ from ffinit_core.sim.spline import SE3Spline, fit_spline, knot_grid
 from ffinit_core.types import NS_PER_S
 
 HANDHELD_KNOT_S = 0.1
-REPLAY_KNOT_S = 0.1
+REPLAY_KNOT_S = 0.15  # smooth enough for the 1e-4 preintegration check, < 0.5 mm off mocap
 #: Working volume of the handheld motion (x, y, z extents in metres), centred at VOLUME_CENTRE.
 VOLUME = np.array([3.7, 2.6, 1.0])
 VOLUME_CENTRE = np.array([0.0, 0.0, 1.3])
