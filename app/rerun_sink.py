@@ -347,7 +347,10 @@ class RerunSink:
                 self._emit(
                     f"camera/kf{i}/samples",
                     rr.Points2D(
-                        np.asarray(samples.pixel)[sel], class_ids=class_ids[sel], radii=2.0
+                        np.asarray(samples.pixel)[sel],
+                        class_ids=class_ids[sel],
+                        radii=2.0,
+                        show_labels=False,
                     ),
                 )
         if scene.points_all is not None:

@@ -121,7 +121,10 @@ def status_html(outcome: AttemptOutcome | None, pending: bool = False) -> str:
         timing = " · ".join(f"{k} {_fmt(v, ' ms', 3)}" for k, v in res.timing_ms.items())
     compare = ""
     if outcome.compare:
-        compare = "<table style='width:100%'><tr><th>method</th><th>outcome</th><th>gravity</th><th>ms</th></tr>"
+        compare = (
+            "<table style='width:100%'><tr><th>method</th><th>outcome</th>"
+            "<th>gravity</th><th>ms</th></tr>"
+        )
         for method, r in outcome.compare.items():
             g = (r.errors or {}).get("gravity_deg_refined") or (r.errors or {}).get(
                 "gravity_deg_linear"
@@ -140,7 +143,8 @@ def status_html(outcome: AttemptOutcome | None, pending: bool = False) -> str:
         f'<div style="font-size:1.25em;font-weight:600;color:{color}">{html.escape(reason)}</div>'
         f'<div style="font-size:0.95em">{html.escape(message or "")}</div>'
         f'<div style="font-size:0.8em;color:#555">{html.escape(head)}{busy}</div>'
-        "<table style='width:100%;font-size:0.85em'><tr><th></th><th>linear</th><th>refined</th></tr>"
+        "<table style='width:100%;font-size:0.85em'>"
+        "<tr><th></th><th>linear</th><th>refined</th></tr>"
         f"{rows}</table>"
         f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div>{compare}</div>'
     )
@@ -202,6 +206,9 @@ class VizPanel:
         gui.add_markdown(f"### ffinit-viz · {html.escape(getattr(seq, 'name', '?'))}")
         gui.add_markdown(SYNTHETIC_NOTE)
         n = max(len(self.runner.windows({"window_s": cfg.window_s})), 1)
+        self.h_status = gui.add_html(status_html(None))
+        with gui.add_folder("Sequence overview"):
+            self.h_overview = gui.add_html(strip_html([], n))
         with gui.add_folder("Window"):
             self.h_window = gui.add_slider(
                 "window", 0, n - 1, 1, int(np.clip(window_index, 0, n - 1))
@@ -238,9 +245,6 @@ class VizPanel:
             self.h_overview_on = gui.add_checkbox("sequence overview", overview)
             self.h_save = gui.add_button("Save recording")
             self.h_saved = gui.add_markdown("")
-        self.h_status = gui.add_html(status_html(None))
-        with gui.add_folder("Sequence overview"):
-            self.h_overview = gui.add_html(strip_html([], n))
         self._controls = {
             "K": self.h_K,
             "window_s": self.h_window_s,
@@ -266,7 +270,8 @@ class VizPanel:
             panel = gui.add_panel()
             with panel.add_tab("Rerun viewer"):
                 gui.add_html(
-                    f'<iframe id="ffinit-rerun" title="Rerun viewer" src="{html.escape(rerun_url)}" '
+                    f'<iframe id="ffinit-rerun" title="Rerun viewer" '
+                    f'src="{html.escape(rerun_url)}" '
                     'style="width:100%;height:86vh;border:0" allow="fullscreen"></iframe>'
                 )
             panel.dock_right()
@@ -436,10 +441,13 @@ class VizPanel:
                     name = f"/attempt/compare/{method}"
                     self._node(
                         name,
-                        lambda nm=name, p=pts, c=METHOD_COLORS.get(method, (0, 0, 0)): (
-                            scene.add_arrows(
-                                nm, p, c, shaft_radius=0.006, head_radius=0.02, head_length=0.06
-                            )
+                        lambda nm=name, p=pts, c=method: scene.add_arrows(
+                            nm,
+                            p,
+                            METHOD_COLORS.get(c, (0, 0, 0)),
+                            shaft_radius=0.006,
+                            head_radius=0.02,
+                            head_length=0.06,
                         ),
                         keep,
                     )

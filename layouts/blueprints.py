@@ -32,6 +32,11 @@ def _errors_view() -> rrb.TimeSeriesView:
     )
 
 
+def _time_panel() -> rrb.TimePanel:
+    """Follow the ``attempt`` timeline: the newest attempt is what the viewer shows."""
+    return rrb.TimePanel(timeline="attempt", play_state="following", state="collapsed")
+
+
 def overview(num_keyframes: int = 5) -> rrb.Blueprint:
     """The default layout: what an attempt estimated against the truth, and why it failed."""
     return rrb.Blueprint(
@@ -53,6 +58,7 @@ def overview(num_keyframes: int = 5) -> rrb.Blueprint:
             ),
             column_shares=[3, 2],
         ),
+        _time_panel(),
         collapse_panels=False,
     )
 
@@ -73,6 +79,7 @@ def failure_diagnosis(num_keyframes: int = 5) -> rrb.Blueprint:
                 rrb.Horizontal(*_camera_views(num_keyframes)),
             ),
         ),
+        _time_panel(),
     )
 
 
@@ -93,6 +100,7 @@ def scale_grid() -> rrb.Blueprint:
             rrb.Vertical(_errors_view(), rrb.TextLogView(origin="diagnostics/failure")),
             column_shares=[2, 2, 1],
         ),
+        _time_panel(),
     )
 
 

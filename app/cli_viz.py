@@ -1,0 +1,292 @@
+"""ffinit-viz: the visual debugger (viser panel + embedded Rerun viewer), or a headless run.
+
+    ffinit-viz --seq room1                      # prints one URL; opens nothing unless --open
+    ffinit-viz --seq room1 --record out.rrd --all   # every window, no browser, one .rrd
+
+Every InitConfig parameter is a starting value (``--K 50 --grid-n 2 --no-ransac``). Known
+errors (bad data, bad parameter, port in use, existing --record file) print one line and
+exit 2. Servers bind 127.0.0.1 unless --host says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import io
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.parse
+from pathlib import Path
+from typing import Any
+
+from ffinit_core.errors import FFInitError
+from ffinit_core.init.config import InitConfig
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (no usage block)
+        raise SystemExit(_fail(f"ffinit-viz: {message}"))
+
+
+def _fail(message: str) -> int:
+    print(message, file=sys.stderr)
+    return 2
+
+
+def _config_arguments(parser: argparse.ArgumentParser) -> list[str]:
+    """One option per InitConfig field (default None: the dataset profile decides)."""
+    group = parser.add_argument_group("initializer parameters (starting values)")
+    names = []
+    for f in dataclasses.fields(InitConfig):
+        if f.name in ("model", "dataset"):
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        doc = f.metadata.get("doc", "")
+        if isinstance(f.default, bool):
+            group.add_argument(
+                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=doc
+            )
+        else:
+            kind = type(f.default) if f.default is not None else float
+            group.add_argument(flag, dest=f.name, type=kind, default=None, help=doc)
+        names.append(f.name)
+    return names
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
+    p = _Parser(prog="ffinit-viz", description=__doc__.split("\n")[0])
+    p.add_argument(
+        "--seq", default="room1", help="sample name (room1), real name under --data-root, or a path"
+    )
+    p.add_argument("--data-root", default=None, help="folder holding real sequences")
+    p.add_argument(
+        "--host", default="127.0.0.1", help="address the servers bind (default 127.0.0.1)"
+    )
+    p.add_argument("--port", type=int, default=8080, help="viser page port")
+    p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port (data)")
+    p.add_argument("--rerun-web-port", type=int, default=9090, help="Rerun web viewer port")
+    p.add_argument("--no-rerun", action="store_true", help="do not start the Rerun viewer")
+    p.add_argument("--record", type=Path, default=None, help="write the session's .rrd here")
+    p.add_argument("--all", action="store_true", help="headless: run every window into --record")
+    p.add_argument("--open", action="store_true", help="open the page in a browser")
+    p.add_argument(
+        "--model", default=None, help="point-map model (emulator profile: perfect, vggt, pi3)"
+    )
+    p.add_argument("--cache", default=None, help="prediction cache folder")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --record file")
+    p.add_argument("--window", type=int, default=0, help="window index to start at")
+    names = _config_arguments(p)
+    return p, names
+
+
+def port_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def _check_ports(host: str, ports: dict[str, int]) -> None:
+    for flag, port in ports.items():
+        if not port_free(host, port):
+            raise FFInitError(f"port {port} on {host} is in use: pick another with {flag} <port>")
+
+
+def _wait_port(host: str, port: int, timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.settimeout(0.2)
+            if s.connect_ex((host, port)) == 0:
+                return True
+        time.sleep(0.1)
+    return False
+
+
+def rerun_binary() -> str:
+    import rerun_cli
+
+    return str(Path(rerun_cli.__file__).parent / "rerun")
+
+
+def start_rerun_server(host: str, grpc_port: int, web_port: int) -> subprocess.Popen:
+    """The wheel's ``rerun`` serving the web viewer and gRPC, both bound to ``host``."""
+    cmd = [
+        rerun_binary(),
+        "--serve-web",
+        "--bind",
+        host,
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+        "--server-memory-limit",
+        "1GiB",
+    ]
+    env = {**os.environ, "RERUN_ANALYTICS": "0"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    if not (_wait_port(host, grpc_port) and _wait_port(host, web_port)):
+        proc.terminate()
+        raise FFInitError(f"the Rerun viewer did not start on {host}:{grpc_port}/{web_port}")
+    return proc
+
+
+def _browser_host(host: str) -> str:
+    return socket.gethostname() if host in ("0.0.0.0", "::", "") else host
+
+
+def rerun_urls(host: str, grpc_port: int, web_port: int) -> tuple[str, str]:
+    """(gRPC url for the SDK, web viewer url connected to it)."""
+    grpc = f"rerun+http://{host}:{grpc_port}/proxy"
+    shown = f"rerun+http://{_browser_host(host)}:{grpc_port}/proxy"
+    return (
+        grpc,
+        f"http://{_browser_host(host)}:{web_port}/?url={urllib.parse.quote(shown, safe='')}",
+    )
+
+
+def _params(args: argparse.Namespace, names: list[str]) -> dict[str, Any]:
+    params = {n: getattr(args, n) for n in names if getattr(args, n) is not None}
+    if args.model is not None:
+        params["model"] = args.model
+    return params
+
+
+def _session(args: argparse.Namespace, names: list[str], sink: Any):
+    from app.worker import AttemptRunner
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.io.catalog import load_sequence
+
+    sequence = load_sequence(args.seq, args.data_root)
+    grid = model_grid_for(sequence)
+    if sink is not None:
+        sink.sequence, sink.grid = sequence, grid
+    runner = AttemptRunner(
+        sequence, sink, base=_params(args, names), cache_dir=args.cache, grid=grid
+    )
+    runner.config({})  # validates every starting value now
+    return sequence, runner
+
+
+def main_record_all(args: argparse.Namespace, names: list[str]) -> int:
+    """Every window of the sequence, no browser, into one .rrd (renamed once closed)."""
+    from app.overview import counts, entry_of
+    from app.rerun_sink import RerunSink, new_stream
+    from ffinit_core.io.atomic import atomic_path
+    from layouts.blueprints import overview
+
+    rec = new_stream()
+    target = Path(args.record)
+    with atomic_path(target, suffix=".rrd.tmp") as tmp:
+        rec.save(tmp, default_blueprint=overview())
+        sink = RerunSink(rec)
+        _, runner = _session(args, names, sink)
+        n = len(runner.windows({}))
+        entries = []
+        for i in range(n):
+            out = runner.run(i, {})
+            entry = entry_of(i, out.t_new_ns, out.result)
+            sink.log_overview_entry(out.t_new_ns, entry.outcome, entry.reason, entry.gravity_deg)
+            entries.append(entry)
+        rec.flush()
+        rec.disconnect()
+        tmp.chmod(0o644)
+    c = counts(entries)
+    summary = ", ".join(f"{k} {v}" for k, v in c.items() if v)
+    print(f"{target}: {n} attempts ({summary})")
+    return 0
+
+
+def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
+    import rerun as rr
+    import viser
+
+    from app.rerun_sink import RecordingBook, RerunSink, new_stream
+    from app.viser_panel import VizPanel
+    from layouts.blueprints import overview
+
+    ports = {"--port": args.port}
+    if not args.no_rerun:
+        ports.update({"--rerun-port": args.rerun_port, "--rerun-web-port": args.rerun_web_port})
+    if len(set(ports.values())) != len(ports):
+        raise FFInitError(f"ports must differ, got {ports}")
+    _check_ports(args.host, ports)
+    book = RecordingBook()
+    proc = None
+    rec = new_stream(book.recording_id)
+    viewer_url = None
+    if not args.no_rerun:
+        proc = start_rerun_server(args.host, args.rerun_port, args.rerun_web_port)
+        grpc_url, viewer_url = rerun_urls(args.host, args.rerun_port, args.rerun_web_port)
+        rec.set_sinks(rr.GrpcSink(grpc_url), default_blueprint=overview())
+    sink = RerunSink(rec, book=book)
+    server = panel = None
+    try:
+        _, runner = _session(args, names, sink)
+        with contextlib.redirect_stdout(io.StringIO()):  # the page URL is the one line printed
+            server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+        if server.get_port() != args.port:  # viser moves on to a free port by itself
+            raise FFInitError(
+                f"port {args.port} on {args.host} is in use: pick another with --port <port>"
+            )
+        panel = VizPanel(
+            server,
+            runner,
+            sink=sink,
+            book=book,
+            window_index=args.window,
+            rerun_viewer_url=viewer_url,
+            save_path=args.record,
+            force=args.force,
+        )
+        url = f"http://{_browser_host(args.host)}:{args.port}/"
+        print(url, flush=True)
+        if args.open:
+            import webbrowser
+
+            webbrowser.open(url)
+        panel.request_run()
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if panel is not None:
+            if args.record is not None:
+                panel.save()
+            panel.close()
+        if server is not None:
+            server.stop()
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=10)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser, names = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        if args.record is not None and args.record.exists() and not args.force:
+            raise FFInitError(f"--record {args.record} exists: choose another path or add --force")
+        if args.all:
+            if args.record is None:
+                raise FFInitError("--all writes a recording: give --record <file.rrd>")
+            return main_record_all(args, names)
+        return main_interactive(args, names)
+    except FFInitError as exc:
+        return _fail(f"ffinit-viz: {exc}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
