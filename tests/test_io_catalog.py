@@ -30,7 +30,8 @@ def samples(tmp_path, monkeypatch):
     (sample_data / "room1").mkdir(parents=True)
     (sample_data / "room1" / "spec.yaml").write_text("name: room1\nrig: tumvi\n")
     write_asl(sample_data / "shipped", size=(512, 512), gt_cols=17, calib="camchain")
-    rendered = write_asl(tmp_path / "render_cache" / "room1", size=(512, 512), calib="camchain")
+    rendered = write_asl(sample_data / "room1" / "render", size=(512, 512), calib="camchain")
+    (rendered / "spec.yaml").write_text("name: room1\nrig: tumvi\n")
     calls = []
 
     def fake_ensure_rendered(sample_dir, progress=True):
@@ -60,8 +61,9 @@ def test_real_sequence_takes_precedence_over_sample(data_root, samples):
     assert resolve_sequence("room1", data_root) == data_root / "dataset-room1_512_16"
     assert calls == []
     # Without the data root the sample is rendered on demand by the simulator.
-    assert resolve_sequence("room1") == rendered
+    seq = load_sequence("room1")
     assert calls == [catalog.SAMPLE_DATA / "room1"]
+    assert seq.root == rendered and seq.name == "room1" and seq.synthetic
 
 
 def test_sample_with_shipped_frames_is_read_directly(samples):

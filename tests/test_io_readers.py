@@ -163,6 +163,7 @@ def test_synthetic_spec_depth_and_dataset(tmp_path):
     (root / "spec.yaml").write_text("rig: euroc\nseed: 3\nscene: room\n")
     seq = read_sequence(root)
     assert seq.synthetic and seq.spec["seed"] == 3
+    assert seq.name == "syn"  # no name in the spec: the folder's
     assert seq.dataset == "euroc"  # not the EuRoC rig size: from the spec
     depth = seq.frames.load_depth(2)
     assert depth.dtype == np.float32 and float(depth[10, 10]) == pytest.approx(2.5)

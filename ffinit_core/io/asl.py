@@ -124,8 +124,10 @@ def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Seque
         if (mav0 / sub / "data.csv").is_file():
             gt = read_groundtruth_csv(mav0 / sub / "data.csv")
             break
+    # A rendered sample lives in sample_data/<name>/render/: its spec knows the real name.
+    name = str(spec["name"]) if spec and spec.get("name") else root.name
     return Sequence(
-        name=root.name,
+        name=name,
         root=root,
         dataset=infer_dataset(calib.camera, spec),
         calib=calib,
