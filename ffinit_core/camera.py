@@ -78,6 +78,13 @@ class CameraModel:
             tuple(self.distortion.tolist()),
         )
 
+    def __eq__(self, other: object) -> bool:
+        # Value equality (numpy fields defeat the dataclass default).
+        return isinstance(other, CameraModel) and self.key() == other.key()
+
+    def __hash__(self) -> int:
+        return hash(self.key())
+
     def describe(self) -> str:
         fx, fy, cx, cy = self.intrinsics
         return (

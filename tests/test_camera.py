@@ -242,6 +242,12 @@ def test_model_grid_for_uses_profiles_only_for_the_dataset_rig():
     assert model_grid_for(_sequence("euroc", small)) is not MODEL_GRID_PROFILES["euroc"]
 
 
+def test_camera_value_equality():
+    twin = CameraModel("equidistant", 512, 512, list(TUMVI_512.intrinsics), TUMVI_512.distortion)
+    assert twin == TUMVI_512 and hash(twin) == hash(TUMVI_512)
+    assert twin != TUMVI_1024
+
+
 def test_bad_camera_parameters():
     with pytest.raises(ConfigError, match="camera.model"):
         CameraModel("omni", 10, 10, [1, 1, 5, 5])
