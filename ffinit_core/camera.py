@@ -13,6 +13,7 @@ raw model, so geometry on the grid is exactly the raw camera's geometry.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -26,6 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ffinit_core.types import Sequence
 
 CAMERA_MODELS = ("pinhole-radtan", "equidistant", "pinhole")
+_log = logging.getLogger("ffinit.camera")
 _NEWTON_ITERS = 30
 _NEWTON_TOL = 1e-14
 
@@ -328,13 +330,21 @@ def is_dataset_rig(raw: CameraModel, dataset: str) -> bool:
     return False
 
 
+_DERIVED: dict[tuple, PinholeGrid] = {}
+
+
 def model_grid_for(sequence: Sequence) -> PinholeGrid:
     """The pinned profile of sequence.dataset when its cam0 is that dataset's rig, else a
-    grid derived from its camera with the recipe."""
+    grid derived from its camera with the recipe (derived once per camera, so its remap maps
+    are cached too, and printed as a warning: it is not one of the authors' profiles)."""
     raw = sequence.calib.camera
     if sequence.dataset in MODEL_GRID_PROFILES and is_dataset_rig(raw, sequence.dataset):
         return MODEL_GRID_PROFILES[sequence.dataset]
-    return derive_model_grid(raw, name=f"derived:{sequence.name}")
+    if raw.key() not in _DERIVED:
+        grid = derive_model_grid(raw, name=f"derived:{raw.model}-{raw.width}x{raw.height}")
+        _log.warning("%s (camera %s)", grid.describe(), raw.describe())
+        _DERIVED[raw.key()] = grid
+    return _DERIVED[raw.key()]
 
 
 def _round_to_multiple(x: float, m: int) -> int:

@@ -237,6 +237,7 @@ def test_model_grid_for_uses_profiles_only_for_the_dataset_rig():
     other = CameraModel("pinhole", 640, 480, [500.0, 500.0, 320.0, 240.0])
     g = model_grid_for(_sequence("tumvi", other))
     assert g.name.startswith("derived") and g.height == 392
+    assert model_grid_for(_sequence("tumvi", other)) is g  # derived once: maps stay cached
     # A radtan camera of another size is not the EuRoC rig even if the dataset says euroc.
     small = CameraModel("pinhole-radtan", 640, 480, EUROC_CAM0.intrinsics, EUROC_CAM0.distortion)
     assert model_grid_for(_sequence("euroc", small)) is not MODEL_GRID_PROFILES["euroc"]

@@ -200,3 +200,14 @@ def test_spline_velocity_matches_euroc_file_velocity():
     t = gt.t_ns[100:-100:50]
     err = np.linalg.norm(pose_only.velocity(t) - gt.velocity(t), axis=1)
     assert np.median(err) < 0.02
+
+
+def test_tumvi_export_keeps_camchain_in_dso(tmp_path):
+    root = write_asl(
+        tmp_path / "dataset-room2_512_16", size=(512, 512), gt_cols=8, calib="camchain"
+    )
+    (root / "dso").mkdir()
+    (root / "camchain-imucam.yaml").rename(root / "dso" / "camchain.yaml")
+    seq = read_sequence(root)
+    assert "dso/camchain.yaml" in seq.calib.source and seq.dataset == "tumvi"
+    np.testing.assert_allclose(seq.calib.T_I_C, read_camchain(TUMVI_CAMCHAIN).T_I_C)

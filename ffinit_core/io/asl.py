@@ -4,6 +4,7 @@ Layout (DESIGN.md §4)::
 
     <seq>/spec.yaml                    optional: synthetic sequence (simulator spec)
     <seq>/camchain-imucam.yaml         optional: Kalibr calibration (TUM-VI)
+    <seq>/dso/camchain.yaml            optional: the same, where TUM-VI exports keep it
     <seq>/mav0/cam0/data.csv + data/   timestamps and image files (loaded lazily)
     <seq>/mav0/cam0/sensor.yaml        EuRoC calibration (T_BS, intrinsics, distortion)
     <seq>/mav0/depth0/data.csv + data/ optional: 16-bit depth PNGs (synthetic)
@@ -73,10 +74,11 @@ def read_imu(path: Path) -> ImuData:
 
 def _calibration(mav0: Path, camchain: Path | str | None) -> Calibration:
     imu_yaml = mav0 / "imu0" / "sensor.yaml"
+    kalibr = [mav0.parent / "camchain-imucam.yaml", mav0.parent / "dso" / "camchain.yaml"]
     if camchain is not None:
         calib = read_calibration(camchain, imu_yaml)
-    elif (mav0.parent / "camchain-imucam.yaml").is_file():
-        calib = read_camchain(mav0.parent / "camchain-imucam.yaml")
+    elif any(p.is_file() for p in kalibr):
+        calib = read_camchain(next(p for p in kalibr if p.is_file()))
     elif (mav0 / "cam0" / "sensor.yaml").is_file():
         return read_sensor_yaml(mav0 / "cam0" / "sensor.yaml", imu_yaml)
     else:
@@ -100,7 +102,8 @@ def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Seque
     """Load an ASL folder (a folder holding mav0/, or mav0 itself) as a Sequence.
 
     Images and depth stay on disk (CameraFrames loads them on demand). The calibration comes
-    from camchain when given, else camchain-imucam.yaml beside mav0, else cam0/sensor.yaml.
+    from camchain when given, else camchain-imucam.yaml (or dso/camchain.yaml) beside mav0,
+    else cam0/sensor.yaml.
     A spec.yaml beside mav0 marks a synthetic sequence.
     """
     mav0 = find_mav0(path)
