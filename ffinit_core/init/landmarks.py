@@ -1,0 +1,109 @@
+"""Landmarks of the feature-based VI-BA variants (SC and Dong-Si): triangulation from keyframe
+poses, gtsam projection factors and the reprojection residual.
+
+A track's observation in keyframe i at normalized coordinates (u, v) constrains its
+landmark p_G_f linearly once the pose is known (paper Eq. basic_reprojection_model_linear):
+
+    [[1, 0, -u], [0, 1, -v]] R_C_I R_G_Ii^T (p_G_f - p_G_Ii - R_G_Ii p_I_C) = 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from ffinit_core.init import viba
+from ffinit_core.init.config import InitConfig
+from ffinit_core.types import Calibration
+
+
+def normalized(pixels: np.ndarray, camera: Any) -> np.ndarray:
+    """Pixels [...,2] of the model grid -> normalized coordinates (x/z, y/z)."""
+    px = np.asarray(pixels, dtype=np.float64)
+    return np.stack(
+        [(px[..., 0] - camera.cx) / camera.fx, (px[..., 1] - camera.cy) / camera.fy], -1
+    )
+
+
+def triangulate(
+    pixels: np.ndarray,
+    valid: np.ndarray,
+    R_G_Ii: np.ndarray,
+    p_G_Ii: np.ndarray,
+    calib: Calibration,
+    camera: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear triangulation of every track: landmarks p_G_f [T,3] and the smallest/largest
+    eigenvalue ratio of each 3x3 normal matrix [T] (small = too little parallax)."""
+    uv = normalized(pixels, camera)
+    T, N = valid.shape
+    R_C_I = calib.R_I_C.T
+    Nff = np.zeros((T, 3, 3))
+    rf = np.zeros((T, 3))
+    for i in range(N):
+        v = valid[:, i]
+        if not np.any(v):
+            continue
+        P = np.zeros((int(v.sum()), 2, 3))
+        P[:, 0, 0] = P[:, 1, 1] = 1.0
+        P[:, 0, 2], P[:, 1, 2] = -uv[v, i, 0], -uv[v, i, 1]
+        H = P @ (R_C_I @ R_G_Ii[i].T)
+        c = p_G_Ii[i] + R_G_Ii[i] @ calib.p_I_C  # camera centre in G
+        Nff[v] += np.swapaxes(H, 1, 2) @ H
+        rf[v] += np.einsum("tji,tj->ti", H, H @ c)
+    ev = np.linalg.eigvalsh(Nff)
+    ratio = ev[:, 0] / np.maximum(ev[:, 2], 1e-300)
+    ok = ratio > 1e-12
+    L = np.full((T, 3), np.nan)
+    L[ok] = np.linalg.solve(Nff[ok], rf[ok][..., None])[..., 0]
+    return L, ratio
+
+
+def camera_pose_factors(
+    pixels: np.ndarray, valid: np.ndarray, calib: Calibration, camera: Any, config: InitConfig
+) -> list:
+    """GenericProjectionFactorCal3_S2 for every valid observation (pose X(i), landmark L(t)),
+    sigma_px per row with the per-row robust loss."""
+    K = gtsam.Cal3_S2(camera.fx, camera.fy, 0.0, camera.cx, camera.cy)
+    body_P_cam = gtsam.Pose3(gtsam.Rot3(viba.orthonormal(calib.R_I_C)), calib.p_I_C)
+    noise = viba.robust_model(gtsam.noiseModel.Isotropic.Sigma(2, config.sigma_px), config)
+    factors = []
+    for t, i in zip(*np.nonzero(valid), strict=True):
+        factors.append(
+            gtsam.GenericProjectionFactorCal3_S2(
+                np.asarray(pixels[t, i], float),
+                noise,
+                viba.X(int(i)),
+                viba.L(int(t)),
+                K,
+                False,
+                False,
+                body_P_cam,
+            )  # fmt: skip
+        )
+    return factors
+
+
+def mean_reprojection_px(
+    values: gtsam.Values,
+    pixels: np.ndarray,
+    valid: np.ndarray,
+    calib: Calibration,
+    camera: Any,
+) -> float:
+    """Mean reprojection error norm (model-grid px) of all valid observations."""
+    T, N = valid.shape
+    L = np.stack([values.atPoint3(viba.L(t)) for t in range(T)])
+    errs = []
+    for i in range(N):
+        v = valid[:, i]
+        if not np.any(v):
+            continue
+        pose = values.atPose3(viba.X(i))
+        R, p = pose.rotation().matrix(), pose.translation()
+        P_C = ((L[v] - p) @ R - calib.p_I_C) @ calib.R_I_C
+        q = P_C[:, :2] / P_C[:, 2:] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+        errs.append(np.linalg.norm(q - pixels[v, i], axis=1))
+    return float(np.mean(np.concatenate(errs))) if errs else float("nan")
