@@ -154,3 +154,15 @@ def test_depth_timestamps_must_match_cam0(tmp_path):
     lines = csv.read_text().splitlines()
     csv.write_text("\n".join(lines[:-1]) + "\n")
     _raises(root, csv, None, "same timestamps as cam0")
+
+
+def test_header_without_hash_and_bom_are_accepted(tmp_path):
+    path = tmp_path / "gt.csv"
+    path.write_text("\ufefftimestamp,px,py,pz,qw,qx,qy,qz\n5,1,2,3,1,0,0,0\n6,1,2,3,1,0,0,0\n")
+    gt = read_groundtruth_csv(path)
+    assert list(gt.t_ns) == [5, 6]
+    # ... but a word in a later row is still an error on its line.
+    path.write_text("t,px,py,pz,qw,qx,qy,qz\n5,1,2,3,1,0,0,0\nsix,1,2,3,1,0,0,0\n")
+    with pytest.raises(DataError) as info:
+        read_groundtruth_csv(path)
+    assert info.value.line == 3 and "integer timestamp" in str(info.value)

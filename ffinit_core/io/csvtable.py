@@ -58,12 +58,17 @@ def read_csv_table(
     strings: list[str] = []
     lines: list[int] = []
     width: int | None = None
+    seen_row = False
     expect = " or ".join(str(n) for n in allowed)
+    text = text.removeprefix("\ufeff")  # a BOM from spreadsheet exports
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
         cells = [c.strip() for c in line.split(",")]
+        first_row, seen_row = not seen_row, True
+        if first_row and not _is_float(cells[0]):
+            continue  # a header without '#' (names, not numbers)
         if len(cells) not in allowed or (width is not None and len(cells) != width):
             need = str(width) if width is not None else expect
             raise DataError(
