@@ -1,0 +1,145 @@
+"""Scale-constrained VI-BA (paper Eq. nonlinear_system_feature_scale, "Ours (SC)").
+
+Classical VI-BA over keyframe states and the landmarks of the KLT tracks, plus for every
+landmark the point-cloud scale residual tying it to its region's scale:
+
+    r_p = p_G_f - (s_j R_G_C0 p̄_f + p_G_C0),   R_G_C0 = R_G_I0 R_I_C, p_G_C0 = R_G_I0 p_I_C + p_G_I0
+
+with p̄_f bilinearly interpolated in keyframe 0's predicted point map at the track's pixel,
+j the region of p̄_f, and sigma POINT_SIGMA_REL * |s p̄_f| / conf_f (the model's relative
+depth error, tighter where it is confident). Smoothness and scale prior as in FF.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from ffinit_core.features.klt import Tracks
+from ffinit_core.init import viba
+from ffinit_core.init.config import InitConfig
+from ffinit_core.init.landmarks import camera_pose_factors, mean_reprojection_px
+from ffinit_core.init.records import (
+    Failure,
+    LinearSolution,
+    Preintegration,
+    RefinedSolution,
+    Regions,
+    Samples,
+    Window,
+)
+from ffinit_core.init.refine_ff import initial_scales, scale_prior_factor, smoothness_factor
+from ffinit_core.init.regions import assign_regions
+from ffinit_core.models.base import Prediction
+from ffinit_core.types import Calibration
+
+#: Relative sigma of a predicted point at confidence 1 (a few % depth error, DESIGN §8).
+POINT_SIGMA_REL = 0.02
+
+
+def interpolate_point_map(
+    points: np.ndarray, conf: np.ndarray, pixels: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear p̄ [T,3] and conf [T] of an organised map [H,W,3] at pixels [T,2]; conf 0
+    where any of the four neighbours is invalid or the pixel is outside the map."""
+    h, w = conf.shape
+    px = np.asarray(pixels, dtype=np.float64)
+    j0 = np.floor(px[:, 0]).astype(int)
+    i0 = np.floor(px[:, 1]).astype(int)
+    inside = (j0 >= 0) & (i0 >= 0) & (j0 < w - 1) & (i0 < h - 1)
+    j0, i0 = np.clip(j0, 0, w - 2), np.clip(i0, 0, h - 2)
+    fx, fy = (px[:, 0] - j0)[:, None], (px[:, 1] - i0)[:, None]
+    P = np.asarray(points, dtype=np.float64)
+    C = np.asarray(conf, dtype=np.float64)
+    corners = [(i0, j0), (i0, j0 + 1), (i0 + 1, j0), (i0 + 1, j0 + 1)]
+    wts = [(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy]
+    p = sum(wt * P[i, j] for wt, (i, j) in zip(wts, corners, strict=True))
+    c = sum(wt[:, 0] * C[i, j] for wt, (i, j) in zip(wts, corners, strict=True))
+    cmin = np.min(np.stack([C[i, j] for i, j in corners]), axis=0)
+    good = inside & (cmin > 0) & np.all(np.isfinite(p), axis=1)
+    return p, np.where(good, c, 0.0)
+
+
+def point_cloud_factor(
+    track: int, p_bar: np.ndarray, region: int, n_regions: int, sigma: float, calib: Calibration
+) -> gtsam.CustomFactor:
+    """r_p of one landmark (keys X(0), L(track), S) with analytic Jacobians."""
+    q_dir = calib.R_I_C @ np.asarray(p_bar, float)  # R_I_C p̄
+    p_I_C = np.asarray(calib.p_I_C, float)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        k0, kl, ks = this.keys()
+        T0 = values.atPose3(k0)
+        R0, p0 = T0.rotation().matrix(), T0.translation()
+        s, ds = viba.softplus_scale(values.atVector(ks))
+        q = s[region] * q_dir + p_I_C  # the predicted point in I0
+        r = values.atPoint3(kl) - (R0 @ q + p0)
+        if H is not None:
+            H[0] = np.hstack([R0 @ viba.skew(q), -R0])
+            H[1] = np.eye(3)
+            JS = np.zeros((3, n_regions))
+            JS[:, region] = -(R0 @ q_dir) * ds[region]
+            H[2] = JS
+        return r
+
+    noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
+    return gtsam.CustomFactor(noise, [viba.X(0), viba.L(track), viba.S], error)
+
+
+def refine_sc(
+    window: Window,
+    preint: Preintegration,
+    samples: Samples,
+    linear: LinearSolution,
+    regions: Regions,
+    tracks: Tracks,
+    prediction: Prediction,
+    config: InitConfig,
+    calib: Calibration,
+    camera: Any,
+) -> RefinedSolution | Failure:
+    """SC VI-BA from the linear solution. ``samples`` are not used (the visual term is the
+    tracks'); they stay in the signature so all refinements are called alike."""
+    p_bar, conf = interpolate_point_map(
+        prediction.points_C0[0], prediction.conf[0], tracks.pixels[:, 0]
+    )
+    keep = conf > 0
+    if keep.sum() < config.min_tracks:
+        return Failure(
+            "obs", "obs.too_few_tracks",
+            f"{int(keep.sum())} tracks on valid point-map cells < {config.min_tracks}",
+            float(keep.sum()), float(config.min_tracks),
+        )  # fmt: skip
+    pixels, valid, p_bar, conf = tracks.pixels[keep], tracks.valid[keep], p_bar[keep], conf[keep]
+    n_regions = regions.n * regions.n
+    region = assign_regions(regions, p_bar)
+    s_start = initial_scales(linear, n_regions, config)
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
+    values.insert(viba.S, viba.inverse_softplus_scale(s_start))
+    # Landmarks start on the scaled point cloud seen from the linear keyframe-0 pose.
+    R0, p0 = viba.orthonormal(linear.R_G_Ii[0]), linear.p_G_Ii[0]
+    q = s_start[region][:, None] * (p_bar @ calib.R_I_C.T) + calib.p_I_C
+    L0 = q @ R0.T + p0
+    depth = np.linalg.norm(s_start[region][:, None] * p_bar, axis=1)
+    for t in range(L0.shape[0]):
+        values.insert(viba.L(t), L0[t])
+        sigma = POINT_SIGMA_REL * max(depth[t], 1e-3) / conf[t]
+        graph.add(point_cloud_factor(t, p_bar[t], int(region[t]), n_regions, sigma, calib))
+    for f in camera_pose_factors(pixels, valid, calib, camera, config):
+        graph.add(f)
+    smooth = smoothness_factor(regions.n, config.smoothness_weight)
+    if smooth is not None:
+        graph.add(smooth)
+    if config.scale_prior_sigma is not None:
+        graph.add(scale_prior_factor(s_start, config.scale_prior_sigma))
+    try:
+        outcome = viba.solve_lm(graph, values, config)
+    except RuntimeError as exc:
+        return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
+    scales = viba.softplus_scale(outcome.values.atVector(viba.S))[0]
+    mean_px = mean_reprojection_px(outcome.values, pixels, valid, calib, camera)
+    return viba.refined_solution("sc", outcome, n_kf, scales, mean_px, graph, config.gravity)
