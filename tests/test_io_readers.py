@@ -211,3 +211,27 @@ def test_tumvi_export_keeps_camchain_in_dso(tmp_path):
     seq = read_sequence(root)
     assert "dso/camchain.yaml" in seq.calib.source and seq.dataset == "tumvi"
     np.testing.assert_allclose(seq.calib.T_I_C, read_camchain(TUMVI_CAMCHAIN).T_I_C)
+
+
+@pytest.mark.parametrize(
+    "name,cols",
+    [
+        ("tumvi_gt/dataset-room1_512_16.csv", 8),
+        ("tumvi_gt/dataset-room2_512_16.csv", 8),
+        ("tumvi_gt/dataset-room3_512_16.csv", 8),
+        ("euroc_gt/V1_01_easy.csv", 17),
+        ("euroc_gt/V1_02_medium.csv", 17),
+        ("euroc_gt/V1_03_difficult.csv", 17),
+    ],
+)
+def test_every_shared_groundtruth_file_reads(name, cols):
+    path = SHARED / name
+    gt = read_groundtruth_csv(path)
+    n_rows = sum(1 for line in path.read_text().splitlines() if line and line[0] != "#")
+    assert len(gt) == n_rows
+    assert (gt.v_G_I is not None) == (cols == 17)
+    np.testing.assert_allclose(np.linalg.norm(gt.q_G_I, axis=1), 1.0, atol=1e-12)
+    t = np.linspace(gt.t_ns[0], gt.t_ns[-1], 500).astype(np.int64)
+    assert np.all(np.isfinite(gt.velocity(t))) and np.all(np.isfinite(gt.position(t)))
+    # Walking / flying speeds, not noise: below 5 m/s everywhere sampled.
+    assert np.linalg.norm(gt.velocity(t), axis=1).max() < 5.0
