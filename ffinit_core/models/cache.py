@@ -125,6 +125,7 @@ def write_entry(
     """Write one entry atomically (a partly written file never carries the entry's name).
 
     Array-valued ``meta`` items are stored as arrays (exact round trip), the rest as JSON.
+    Size: 16 bytes per cell, e.g. 16 MB for 5 keyframes on the 518x392 TUM-VI grid.
     """
     path = Path(path)
     meta_arrays = {
@@ -141,8 +142,10 @@ def write_entry(
     }
     if images is not None:
         arrays["thumbs"] = thumbnails(images)
+    # Uncompressed: float32 point maps hardly compress (14.5 of 16 MB with zlib, 2.6 s per
+    # window); plain npz writes in tens of ms and keeps every bit.
     with atomic_path(path, suffix=".npz.tmp") as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        np.savez(fh, **arrays)
     return path
 
 
