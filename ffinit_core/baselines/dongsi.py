@@ -25,7 +25,10 @@ from ffinit_core.init.landmarks import (
     camera_pose_factors,
     mean_reprojection_px,
     normalized,
+    observation_errors_px,
+    outlier_tracks,
     triangulate,
+    warm_start,
 )
 from ffinit_core.init.linear import linear_solution, solve_constrained_batch
 from ffinit_core.init.records import (
@@ -176,18 +179,34 @@ def refine_dongsi(
             float(keep.sum()), float(config.min_tracks),
         )  # fmt: skip
     pixels, valid, L = tracks.pixels[keep], tracks.valid[keep], L[keep]
-    graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
-    for t in range(L.shape[0]):
-        values.insert(viba.L(t), L[t])
-    for f in camera_pose_factors(pixels, valid, calib, camera, config):
-        graph.add(f)
+
+    def build(sel: np.ndarray, previous: gtsam.Values | None):
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
+        for t, t_old in enumerate(np.flatnonzero(sel)):
+            start = L[t_old] if previous is None else previous.atPoint3(viba.L(int(t_old)))
+            values.insert(viba.L(t), start)
+        if previous is not None:
+            warm_start(values, previous, n_kf)
+        for f in camera_pose_factors(pixels[sel], valid[sel], calib, camera, config):
+            graph.add(f)
+        return graph, values, n_kf
+
+    sel = np.ones(L.shape[0], dtype=bool)
     try:
+        graph, values, n_kf = build(sel, None)
         outcome = viba.solve_lm(graph, values, config)
+        bad = outlier_tracks(
+            observation_errors_px(outcome.values, pixels, valid, calib, camera), config
+        )
+        if np.any(bad) and (~bad).sum() >= config.min_tracks:
+            sel = ~bad
+            graph, values, n_kf = build(sel, outcome.values)
+            outcome = viba.solve_lm(graph, values, config)
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
-    mean_px = mean_reprojection_px(outcome.values, pixels, valid, calib, camera)
+    mean_px = mean_reprojection_px(outcome.values, pixels[sel], valid[sel], calib, camera)
     return viba.refined_solution(
         "dongsi", outcome, n_kf, np.array([1.0]), mean_px, graph, config.gravity
     )

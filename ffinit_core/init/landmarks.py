@@ -86,17 +86,23 @@ def camera_pose_factors(
     return factors
 
 
-def mean_reprojection_px(
+#: A track with any observation further than this many sigma_px from its reprojection after
+#: the first solve is dropped and the problem solved again (KLT tracks have outliers that a
+#: robust loss only down-weights; they would dominate the mean residual check).
+OUTLIER_SIGMAS = 3.0
+
+
+def observation_errors_px(
     values: gtsam.Values,
     pixels: np.ndarray,
     valid: np.ndarray,
     calib: Calibration,
     camera: Any,
-) -> float:
-    """Mean reprojection error norm (model-grid px) of all valid observations."""
+) -> np.ndarray:
+    """Reprojection error norm [T,N] (model-grid px) of every observation (NaN if invalid)."""
     T, N = valid.shape
     L = np.stack([values.atPoint3(viba.L(t)) for t in range(T)])
-    errs = []
+    err = np.full((T, N), np.nan)
     for i in range(N):
         v = valid[:, i]
         if not np.any(v):
@@ -105,5 +111,32 @@ def mean_reprojection_px(
         R, p = pose.rotation().matrix(), pose.translation()
         P_C = ((L[v] - p) @ R - calib.p_I_C) @ calib.R_I_C
         q = P_C[:, :2] / P_C[:, 2:] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
-        errs.append(np.linalg.norm(q - pixels[v, i], axis=1))
-    return float(np.mean(np.concatenate(errs))) if errs else float("nan")
+        err[v, i] = np.linalg.norm(q - pixels[v, i], axis=1)
+    return err
+
+
+def outlier_tracks(errors_px: np.ndarray, config: InitConfig) -> np.ndarray:
+    """Tracks [T] with an observation beyond OUTLIER_SIGMAS * sigma_px."""
+    return np.any(np.nan_to_num(errors_px) > OUTLIER_SIGMAS * config.sigma_px, axis=1)
+
+
+def warm_start(values: gtsam.Values, previous: gtsam.Values, n_kf: int) -> None:
+    """Copy the keyframe states of a previous solve into values (landmarks stay)."""
+    for i in range(n_kf):
+        values.update(viba.X(i), previous.atPose3(viba.X(i)))
+        values.update(viba.V(i), previous.atVector(viba.V(i)))
+        values.update(viba.B(i), previous.atConstantBias(viba.B(i)))
+    if previous.exists(viba.S) and values.exists(viba.S):
+        values.update(viba.S, previous.atVector(viba.S))
+
+
+def mean_reprojection_px(
+    values: gtsam.Values,
+    pixels: np.ndarray,
+    valid: np.ndarray,
+    calib: Calibration,
+    camera: Any,
+) -> float:
+    """Mean reprojection error norm (model-grid px) of all valid observations."""
+    err = observation_errors_px(values, pixels, valid, calib, camera)
+    return float(np.nanmean(err)) if np.any(valid) else float("nan")

@@ -37,6 +37,15 @@ from ffinit_core.init.regions import neighbour_pairs
 from ffinit_core.types import Calibration
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (broadcast), cheaper than np.cross for small arrays."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 class FrameReprojection:
     """The reprojection residuals of all samples of one frame and their Jacobians.
 
@@ -74,25 +83,35 @@ class FrameReprojection:
         s, ds = viba.softplus_scale(s_tilde)
         s_k = s[self.region]
         p_I0 = s_k[:, None] * self.q + self.p_I_C
-        p_G = p_I0 @ R0.T + p0
-        p_Ii = (p_G - pi) @ Ri
+        # p_Ii = Ri^T (R0 p_I0 + p0 - pi); p_C = R_C_I (p_Ii - p_I_C), row-vector form.
+        R_Ii_I0 = Ri.T @ R0
+        p_Ii = p_I0 @ R_Ii_I0.T + Ri.T @ (p0 - pi)
         p_C = (p_Ii - self.p_I_C) @ self.R_I_C
-        z = p_C[:, 2]
-        xy = p_C[:, :2] / z[:, None]
-        r = self.f * xy + self.c - self.z
+        inv_z = 1.0 / p_C[:, 2]
+        x, y = p_C[:, 0] * inv_z, p_C[:, 1] * inv_z
+        r = np.empty((p_C.shape[0], 2))
+        r[:, 0] = self.f[0] * x + self.c[0] - self.z[:, 0]
+        r[:, 1] = self.f[1] * y + self.c[1] - self.z[:, 1]
         if not jacobians:
             return r, None
         m = r.shape[0]
-        # d pixel / d p_C: [[fx/z, 0, -fx x/z], [0, fy/z, -fy y/z]] (x, y normalized)
-        Jp = np.zeros((m, 2, 3))
-        Jp[:, 0, 0] = self.f[0] / z
-        Jp[:, 1, 1] = self.f[1] / z
-        Jp[:, :, 2] = -(self.f * xy) / z[:, None]
-        J_Ii = Jp @ self.R_I_C.T  # d pixel / d p_Ii
-        J_G = J_Ii @ Ri.T  # d pixel / d p_G
-        J0 = np.concatenate([-(J_G @ R0) @ viba.skew(p_I0), J_G @ R0], axis=2)
-        Ji = np.concatenate([J_Ii @ viba.skew(p_Ii), -J_Ii], axis=2)
-        dq = np.einsum("mab,mb->ma", J_G @ R0, self.q) * ds[self.region][:, None]
+        # d pixel / d p_C = [[fx, 0, -fx x], [0, fy, -fy y]] / z, so for any 3x3 M
+        # (d pixel / d p_C) M has rows f (M[0 or 1] - (x or y) M[2]) / z.
+        M1 = self.R_I_C.T  # d p_C / d p_Ii
+        M0 = M1 @ R_Ii_I0  # d p_C / d p_I0 (= d p_C / d p_G @ R0)
+        J_Ii = np.empty((m, 2, 3))
+        A0 = np.empty((m, 2, 3))
+        for J, M in ((J_Ii, M1), (A0, M0)):
+            J[:, 0] = (self.f[0] * inv_z)[:, None] * (M[0] - x[:, None] * M[2])
+            J[:, 1] = (self.f[1] * inv_z)[:, None] * (M[1] - y[:, None] * M[2])
+        J0 = np.empty((m, 2, 6))
+        Ji = np.empty((m, 2, 6))
+        # a^T [p]x = (a x p)^T: rotation columns as cross products, no skew matrices.
+        J0[:, :, :3] = _cross(p_I0[:, None, :], A0)
+        J0[:, :, 3:] = A0
+        Ji[:, :, :3] = _cross(J_Ii, p_Ii[:, None, :])
+        Ji[:, :, 3:] = -J_Ii
+        dq = (A0 @ self.q[:, :, None])[:, :, 0] * ds[self.region][:, None]
         JS = np.zeros((m, 2, self.n_regions))
         JS[np.arange(m), :, self.region] = dq
         return r, [J0.reshape(2 * m, 6), Ji.reshape(2 * m, 6), JS.reshape(2 * m, -1)]

@@ -20,7 +20,14 @@ import numpy as np
 from ffinit_core.features.klt import Tracks
 from ffinit_core.init import viba
 from ffinit_core.init.config import InitConfig
-from ffinit_core.init.landmarks import camera_pose_factors, mean_reprojection_px
+from ffinit_core.init.landmarks import (
+    camera_pose_factors,
+    mean_reprojection_px,
+    observation_errors_px,
+    outlier_tracks,
+    triangulate,
+    warm_start,
+)
 from ffinit_core.init.records import (
     Failure,
     LinearSolution,
@@ -37,6 +44,8 @@ from ffinit_core.types import Calibration
 
 #: Relative sigma of a predicted point at confidence 1 (a few % depth error, DESIGN §8).
 POINT_SIGMA_REL = 0.02
+#: Tracks whose triangulation is this badly conditioned start on the point cloud instead.
+MIN_TRIANGULATION_RATIO = 1e-8
 
 
 def interpolate_point_map(
@@ -116,30 +125,55 @@ def refine_sc(
     n_regions = regions.n * regions.n
     region = assign_regions(regions, p_bar)
     s_start = initial_scales(linear, n_regions, config)
-    graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
-    values.insert(viba.S, viba.inverse_softplus_scale(s_start))
-    # Landmarks start on the scaled point cloud seen from the linear keyframe-0 pose.
+    # Landmarks start triangulated from the linear keyframe poses: consistent with the
+    # tracks from the first iteration, so the robust loss never sees the gross residuals
+    # a far-off scale would give. Untriangulable ones start on the scaled point cloud.
     R0, p0 = viba.orthonormal(linear.R_G_Ii[0]), linear.p_G_Ii[0]
     q = s_start[region][:, None] * (p_bar @ calib.R_I_C.T) + calib.p_I_C
-    L0 = q @ R0.T + p0
+    L_cloud = q @ R0.T + p0
+    L_tri, ratio = triangulate(pixels, valid, linear.R_G_Ii, linear.p_G_Ii, calib, camera)
+    good_tri = np.all(np.isfinite(L_tri), axis=1) & (ratio > MIN_TRIANGULATION_RATIO)
+    L0 = np.where(good_tri[:, None], L_tri, L_cloud)
     depth = np.linalg.norm(s_start[region][:, None] * p_bar, axis=1)
-    for t in range(L0.shape[0]):
-        values.insert(viba.L(t), L0[t])
-        sigma = POINT_SIGMA_REL * max(depth[t], 1e-3) / conf[t]
-        graph.add(point_cloud_factor(t, p_bar[t], int(region[t]), n_regions, sigma, calib))
-    for f in camera_pose_factors(pixels, valid, calib, camera, config):
-        graph.add(f)
-    smooth = smoothness_factor(regions.n, config.smoothness_weight)
-    if smooth is not None:
-        graph.add(smooth)
-    if config.scale_prior_sigma is not None:
-        graph.add(scale_prior_factor(s_start, config.scale_prior_sigma))
+    sigma = POINT_SIGMA_REL * np.maximum(depth, 1e-3) / conf
+
+    def build(sel: np.ndarray, previous: gtsam.Values | None):
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
+        values.insert(viba.S, viba.inverse_softplus_scale(s_start))
+        for t, t_old in enumerate(np.flatnonzero(sel)):
+            start = L0[t_old] if previous is None else previous.atPoint3(viba.L(int(t_old)))
+            values.insert(viba.L(t), start)
+            graph.add(
+                point_cloud_factor(
+                    t, p_bar[t_old], int(region[t_old]), n_regions, sigma[t_old], calib
+                )
+            )
+        if previous is not None:
+            warm_start(values, previous, n_kf)
+        for f in camera_pose_factors(pixels[sel], valid[sel], calib, camera, config):
+            graph.add(f)
+        smooth = smoothness_factor(regions.n, config.smoothness_weight)
+        if smooth is not None:
+            graph.add(smooth)
+        if config.scale_prior_sigma is not None:
+            graph.add(scale_prior_factor(s_start, config.scale_prior_sigma))
+        return graph, values, n_kf
+
+    sel = np.ones(pixels.shape[0], dtype=bool)
     try:
+        graph, values, n_kf = build(sel, None)
         outcome = viba.solve_lm(graph, values, config)
+        bad = outlier_tracks(
+            observation_errors_px(outcome.values, pixels, valid, calib, camera), config
+        )
+        if np.any(bad) and (~bad).sum() >= config.min_tracks:
+            sel = ~bad
+            graph, values, n_kf = build(sel, outcome.values)
+            outcome = viba.solve_lm(graph, values, config)
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     scales = viba.softplus_scale(outcome.values.atVector(viba.S))[0]
-    mean_px = mean_reprojection_px(outcome.values, pixels, valid, calib, camera)
+    mean_px = mean_reprojection_px(outcome.values, pixels[sel], valid[sel], calib, camera)
     return viba.refined_solution("sc", outcome, n_kf, scales, mean_px, graph, config.gravity)
