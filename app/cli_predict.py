@@ -125,11 +125,12 @@ def make_cached_model(args: argparse.Namespace, sequence: Any, lazy: bool) -> An
             inner = make_model(args.model, sequence, args.seed, None)
             return CachedModel(inner, args.out, args.cache_name)
         return make_model(args.model, sequence, args.seed, args.out)
+    from ffinit_core.models.adapters import check_spec, make_real_model
+
+    check_spec(args.model)
     name = args.cache_name or args.model
     if lazy:
         return CachedModel(None, args.out, name)
-    from ffinit_core.models.adapters import make_real_model
-
     inner = make_real_model(args.model, args.weights, args.device, args.allow_download)
     return CachedModel(inner, args.out, name)
 

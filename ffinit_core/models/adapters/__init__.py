@@ -15,6 +15,13 @@ from ffinit_core.errors import ConfigError
 REAL_MODELS = ("da3", "vggt", "pi3")
 
 
+def check_spec(spec: str) -> None:
+    """ConfigError unless ``spec`` names a real model (checked before any heavy import)."""
+    name, _, variant = spec.partition(":")
+    if name not in REAL_MODELS or (variant and name != "da3"):
+        raise ConfigError("model", spec, "da3, da3:<preset>, vggt or pi3 (or emulator:<profile>)")
+
+
 def make_real_model(
     spec: str,
     weights: Path | str | None = None,
@@ -23,6 +30,7 @@ def make_real_model(
     **options: Any,
 ) -> Any:
     """An adapter for ``spec`` (``da3[:preset]``, ``vggt``, ``pi3``): a PointMapModel."""
+    check_spec(spec)
     name, _, variant = spec.partition(":")
     if name == "da3":
         from ffinit_core.models.adapters.da3 import DA3Adapter
@@ -36,4 +44,4 @@ def make_real_model(
         from ffinit_core.models.adapters.pi3 import Pi3XAdapter
 
         return Pi3XAdapter(weights, device, allow_download, **options)
-    raise ConfigError("model", spec, "da3, da3:<preset>, vggt or pi3 (or emulator:<profile>)")
+    raise AssertionError(spec)  # check_spec covers every name
