@@ -79,6 +79,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
     p.add_argument("--cache", default=None, help="prediction cache folder")
     p.add_argument("--force", action="store_true", help="overwrite an existing --record file")
     p.add_argument("--window", type=int, default=0, help="window index to start at")
+    p.add_argument(
+        "--overview",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="run the sequence overview in the background",
+    )
     names = _config_arguments(p)
     return p, names
 
@@ -245,6 +251,7 @@ def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
             rerun_viewer_url=viewer_url,
             save_path=args.record,
             force=args.force,
+            overview=args.overview,
         )
         url = f"http://{_browser_host(args.host)}:{args.port}/"
         print(url, flush=True)

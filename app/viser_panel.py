@@ -53,20 +53,19 @@ CONTROL_FIELDS = (
     "seed",
 )
 DEFAULT_MODELS = ("perfect", "vggt", "pi3")
+#: Every SCENE_STRIDE-th pixel of each point map goes into the viser scene (the browser may
+#: render in software; Rerun gets the denser cloud).
+SCENE_STRIDE = 16
 
 
 def model_profiles() -> tuple[str, ...]:
     """Emulator profile names (the emulator's own list when it exposes one)."""
     try:
-        from ffinit_core.models import emulator
+        from ffinit_core.models.factory import EMULATOR_PROFILES
 
-        for name in ("PROFILES", "EMULATOR_PROFILES"):
-            profiles = getattr(emulator, name, None)
-            if profiles:
-                return tuple(profiles)
-    except Exception:  # noqa: BLE001 - the emulator may not exist yet
-        pass
-    return DEFAULT_MODELS
+        return tuple(EMULATOR_PROFILES) or DEFAULT_MODELS
+    except ImportError:
+        return DEFAULT_MODELS
 
 
 def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
@@ -356,7 +355,7 @@ class VizPanel:
         res = outcome.result
         calib = getattr(self.runner.sequence, "calib", None)
         if res is not None and calib is not None:
-            geo = attempt_scene(res, outcome.records, calib.R_I_C, calib.p_I_C, stride=8)
+            geo = attempt_scene(res, outcome.records, calib.R_I_C, calib.p_I_C, stride=SCENE_STRIDE)
             if geo.points_all is not None and len(geo.points_all):
                 cols = palette(max(geo.n_keyframes, 1))[geo.points_all_frame] // 2 + 100
                 self._node(
@@ -365,7 +364,7 @@ class VizPanel:
                         "/attempt/points/all",
                         geo.points_all.astype(np.float32),
                         cols,
-                        point_size=0.01,
+                        point_size=0.008,
                     ),
                     keep,
                 )
@@ -379,7 +378,7 @@ class VizPanel:
                         "/attempt/points/sampled",
                         geo.sampled.astype(np.float32),
                         cols,
-                        point_size=0.03,
+                        point_size=0.02,
                     ),
                     keep,
                 )

@@ -9,9 +9,12 @@ attempt of the pipeline on one window, reported to the Rerun sink.
 
 from __future__ import annotations
 
+import hashlib
+import logging
 import threading
 import time
 import traceback
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +23,8 @@ import numpy as np
 
 from ffinit_core.init.config import InitConfig
 from ffinit_core.init.records import METHODS, Failure, InitResult
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -179,6 +184,49 @@ def error_result(
     )
 
 
+class MemoModel:
+    """A model wrapper keeping the last predictions in memory, keyed by keyframe times,
+    grid and image bytes: re-running a window with other parameters (K, thresholds, grid,
+    method) skips the model, which is what makes a UI change fast. Models are
+    deterministic per (name, seed), so a hit returns what a new call would."""
+
+    def __init__(self, make: Callable[[], Any], name: str, size: int = 4):
+        self._make = make  # built on first use: a window refused before prediction needs none
+        self._inner: Any = None
+        self.name = name
+        self.size = size
+        self.hits = 0
+        self._memo: OrderedDict[tuple, Any] = OrderedDict()
+
+    @property
+    def inner(self) -> Any:
+        if self._inner is None:
+            self._inner = self._make()
+            self.name = getattr(self._inner, "name", self.name)
+        return self._inner
+
+    def key(self) -> str:
+        return self.inner.key()
+
+    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+        digest = hashlib.blake2b(np.ascontiguousarray(images).tobytes(), digest_size=16).digest()
+        k = (
+            tuple(int(t) for t in t_ns),
+            getattr(camera, "width", 0),
+            getattr(camera, "height", 0),
+            digest,
+        )
+        if k in self._memo:
+            self.hits += 1
+            self._memo.move_to_end(k)
+            return self._memo[k]
+        prediction = self.inner.predict(images, camera, t_ns)
+        self._memo[k] = prediction
+        while len(self._memo) > self.size:
+            self._memo.popitem(last=False)
+        return prediction
+
+
 class AttemptRunner:
     """Runs pipeline attempts on one sequence; models are made once per (name, seed).
 
@@ -229,7 +277,10 @@ class AttemptRunner:
             make = self._make_model
             if make is None:
                 from ffinit_core.models.factory import make_model as make
-            self._models[key] = make(config.model, self.sequence, config.seed, self.cache_dir)
+            self._models[key] = MemoModel(
+                lambda: make(config.model, self.sequence, config.seed, self.cache_dir),
+                config.model,
+            )
         return self._models[key]
 
     # ------------------------------------------------------------------ attempts
@@ -248,7 +299,7 @@ class AttemptRunner:
             )
             return result, False
         except Exception as exc:  # noqa: BLE001 - shown in the panel, the app keeps running
-            traceback.print_exc()
+            log.exception("attempt at %d raised", t_new_ns)
             return error_result(self.sequence, t_new_ns, config, exc), True
 
     def run(

@@ -1,0 +1,78 @@
+"""ffinit-viz on the command line: headless --record --all, and one-line errors (exit 2)."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+
+from app.cli_viz import main, rerun_urls
+from app.rerun_sink import column, read_rrd
+from app.worker import window_ends
+
+
+def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
+    seq_dir = sim_dir(rig="euroc", duration_s=1.0, seed=2)  # shared with other tests' renders
+    out = tmp_path / "out.rrd"
+    assert main(["--seq", str(seq_dir), "--record", str(out), "--all", "--model", "perfect"]) == 0
+    seq = sim_seq(rig="euroc", duration_s=1.0, seed=2)
+    n = len(window_ends(seq, 0.5))
+    assert n == len(seq.frames) - 10  # at 20 Hz the first 10 frames lack a full 0.5 s window
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert printed[-1].startswith(f"{out}: {n} attempts")
+    ent = read_rrd(out)
+    params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
+    assert [p["window_index"] for p in params] == list(range(n))
+    assert all(p["model"] == "perfect" for p in params)
+    attempts = [a for b in ent["diagnostics/params"] for a in b.column("attempt").to_pylist()]
+    assert attempts == list(range(n))
+    assert len(column(ent["diagnostics/failure"], "TextLog:text")) == n
+    assert len(column(ent["overview/outcome"], "TextLog:text")) == n
+    # the emulated perfect model on a rendered room: the successful windows' gravity is exact
+    outcomes = [t[0] for t in column(ent["overview/outcome"], "TextLog:text")]
+    errors = np.array([v[0] for v in column(ent["overview/gravity_deg"], "Scalars:scalars")])
+    assert sum(o.startswith("success") for o in outcomes) >= 1
+    assert np.all(errors[np.isfinite(errors)] >= 0)
+    assert not [p for p in tmp_path.iterdir() if p.name != "out.rrd"]  # no temp file left
+
+
+def test_existing_record_is_refused_without_force(tmp_path, capsys):
+    out = tmp_path / "old.rrd"
+    out.write_bytes(b"keep me")
+    assert main(["--seq", "room1", "--record", str(out), "--all"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out) in err[0] and "--force" in err[0]
+    assert out.read_bytes() == b"keep me"
+
+
+def test_all_needs_record(capsys):
+    assert main(["--seq", "room1", "--all"]) == 2
+    assert "--record" in capsys.readouterr().err
+
+
+def test_port_in_use_names_the_port_and_the_flag(capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["--seq", "room1", "--port", str(port), "--no-rerun"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(port) in err[0] and "--port" in err[0]
+
+
+def test_bad_parameter_and_bad_sequence_are_one_line(sim_dir, capsys):
+    seq_dir = sim_dir(duration_s=2.0)
+    assert main(["--seq", str(seq_dir), "--all", "--record", "/tmp/x.rrd", "--grid-n", "9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "grid_n" in err[0]
+    assert main(["--seq", "/nonexistent/seq", "--all", "--record", "/tmp/y.rrd"]) == 2
+    assert "/nonexistent/seq" in capsys.readouterr().err
+    assert main(["--K", "many"]) == 2
+    assert "--K" in capsys.readouterr().err
+
+
+def test_rerun_urls_stay_on_the_host():
+    grpc, web = rerun_urls("127.0.0.1", 9876, 9090)
+    assert grpc == "rerun+http://127.0.0.1:9876/proxy"
+    assert web == "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy"

@@ -1,0 +1,80 @@
+"""The app on the real pipeline: rendered sequences, the emulated model, and real EuRoC data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.overview import counts, outcome_of, run_overview
+from app.rerun_sink import RerunSink, column, new_stream, read_rrd_bytes
+from app.worker import AttemptRunner, window_ends
+from ffinit_core.camera import model_grid_for
+from ffinit_core.io.catalog import load_sequence
+
+STATIC_EUROC = Path(__file__).resolve().parents[2] / "shared" / "data" / "euroc_v101_static"
+
+
+def _record(sequence, window_index: int, params: dict):
+    rec = new_stream()
+    mem = rec.memory_recording()
+    sink = RerunSink(rec, sequence=sequence, grid=model_grid_for(sequence))
+    runner = AttemptRunner(sequence, sink, base=params)
+    out = runner.run(window_index, {})
+    rec.flush()
+    return out, read_rrd_bytes(mem.drain_as_bytes())
+
+
+def test_real_attempt_logs_every_entity(sim_seq):
+    seq = sim_seq(duration_s=2.0)
+    out, ent = _record(seq, 10, {"model": "perfect", "grid_n": 3, "keyframes": 5})
+    res = out.result
+    assert res.success, res.failure
+    samples, ransac = out.records["samples"], out.records["ransac"]
+    ids = column(ent["world/points/sampled"], "Points3D:class_ids")[0]
+    assert len(ids) == len(samples) == ids.count(0) + ids.count(1)
+    assert ids.count(0) == int(np.sum(ransac.inlier_mask))
+    assert len(column(ent["world/scale_grid"], "LineStrips3D:labels")[0]) == 9
+    for i in range(5):
+        assert f"world/keyframes/estimate/kf{i}" in ent and f"world/keyframes/truth/kf{i}" in ent
+        assert f"camera/kf{i}/image" in ent
+    assert "world/keyframes/estimate/kf5" not in ent
+    arrows = {
+        k: np.array(column(ent[f"world/gravity/{k}"], "Arrows3D:vectors")[0][0])
+        for k in ("linear", "refined", "truth")
+    }
+    # the angle between the drawn refined and true arrows is the metric's gravity error
+    angle = np.degrees(np.arccos(np.clip(arrows["refined"] @ arrows["truth"], -1, 1)))
+    assert np.isclose(angle, res.errors["gravity_deg_refined"], atol=1e-3)
+    angle_lin = np.degrees(np.arccos(np.clip(arrows["linear"] @ arrows["truth"], -1, 1)))
+    assert np.isclose(angle_lin, res.errors["gravity_deg_linear"], atol=1e-3)
+    # truth keyframe 0 sits at the I0 camera: origin offset by p_I_C only
+    t_est = column(ent["world/keyframes/estimate/kf0"], "Transform3D:translation")[0][0]
+    t_true = column(ent["world/keyframes/truth/kf0"], "Transform3D:translation")[0][0]
+    assert np.allclose(t_est, t_true, atol=1e-6)
+
+
+def test_static_real_window_logs_obs_category_and_reason():
+    """The real EuRoC V1_01 clip: the drone stands still, the rotation gate must refuse."""
+    seq = load_sequence(STATIC_EUROC)
+    out, ent = _record(seq, 5, {"model": "perfect"})
+    f = out.result.failure
+    assert f.category == "obs" and f.reason == "obs.low_rotation"
+    text = column(ent["diagnostics/failure"], "TextLog:text")[0][0]
+    assert "[obs] obs.low_rotation" in text
+    assert f"measured {f.measured:.4g}, threshold {f.threshold:.4g}" in text
+    assert f.measured < f.threshold == 5.0  # EuRoC gate 5°
+
+
+def test_overview_counts_agree_with_windows_one_by_one(sim_seq):
+    seq = sim_seq(rig="euroc", duration_s=1.0, seed=2)
+    params = {"model": "perfect"}
+    runner = AttemptRunner(seq, None, base=params)
+    entries = run_overview(runner, {})
+    ends = window_ends(seq, 0.5)
+    assert [e.t_new_ns for e in entries] == [int(t) for t in ends]  # one outcome per window
+    single = AttemptRunner(seq, None, base=params)  # fresh models: nothing shared
+    outcomes = [outcome_of(single.run(i, {}).result) for i in range(len(ends))]
+    c = counts(entries)
+    assert c == {k: outcomes.count(k) for k in c}
+    assert [e.outcome for e in entries] == outcomes
