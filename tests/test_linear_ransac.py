@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 from test_linear import make_case
 
@@ -110,8 +108,7 @@ def test_acceptance_checks():
         linear_solution(x, preint), system, None, CFG.replace(max_linear_residual=1e9)
     )
     assert fail.reason == "lin.gravity_norm"
-    assary = abs(fail.measured - 0.0981) < 1e-6
-    assert assary
+    assert abs(fail.measured - 0.0981) < 1e-6
 
 
 class _Grid:
@@ -182,6 +179,3 @@ def test_sampling_caps_at_K_per_frame():
     # 3 x 3 patches, 7 kept per frame: the most confident patch winners
     for f in (1, 2):
         assert np.sum(s.frame == f) == 7
-
-
-calib_unused = SimpleNamespace()

@@ -1,0 +1,170 @@
+"""ffinit-run: one initialization attempt on a sequence, as a report or one JSON object.
+
+    ffinit-run --seq room1 --t 12.5 [--method ff] [--model vggt] [--seed 0]
+               [--K 100 --window 0.5 --keyframes 5 ...] [--bias zero|truth] [--json]
+
+A thin shell over ``ffinit_core.init.pipeline.initialize``: one error boundary (a known
+problem is one line on stderr and exit code 2); the attempt's own refusals (obs/lin/nl/cov)
+are results, printed with exit code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ffinit_core.errors import ConfigError, FFInitError
+from ffinit_core.types import NS_PER_S
+
+#: --option -> InitConfig field for the parameters exposed directly on the command line.
+PARAM_OPTIONS: dict[str, tuple[str, type]] = {
+    "K": ("K", int),
+    "window": ("window_s", float),
+    "keyframes": ("keyframes", int),
+    "conf-threshold": ("conf_threshold", float),
+    "min-rotation": ("min_rotation_deg", float),
+    "min-samples": ("min_samples", int),
+    "ransac-iterations": ("ransac_iterations", int),
+    "ransac-samples": ("ransac_samples_per_frame", int),
+    "ransac-threshold": ("ransac_threshold", float),
+    "ransac-select": ("ransac_select", str),
+    "max-linear-residual": ("max_linear_residual", float),
+    "grid": ("grid_n", int),
+    "smoothness": ("smoothness_weight", float),
+    "robust-loss": ("robust_loss", str),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (no usage dump)
+        print(f"ffinit-run: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="ffinit-run", description=__doc__.split("\n\n")[0])
+    p.add_argument("--seq", required=True, help="sample name (room1), real name, or a path")
+    p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
+    p.add_argument("--t", type=float, required=True, help="seconds from the first camera frame")
+    p.add_argument("--method", choices=("ff", "sc", "dongsi"), default=None)
+    p.add_argument("--model", default=None, help="perfect | vggt | pi3 | emulator:<p> | real")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--bias", choices=("zero", "truth"), default=None)
+    p.add_argument(
+        "--dataset",
+        choices=("tumvi", "euroc"),
+        default=None,
+        help="threshold profile (default: the sequence's)",
+    )
+    p.add_argument("--config", type=Path, default=None, help="InitConfig YAML")
+    p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
+    p.add_argument("--no-ransac", action="store_true", help="solve on all samples")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    for opt, (field, typ) in PARAM_OPTIONS.items():
+        p.add_argument(f"--{opt}", dest=field, type=typ, default=None, help=f"InitConfig.{field}")
+    return p
+
+
+def make_config(args: argparse.Namespace, dataset: str):
+    """InitConfig from --config, the dataset profile and the command-line overrides."""
+    from ffinit_core.init.config import InitConfig
+
+    base = InitConfig.from_yaml(args.config) if args.config else None
+    overrides = {}
+    for name in ("method", "model", "seed", "bias"):
+        if getattr(args, name) is not None:
+            overrides[name] = getattr(args, name)
+    for field, _ in PARAM_OPTIONS.values():
+        if getattr(args, field) is not None:
+            overrides[field] = getattr(args, field)
+    if args.no_ransac:
+        overrides["ransac"] = False
+    if base is not None:
+        if args.dataset and args.dataset != base.dataset:
+            return InitConfig.for_dataset(
+                args.dataset, **{**base.to_dict(), **overrides, "dataset": args.dataset}
+            )
+        return base.replace(**overrides) if overrides else base
+    return InitConfig.for_dataset(args.dataset or dataset, **overrides)
+
+
+def run(args: argparse.Namespace) -> tuple[dict, object]:
+    """Load, check the arguments against the sequence, run the attempt."""
+    from ffinit_core.init.pipeline import initialize, result_to_json
+    from ffinit_core.io.catalog import load_sequence
+
+    seq = load_sequence(args.seq, args.data_root)
+    dataset = seq.dataset if seq.dataset in ("tumvi", "euroc") else "tumvi"
+    cfg = make_config(args, dataset)
+    if not 0.0 <= args.t <= seq.duration_s:
+        raise ConfigError("t", args.t, f"a time in [0, {seq.duration_s:.2f}] s of {seq.name}")
+    if cfg.window_s > seq.duration_s:
+        raise ConfigError(
+            "window", cfg.window_s, f"a window no longer than the sequence ({seq.duration_s:.2f} s)"
+        )
+    if cfg.bias == "truth" and (seq.gt is None or seq.gt.biases(seq.t0_ns) is None):
+        raise ConfigError("bias", "truth", f"ground-truth biases, which {seq.name} has not")
+    model = None
+    if args.cache is not None:
+        from ffinit_core.models.factory import make_model
+
+        model = make_model(cfg.model, seq, seed=cfg.seed, cache_dir=args.cache)
+    t_new_ns = seq.t0_ns + int(round(args.t * NS_PER_S))
+    result = initialize(seq, t_new_ns, cfg, model=model)
+    return result_to_json(result), result
+
+
+def report(out: dict) -> str:
+    """Short human-readable report of the --json object."""
+    lines = [f"{out['seq']} t={out['t_new']:.3f} s  method={out['method']}  model={out['model']}"]
+    if out["success"]:
+        lines.append("success")
+    else:
+        f = out["failure"]
+        lines.append(f"FAILED [{f['category']}] {f['reason']}: {f['message']}")
+    lin = out["linear"]
+    if lin:
+        sv = lin["singular_values"]
+        speed = sum(v * v for v in lin["velocity_I0"]) ** 0.5
+        lines.append(
+            f"linear: scale {lin['scale']:.4f}  |v| {speed:.3f}"
+            f" m/s  inliers {100 * (lin['inlier_ratio'] or 0):.1f} % of {lin['num_samples']}"
+            f"  cond {sv[0] / sv[-1] if sv and sv[-1] else float('inf'):.3g}"
+        )
+    ref = out["refined"]
+    if ref:
+        lines.append(
+            f"refined: scale {ref['scale']:.4f}  {ref['iterations']} iterations"
+            f"  residual {ref['mean_residual_px']:.3f} px"
+        )
+    err = out["errors"]
+    for stage in ("linear", "refined"):
+        g = err.get(f"gravity_deg_{stage}")
+        if g is None:
+            continue
+        v, s = err.get(f"velocity_mps_{stage}"), err.get(f"scale_pct_{stage}")
+        s_txt = f"  scale {s:.2f} %" if s is not None else ""
+        lines.append(f"errors {stage}: gravity {g:.3f} deg  velocity {v:.3f} m/s{s_txt}")
+    t = out["timing_ms"]
+    lines.append("timing ms: " + "  ".join(f"{k} {v:.1f}" for k, v in t.items() if v is not None))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        out, _ = run(args)
+    except (FFInitError, OSError) as exc:
+        print(f"ffinit-run: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(report(out))
+    return 0 if out["success"] else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""Calibrate the emulator's vggt / pi3 profiles against the paper's linear-stage errors.
+
+Runs the linear stage (method ff, the product's pipeline) of each profile over windows of the
+room1 sample (TUM-VI rig, 5 keyframes, 0.5 s) and prints mean errors next to the paper's
+TUM-VI numbers (Tab. ablation "Pts. 100", Tab. model ablation): VGGT 2.97 deg, 0.39 m/s,
+42 % scale; pi3 1.80 deg, 0.27 m/s. Only the emulator's error parameters are tuned
+(ffinit_core/models/profiles.py), never the solver.
+
+    python benchmarks/calibrate_emulator.py [--seq room1] [--step 0.5] [--profiles vggt pi3]
+        [--set vggt.pose_rot_deg=1.2 ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+PAPER = {  # mean linear-stage errors on TUM-VI (gravity deg, velocity m/s, scale %)
+    "vggt": (2.97, 0.39, 42.48),
+    "pi3": (1.80, 0.27, None),
+    "perfect": (0.0, 0.0, 0.0),
+}
+
+
+def run_profile(seq, profile: str, times_ns, overrides: dict, seed: int = 0) -> dict:
+    from ffinit_core.init.config import InitConfig
+    from ffinit_core.init.pipeline import initialize
+    from ffinit_core.models.emulator import Emulator
+
+    cfg = InitConfig.for_dataset(seq.dataset, model=profile, seed=seed)
+    model = Emulator(seq, profile, seed=seed, overrides=overrides)
+    rows, reasons = [], {}
+    t0 = time.perf_counter()
+    for t in times_ns:
+        res = initialize(seq, int(t), cfg, model=model)
+        e = res.errors
+        if e.get("gravity_deg_linear") is not None:
+            rows.append(
+                (
+                    e["gravity_deg_linear"],
+                    e["velocity_mps_linear"],
+                    e["scale_pct_linear"],
+                    res.linear_info.get("inlier_ratio") or np.nan,
+                )
+            )
+        if not res.success:
+            reasons[res.failure.reason] = reasons.get(res.failure.reason, 0) + 1
+    arr = np.array(rows) if rows else np.full((1, 4), np.nan)
+    return {
+        "n": len(times_ns),
+        "n_linear": len(rows),
+        "mean": np.nanmean(arr, axis=0),
+        "median": np.nanmedian(arr, axis=0),
+        "reasons": reasons,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _parse_sets(items: list[str]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        prof, _, field = key.partition(".")
+        out.setdefault(prof, {})[field] = (
+            float(value) if value not in ("true", "false") else (value == "true")
+        )
+    return out
+
+
+def _fmt(x, spec: str) -> str:
+    return "-" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seq", default="room1")
+    ap.add_argument("--step", type=float, default=0.5, help="seconds between windows")
+    ap.add_argument("--profiles", nargs="+", default=["vggt", "pi3"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", nargs="*", default=[], help="profile.field=value overrides")
+    args = ap.parse_args(argv)
+
+    from ffinit_core.io.catalog import load_sequence
+    from ffinit_core.types import NS_PER_S
+
+    seq = load_sequence(args.seq)
+    t0 = seq.t0_ns + int(0.5 * NS_PER_S)
+    times = np.arange(t0, seq.frames.t_ns[-1], int(args.step * NS_PER_S))
+    sets = _parse_sets(args.set)
+    print(f"sequence {seq.name}: {len(times)} windows of 0.5 s, 5 keyframes, seed {args.seed}")
+    header = (
+        f"{'profile':8s} {'windows':>8s} | {'grav deg':>9s} {'paper':>6s} {'ratio':>6s} | "
+        f"{'vel m/s':>8s} {'paper':>6s} {'ratio':>6s} | {'scale %':>8s} {'paper':>6s} "
+        f"{'ratio':>6s} | {'inliers':>7s} | median g/v/s"
+    )
+    print(header)
+    print("-" * len(header))
+    for prof in args.profiles:
+        r = run_profile(seq, prof, times, sets.get(prof, {}), seed=args.seed)
+        m, med = r["mean"], r["median"]
+        paper = PAPER.get(prof, (None, None, None))
+        cells = []
+        for k, spec in ((0, ".2f"), (1, ".3f"), (2, ".1f")):
+            p = paper[k]
+            ratio = m[k] / p if p else None
+            cells.append(f"{_fmt(m[k], '9' + spec)} {_fmt(p, '6' + spec)} {_fmt(ratio, '6.2f')}")
+        print(
+            f"{prof:8s} {r['n_linear']:>3d}/{r['n']:<4d} | "
+            + " | ".join(cells)
+            + f" | {100 * m[3]:6.1f}% | {med[0]:.2f}/{med[1]:.3f}/{med[2]:.1f}"
+        )
+        if r["reasons"]:
+            print(f"{'':8s} failures: {r['reasons']}  ({r['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

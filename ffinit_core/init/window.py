@@ -1,0 +1,106 @@
+"""The attempt's window and keyframes (DESIGN §5): what data the initializer may use.
+
+The window [t_new - L, t_new] ends at a camera frame; of its camera frames N keyframes are
+kept, spread uniformly, always the first and the last. It is refused (failure ``obs``) when
+the sequence cannot fill it (too few frames, the window starts before the sequence), when the
+IMU does not cover it or has a gap, when a keyframe image is missing or unreadable, and when
+the gyro shows too little rotation for gravity and scale to be observable.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ffinit_core.errors import DataError
+from ffinit_core.init.records import Failure, Window
+from ffinit_core.types import NS_PER_S
+
+#: Camera timestamps within this of the window start still belong to the window (clock jitter).
+START_TOLERANCE_NS = 1_000_000
+
+
+def keyframe_positions(n_frames: int, n_keyframes: int) -> np.ndarray:
+    """Indices of n_keyframes among n_frames, uniform, first and last included."""
+    return np.unique(np.round(np.linspace(0, n_frames - 1, n_keyframes)).astype(int))
+
+
+def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> Window | Failure:
+    """Window ending at the camera frame nearest t_new_ns, or the obs.* failure refusing it.
+
+    With load_images the keyframe images are loaded and resampled onto the model grid
+    (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images.
+    """
+    from ffinit_core import imu as imu_mod
+
+    frames = sequence.frames
+    if len(frames) == 0:
+        return Failure("obs", "obs.no_frames", "the sequence has no camera frames")
+    j_new = frames.nearest(int(t_new_ns))
+    t_new = int(frames.t_ns[j_new])
+    L_ns = int(round(config.window_s * NS_PER_S))
+    t_start = t_new - L_ns
+    if t_start < int(frames.t_ns[0]) - START_TOLERANCE_NS:
+        before = (frames.t_ns[0] - t_start) / NS_PER_S
+        return Failure(
+            "obs",
+            "obs.window_outside",
+            f"window of {config.window_s:g} s starts {before:.3f} s before the first frame",
+            float((t_new - frames.t_ns[0]) / NS_PER_S),
+            float(config.window_s),
+        )
+    in_win = np.flatnonzero((frames.t_ns >= t_start - START_TOLERANCE_NS) & (frames.t_ns <= t_new))
+    if in_win.size < config.keyframes:
+        return Failure(
+            "obs",
+            "obs.too_few_frames",
+            f"{in_win.size} camera frames in the window < {config.keyframes} keyframes",
+            float(in_win.size),
+            float(config.keyframes),
+        )
+    frame_index = in_win[keyframe_positions(in_win.size, config.keyframes)]
+    t_kf = frames.t_ns[frame_index].astype(np.int64)
+    t0 = int(t_kf[0])
+
+    gap = imu_mod.max_gap_s(sequence.imu, t0, t_new)
+    if not gap <= config.max_imu_gap_s:
+        what = "the IMU does not cover the window" if not np.isfinite(gap) else "IMU gap"
+        return Failure(
+            "obs",
+            "obs.imu_gap",
+            f"{what}: largest gap {gap:.3f} s > {config.max_imu_gap_s:g} s",
+            float(gap),
+            float(config.max_imu_gap_s),
+        )
+    rotation = imu_mod.rotation_angle_deg(sequence.imu, t0, t_new)
+    window = Window(t_new, t_start, frame_index, t_kf, float(rotation))
+    if not rotation >= config.min_rotation_deg:
+        return Failure(
+            "obs",
+            "obs.low_rotation",
+            f"rotation over the window {rotation:.1f} deg < {config.min_rotation_deg:g} deg",
+            float(rotation),
+            float(config.min_rotation_deg),
+        )
+    if load_images:
+        images = load_keyframe_images(sequence, frame_index)
+        if isinstance(images, Failure):
+            return images
+        window.images = images
+    return window
+
+
+def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Failure:
+    """Keyframe images resampled onto the model grid, or obs.missing_image naming the file."""
+    from ffinit_core.camera import model_grid_for
+
+    grid = model_grid_for(sequence)
+    raw = sequence.calib.camera
+    out = np.empty((len(frame_index), grid.height, grid.width), np.uint8)
+    for k, i in enumerate(frame_index):
+        path = sequence.frames.image_paths[int(i)]
+        try:
+            img = sequence.frames.load_image(int(i))
+            out[k] = grid.remap(img, raw)
+        except (DataError, OSError) as exc:
+            return Failure("obs", "obs.missing_image", f"keyframe image {path}: {exc}")
+    return out

@@ -1,0 +1,41 @@
+"""Pick the point-map model for a run by name: an emulator profile or a cache replay.
+
+``perfect``, ``vggt``, ``pi3`` (or ``emulator:<profile>``) give the emulator on the
+sequence's true depth. With a cache folder, a plain name replays predictions made elsewhere
+(e.g. real VGGT on a GPU machine) and never computes: ``CachedModel(None, dir, name)``; an
+``emulator:<profile>`` name with a cache folder computes with the emulator and stores.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ffinit_core.errors import ConfigError
+from ffinit_core.models.profiles import PROFILES
+
+#: Names make_model accepts without a cache folder.
+EMULATOR_PROFILES: tuple[str, ...] = tuple(PROFILES)
+
+
+def make_model(name: str, sequence, seed: int = 0, cache_dir: Path | str | None = None):
+    """PointMapModel named `name` for `sequence` (ConfigError for unknown names)."""
+    profile = name.removeprefix("emulator:")
+    if cache_dir is not None:
+        from ffinit_core.models.cache import CachedModel
+
+        if name.startswith("emulator:") and profile in PROFILES:
+            from ffinit_core.models.emulator import Emulator
+
+            inner = Emulator(sequence, profile, seed=seed)
+            return CachedModel(inner, cache_dir, inner.name, variant=f"seed{seed}")
+        return CachedModel(None, cache_dir, name)
+    if profile not in PROFILES:
+        raise ConfigError(
+            "model",
+            name,
+            f"an emulator profile ({', '.join(EMULATOR_PROFILES)}) or a real model name "
+            "together with --cache DIR",
+        )
+    from ffinit_core.models.emulator import Emulator
+
+    return Emulator(sequence, profile, seed=seed)
