@@ -40,39 +40,35 @@ def test_bilinear_point_map_interpolation_is_exact_on_a_plane_map():
 
 def test_point_cloud_factor_jacobians_match_finite_differences():
     prob = make_problem(seed=0)
-    f = point_cloud_factor(0, np.array([0.3, -0.2, 1.4]), 4, 9, 1.0, prob.calib)
-    vals = gtsam.Values()
+    p_bar = np.array([[0.3, -0.2, 1.4], [-0.5, 0.1, 2.0]])
+    f = point_cloud_factor(np.array([0, 1]), p_bar, 4, 9, np.ones(2), prob.calib)
     T0 = gtsam.Pose3(gtsam.Rot3.Ypr(0.3, -0.1, 0.2), np.array([0.1, 0.0, -0.2]))
-    st = np.linspace(-0.5, 1.5, 9)
-    vals.insert(viba.X(0), T0)
-    vals.insert(viba.L(0), np.array([1.0, 2.0, 3.0]))
-    vals.insert(viba.S, st)
-    A, _ = f.linearize(vals).jacobian()  # [3, 6 + 3 + 9] (isotropic sigma 1: unwhitened)
+    x0 = {
+        viba.X(0): T0,
+        viba.S: np.linspace(-0.5, 1.5, 9),
+        viba.L(0): np.array([1.0, 2.0, 3.0]),
+        viba.L(1): np.array([-1.0, 0.5, 2.0]),
+    }
 
-    def err(T, L, s):
+    def values(x):
         v = gtsam.Values()
-        v.insert(viba.X(0), T)
-        v.insert(viba.L(0), L)
-        v.insert(viba.S, s)
-        return f.unwhitenedError(v)
+        for k, val in x.items():
+            v.insert(k, val)
+        return v
 
+    A, _ = f.linearize(values(x0)).jacobian()  # [6, 6 + 9 + 3 + 3] (sigma 1: unwhitened)
     h, cols = 1e-6, []
-    for e in np.eye(6):
-        cols.append(
-            (err(T0.retract(h * e), [1, 2, 3.0], st) - err(T0.retract(-h * e), [1, 2, 3.0], st))
-            / (2 * h)
-        )
-    for e in np.eye(3):
-        cols.append(
-            (
-                err(T0, np.array([1, 2, 3.0]) + h * e, st)
-                - err(T0, np.array([1, 2, 3.0]) - h * e, st)
-            )
-            / (2 * h)
-        )
-    for e in np.eye(9):
-        cols.append((err(T0, [1, 2, 3.0], st + h * e) - err(T0, [1, 2, 3.0], st - h * e)) / (2 * h))
+    for key, dim in ((viba.X(0), 6), (viba.S, 9), (viba.L(0), 3), (viba.L(1), 3)):
+        for e in np.eye(dim):
+            xp, xm = dict(x0), dict(x0)
+            if key == viba.X(0):
+                xp[key], xm[key] = T0.retract(h * e), T0.retract(-h * e)
+            else:
+                xp[key], xm[key] = x0[key] + h * e, x0[key] - h * e
+            diff = f.unwhitenedError(values(xp)) - f.unwhitenedError(values(xm))
+            cols.append(diff / (2 * h))
     num = np.stack(cols, 1)
+    assert A.shape == num.shape == (6, 21)
     assert np.abs(num - A).max() < 1e-6 * np.abs(A).max()
 
 

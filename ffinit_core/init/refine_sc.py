@@ -72,29 +72,46 @@ def interpolate_point_map(
 
 
 def point_cloud_factor(
-    track: int, p_bar: np.ndarray, region: int, n_regions: int, sigma: float, calib: Calibration
+    tracks: np.ndarray,
+    p_bar: np.ndarray,
+    region: int,
+    n_regions: int,
+    sigma: np.ndarray,
+    calib: Calibration,
 ) -> gtsam.CustomFactor:
-    """r_p of one landmark (keys X(0), L(track), S) with analytic Jacobians."""
-    q_dir = calib.R_I_C @ np.asarray(p_bar, float)  # R_I_C p̄
+    """r_p of the landmarks L(tracks) [m] of one region (keys X(0), S, L(t)...): one factor
+    per region keeps the Python callbacks few; analytic Jacobians."""
+    q_dir = np.asarray(p_bar, float).reshape(-1, 3) @ calib.R_I_C.T  # R_I_C p̄, [m,3]
     p_I_C = np.asarray(calib.p_I_C, float)
+    m = q_dir.shape[0]
+    eye_blocks = [np.zeros((3 * m, 3)) for _ in range(m)]
+    for k, blk in enumerate(eye_blocks):
+        blk[3 * k : 3 * k + 3] = np.eye(3)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        k0, kl, ks = this.keys()
-        T0 = values.atPose3(k0)
+        keys = this.keys()
+        T0 = values.atPose3(keys[0])
         R0, p0 = T0.rotation().matrix(), T0.translation()
-        s, ds = viba.softplus_scale(values.atVector(ks))
-        q = s[region] * q_dir + p_I_C  # the predicted point in I0
-        r = values.atPoint3(kl) - (R0 @ q + p0)
+        s, ds = viba.softplus_scale(values.atVector(keys[1]))
+        q = s[region] * q_dir + p_I_C  # the predicted points in I0
+        L = np.stack([values.atPoint3(k) for k in keys[2:]])
+        r = (L - (q @ R0.T + p0)).reshape(-1)
         if H is not None:
-            H[0] = np.hstack([R0 @ viba.skew(q), -R0])
-            H[1] = np.eye(3)
-            JS = np.zeros((3, n_regions))
-            JS[:, region] = -(R0 @ q_dir) * ds[region]
-            H[2] = JS
+            # d/d omega of -(R0 Exp(w) q) = R0 [q]x ; d/d v of -(p0 + R0 v) = -R0
+            J0 = np.empty((m, 3, 6))
+            J0[:, :, :3] = R0 @ viba.skew(q)
+            J0[:, :, 3:] = -R0
+            JS = np.zeros((3 * m, n_regions))
+            JS[:, region] = -(q_dir @ R0.T).reshape(-1) * ds[region]
+            H[0] = J0.reshape(3 * m, 6)
+            H[1] = JS
+            for k, blk in enumerate(eye_blocks):
+                H[2 + k] = blk
         return r
 
-    noise = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
-    return gtsam.CustomFactor(noise, [viba.X(0), viba.L(track), viba.S], error)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(np.asarray(sigma, float), 3))
+    keys = [viba.X(0), viba.S] + [viba.L(int(t)) for t in tracks]
+    return gtsam.CustomFactor(noise, keys, error)
 
 
 def refine_sc(
@@ -142,13 +159,14 @@ def refine_sc(
         values = gtsam.Values()
         n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
         values.insert(viba.S, viba.inverse_softplus_scale(s_start))
-        for t, t_old in enumerate(np.flatnonzero(sel)):
+        old = np.flatnonzero(sel)
+        for t, t_old in enumerate(old):
             start = L0[t_old] if previous is None else previous.atPoint3(viba.L(int(t_old)))
             values.insert(viba.L(t), start)
+        for j in np.unique(region[old]):
+            new = np.flatnonzero(region[old] == j)
             graph.add(
-                point_cloud_factor(
-                    t, p_bar[t_old], int(region[t_old]), n_regions, sigma[t_old], calib
-                )
+                point_cloud_factor(new, p_bar[old[new]], int(j), n_regions, sigma[old[new]], calib)
             )
         if previous is not None:
             warm_start(values, previous, n_kf)
