@@ -139,9 +139,9 @@ class Renderer:
         present = np.bincount(level[hit.reshape(h, w)].ravel(), minlength=5)
         tex = None
         for lvl in np.nonzero(present)[0]:
-            # mips keep the full grid, finer scales removed (FFT low-pass)
+            k = np.float32(1.0 / 2**lvl)  # level lvl has 2^lvl fewer texels per side
             t_l = cv2.remap(
-                self.scene.mips[lvl], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
+                self.scene.mips[lvl], u * k, v * k, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP
             )
             tex = t_l if tex is None else np.where(level == lvl, t_l, tex)
         tex = np.zeros((h, w), np.float32) if tex is None else tex

@@ -12,6 +12,7 @@ Kinds: room (structured, multi-scale texture), lowtex (nearly uniform walls), re
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,30 +58,41 @@ class Scene:
     tile_m: float = 0.25
 
 
-def _pink_texture(rng: np.random.Generator, size: int) -> list[np.ndarray]:
-    """Periodic multi-scale noise (wavelengths 2 cm .. 2.5 m, amplitude ~ wavelength^0.8),
-    and low-passed copies for the mip levels: same pattern, finer scales removed."""
+@functools.lru_cache(maxsize=4)
+def texture_pyramid(seed: int) -> tuple[np.ndarray, ...]:
+    """Periodic multi-scale noise (wavelengths 2 cm .. 2.5 m, amplitude ~ wavelength^1.3)
+    as a mip pyramid: level L has TEX_SIZE / 2^L texels per side and no wavelength below
+    4 * 2^L texels of level 0 (cut in the spectrum, so every level is the same pattern).
+    Cached per seed; the arrays are read-only."""
     import scipy.fft
 
-    white = rng.standard_normal((size, size)).astype(np.float32)
+    n = TEX_SIZE
+    white = np.random.default_rng([seed, 8]).standard_normal((n, n)).astype(np.float32)
     F = scipy.fft.rfft2(white, workers=2)
-    fy = np.fft.fftfreq(size).astype(np.float32)[:, None]
-    fx = np.fft.rfftfreq(size).astype(np.float32)[None, :]
-    f = np.sqrt(fx**2 + fy**2) / TEXEL_M  # cycles per metre
+    f = np.hypot(np.fft.rfftfreq(n)[None, :], np.fft.fftfreq(n)[:, None]) / TEXEL_M  # 1/m
     band = (f > 1 / 2.5) & (f < 1 / 0.02)
     F = F * np.where(band, np.maximum(f, 1e-9) ** -1.3, 0.0).astype(np.float32)
-    levels = []
+    levels: list[np.ndarray] = []
+    scale = 1.0
     for lvl in range(5):
-        cut = 1 / (0.02 * 2**lvl) if lvl else np.inf
-        tex = scipy.fft.irfft2(F if lvl == 0 else F * (f < cut), s=(size, size), workers=2)
+        m = n >> lvl
+        if lvl == 0:
+            F_l = F
+        else:  # the low-frequency block of the spectrum, finer scales removed
+            F_l = np.concatenate([F[: m // 2, : m // 2 + 1], F[n - m // 2 :, : m // 2 + 1]])
+            f_l = np.concatenate([f[: m // 2, : m // 2 + 1], f[n - m // 2 :, : m // 2 + 1]])
+            F_l = F_l * (f_l < 1 / (0.02 * 2**lvl))
+        tex = scipy.fft.irfft2(F_l, s=(m, m), workers=2) * (m * m / (n * n))
         if lvl == 0:
             scale = 1.0 / tex.std()
         tex = tex * scale
         # A soft threshold of the same field adds crisp blob edges: corners for KLT.
-        tex = 0.6 * tex + 0.5 * np.tanh(2.5 * tex)
-        levels.append(tex.astype(np.float32))
-    norm = 1.0 / levels[0].std()
-    return [lv * norm for lv in levels]
+        levels.append((0.6 * tex + 0.5 * np.tanh(2.5 * tex)).astype(np.float32))
+    norm = np.float32(1.0 / levels[0].std())
+    out = tuple(lv * norm for lv in levels)
+    for lv in out:
+        lv.setflags(write=False)
+    return out
 
 
 def _room_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str) -> list[Box]:
@@ -141,8 +153,11 @@ def _outdoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> 
     ]
     for k in range(7):
         ang = 2 * np.pi * (k + rng.uniform(0.1, 0.9)) / 7
-        dist = rng.uniform(6.0, 25.0) + np.max(hi - lo) / 2
         size = rng.uniform(3.0, 10.0, 2)
+        # 6-25 m between the trajectory's bounding circle and the building's.
+        dist = (
+            rng.uniform(6.0, 25.0) + np.linalg.norm(hi[:2] - lo[:2]) / 2 + np.linalg.norm(size) / 2
+        )
         c = centre[:2] + dist * np.array([np.cos(ang), np.sin(ang)])
         height = rng.uniform(4.0, 15.0)
         boxes.append(
@@ -162,8 +177,14 @@ def build_scene(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) 
     """The scene of kind around the trajectory's bounding box [traj_lo, traj_hi] (m)."""
     if kind not in SCENES:
         raise ConfigError("scene", kind, f"one of {list(SCENES)}")
+    levels = texture_pyramid(int(seed))
+    return Scene(kind, scene_boxes(kind, traj_lo, traj_hi, seed), levels[0], list(levels))
+
+
+def scene_boxes(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) -> list[Box]:
+    """The geometry alone (no texture): the boxes of build_scene."""
+    if kind not in SCENES:
+        raise ConfigError("scene", kind, f"one of {list(SCENES)}")
     rng = np.random.default_rng([seed, 7])
     lo, hi = np.asarray(traj_lo, float), np.asarray(traj_hi, float)
-    levels = _pink_texture(np.random.default_rng([seed, 8]), TEX_SIZE)
-    boxes = _outdoor_boxes(rng, lo, hi) if kind == "outdoor" else _room_boxes(rng, lo, hi, kind)
-    return Scene(kind, boxes, levels[0], levels)
+    return _outdoor_boxes(rng, lo, hi) if kind == "outdoor" else _room_boxes(rng, lo, hi, kind)

@@ -153,6 +153,7 @@ def fit_spline(
     Jacobian (exact to first order for the small relative rotations of a dense trajectory),
     starting from the slerped samples at the knot times.
     """
+    from scipy.linalg import cho_solve_banded, cholesky_banded
     from scipy.spatial.transform import Slerp
 
     t_s = np.asarray(t_s, dtype=np.float64)
@@ -160,22 +161,33 @@ def fit_spline(
     ident = Rotation.from_quat(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))
     i, u = SE3Spline(t0, dt_s, ident, np.zeros((n, 3)))._segment(t_s)
     Bm = np.stack([np.ones_like(u), u, u * u, u**3], -1) @ _M  # weights of ctrl i..i+3
-    A = np.zeros((t_s.shape[0], n))
-    rows = np.arange(t_s.shape[0])
-    for j in range(4):
-        A[rows, i + j] = Bm[:, j]
-    D = np.diff(np.eye(n), 2, axis=0)
-    AtA = A.T @ A
-    lhs = AtA + smooth * np.mean(np.diag(AtA)) * (D.T @ D) + 1e-9 * np.eye(n)
-    p_ctrl = np.linalg.solve(lhs, A.T @ p_G_I)
+    # Normal equations in banded (lower) form: band[k, j] = N[j + k, j], bandwidth 3.
+    band = np.zeros((4, n))
+    for a in range(4):
+        for b in range(a + 1):
+            np.add.at(band[a - b], i + b, Bm[:, a] * Bm[:, b])
+    w_smooth = smooth * float(np.mean(band[0]))
+    d2 = np.array([1.0, -2.0, 1.0])  # rows of the second-difference operator
+    rows = np.arange(n - 2)
+    for a in range(3):
+        for b in range(a + 1):
+            np.add.at(band[a - b], rows + b, w_smooth * d2[a] * d2[b])
+    band[0] += 1e-9
+    chol = cholesky_banded(band, lower=True)  # factored once, reused by every GN step
 
+    def solve(y: np.ndarray) -> np.ndarray:
+        rhs = np.zeros((n, y.shape[1]))
+        for a in range(4):
+            np.add.at(rhs, i + a, Bm[:, a : a + 1] * y)
+        return cho_solve_banded((chol, True), rhs)
+
+    p_ctrl = solve(np.asarray(p_G_I, dtype=np.float64))
     tau = np.clip(t0 + (np.arange(n) - 1.0) * dt_s, t_s[0], t_s[-1])
     R_ctrl = Slerp(t_s, R_G_I)(tau)
-    for _ in range(30):
+    for _ in range(20):
         spl = SE3Spline(t0, dt_s, R_ctrl, p_ctrl)
-        r = (spl.rotation(t_s).inv() * R_G_I).as_rotvec()
-        delta = np.linalg.solve(lhs, A.T @ r)
+        delta = solve((spl.rotation(t_s).inv() * R_G_I).as_rotvec())
         R_ctrl = R_ctrl * Rotation.from_rotvec(delta)
-        if np.max(np.linalg.norm(delta, axis=1)) < 1e-12:
+        if np.max(np.linalg.norm(delta, axis=1)) < 1e-10:
             break
     return SE3Spline(t0, dt_s, R_ctrl, p_ctrl)
