@@ -175,7 +175,7 @@ def _evaluate(
     methods: list[str],
     source: Any,
     args: Any,
-    observers: tuple,
+    recorder: Any,
     sweep: str = "",
 ) -> tuple[list, list]:
     from ffinit_core.eval.figures import write_figures
@@ -191,7 +191,7 @@ def _evaluate(
         jobs=args.jobs,
         sweep=sweep,
         progress=not args.no_progress,
-        observers=observers,
+        recorder=recorder,
     )
     notes = [
         f"Model: {source.model}; segment {args.segment:g} s; "

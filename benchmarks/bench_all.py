@@ -52,10 +52,9 @@ def window_times(seq: Any, n: int, window_s: float, step_s: float) -> list[int]:
 
 def bench_stages(seq: Any, times: list[int], model_name: str, cache: str | None) -> dict:
     """Per method: stage -> list of ms, plus the captured linear systems of ff."""
-    from ffinit_core.models.factory import make_model
-
     from ffinit_core.init import pipeline
     from ffinit_core.init.config import InitConfig
+    from ffinit_core.models.factory import make_model
 
     stages: dict[str, dict[str, list[float]]] = {m: defaultdict(list) for m in METHODS}
     success: dict[str, int] = defaultdict(int)

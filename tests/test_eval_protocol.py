@@ -204,17 +204,17 @@ def test_resume_after_interrupt_gives_identical_outputs(tmp_path):
     out = tmp_path / "interrupted"
     CALLS["n"] = 0
     with pytest.raises(KeyboardInterrupt):
-        _run(out, ScriptedSource(interrupt_at=12))  # inside sc segment 2 (calls 12..15)
+        # methods attempt frame by frame together: segment 0 takes 1 + 4 + 190 calls,
+        # so call 200 falls inside segment 1
+        _run(out, ScriptedSource(interrupt_at=200))
     done = read_attempts(out / "attempts.csv")
-    assert sorted({(r.method, r.segment) for r in done}) == [
-        ("ff", 0), ("ff", 1), ("ff", 2), ("sc", 0), ("sc", 1)
-    ]  # fmt: skip
+    assert sorted({(r.method, r.segment) for r in done}) == [("dongsi", 0), ("ff", 0), ("sc", 0)]
     # a write torn by a crash: half a row at the end of the file
     with open(out / "attempts.csv", "a") as fh:
-        fh.write("s,sc,,2,0,4,1000000")
+        fh.write("s,sc,,1,0,4,1000000")
     CALLS["n"] = 0
     _run(out, ScriptedSource())
-    assert CALLS["n"] == total_calls - 3 - 8  # finished segments were not recomputed
+    assert CALLS["n"] == total_calls - 195  # the finished segment was not recomputed
     for name in ("attempts.csv", "segments.csv", "summary.md"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
@@ -289,3 +289,15 @@ def test_successful_poses_are_written_in_tum(tmp_path):
     assert np.array_equal(t_g, t) and np.allclose(p_g, -p, atol=1e-9)
     # a failed attempt (no window) writes nothing
     assert write_attempt_poses(SimpleNamespace(window=None), tmp_path, 0) == []
+
+
+def test_methods_together_give_the_rows_of_each_alone():
+    from ffinit_core.eval.protocol import run_segment_methods
+
+    src = ScriptedSource()
+    seg = split_segments(src.frame_times("s"), 10.0, 0.5)[1]
+    kw = dict(seq="s", window_s=0.5, t0_ns=T0, clock=frozen_clock)
+    together = run_segment_methods({m: src.attempt_fn("s", m) for m in METHODS}, seg, **kw)
+    for m in METHODS:
+        alone = run_segment(src.attempt_fn("s", m), seg, method=m, **kw)
+        assert [r.to_row() for r in alone] == [r.to_row() for r in together[m]]

@@ -254,39 +254,68 @@ def run_segment(
     ``error.<ExceptionType>``; KeyboardInterrupt and SystemExit still stop the run.
     ``on_success(result, record)`` sees the successful InitResult (e.g. to write its poses).
     """
+    hook = None if on_success is None else (lambda _m, res, rec: on_success(res, rec))
+    return run_segment_methods(
+        {method: attempt}, segment, seq=seq, window_s=window_s, t0_ns=t0_ns, sweep=sweep,
+        on_success=hook, clock=clock,
+    )[method]  # fmt: skip
+
+
+def run_segment_methods(
+    attempts: dict[str, Attempt],
+    segment: Segment,
+    *,
+    seq: str,
+    window_s: float,
+    t0_ns: int,
+    sweep: str = "",
+    on_success: Callable[[str, Any, AttemptRecord], None] | None = None,
+    clock: Callable[[], float] | None = None,
+) -> dict[str, list[AttemptRecord]]:
+    """The protocol for several methods on one segment, frame by frame.
+
+    At each frame every method that has not succeeded yet attempts, in the given order, so
+    consecutive attempts share the same window (the model's prediction can be reused). The
+    rows of each method are exactly those of running it alone.
+    """
     import time
 
     clock = clock or time.perf_counter
     window_ns = int(round(window_s * NS_PER_S))
-    records: list[AttemptRecord] = []
+    records: dict[str, list[AttemptRecord]] = {m: [] for m in attempts}
+    pending = list(attempts)
     for i, t_new in enumerate(segment.attempt_t_ns):
-        start = clock()
-        try:
-            result = attempt(t_new)
-        except Exception as exc:  # noqa: BLE001 - the protocol records every failure
-            result = _ErrorResult(
-                _ErrorFailure("error", f"error.{type(exc).__name__}", _one_line(exc))
-            )
-        wall_ms = (clock() - start) * 1e3
-        rec = record_from_result(
-            result,
-            seq=seq,
-            method=method,
-            sweep=sweep,
-            segment=segment.index,
-            attempt=i,
-            t_new_ns=t_new,
-            t0_ns=t0_ns,
-            window_ns=window_ns,
-            wall_ms=wall_ms,
-        )
-        records.append(rec)
-        if rec.success:
-            if on_success is not None:
-                on_success(result, rec)
+        if not pending:
             break
-    for rec in records:
-        rec.attempts_in_segment = len(records)
+        for method in list(pending):
+            start = clock()
+            try:
+                result = attempts[method](t_new)
+            except Exception as exc:  # noqa: BLE001 - the protocol records every failure
+                result = _ErrorResult(
+                    _ErrorFailure("error", f"error.{type(exc).__name__}", _one_line(exc))
+                )
+            wall_ms = (clock() - start) * 1e3
+            rec = record_from_result(
+                result,
+                seq=seq,
+                method=method,
+                sweep=sweep,
+                segment=segment.index,
+                attempt=i,
+                t_new_ns=t_new,
+                t0_ns=t0_ns,
+                window_ns=window_ns,
+                wall_ms=wall_ms,
+            )
+            records[method].append(rec)
+            if rec.success:
+                pending.remove(method)
+                if on_success is not None:
+                    on_success(method, result, rec)
+    for recs in records.values():
+        for rec in recs:
+            rec.attempts_in_segment = len(recs)
     return records
 
 

@@ -24,7 +24,7 @@ from ffinit_core.eval.protocol import (
     AttemptRecord,
     Segment,
     SegmentOutcome,
-    run_segment,
+    run_segment_methods,
     split_segments,
     summarize_segment,
 )
@@ -58,18 +58,19 @@ class Recorder(Protocol):
 
 @dataclass(frozen=True)
 class Unit:
-    """One segment of one (sequence, method): the unit of work, of resuming and of the pool."""
+    """One segment of one sequence for the methods still to run on it: the unit of work, of
+    the pool and of resuming. Methods attempt frame by frame together (shared windows)."""
 
     seq: str
-    method: str
+    methods: tuple[str, ...]
     sweep: str
     segment: Segment
     t0_ns: int
     window_s: float
 
-    @property
-    def key(self) -> UnitKey:
-        return (self.seq, self.method, self.sweep, self.segment.index)
+    def keys(self) -> list[UnitKey]:
+        """The (seq, method, sweep, segment) rows groups this unit produces."""
+        return [(self.seq, m, self.sweep, self.segment.index) for m in self.methods]
 
 
 @dataclass
@@ -85,16 +86,23 @@ class ProtocolRun:
 def plan_units(
     source: AttemptSource, seqs: list[str], methods: list[str], segment_s: float, sweep: str = ""
 ) -> list[Unit]:
+    """One unit per (sequence, segment) with at least one attempt frame, all methods."""
     units = []
     for seq in seqs:
         t = np.asarray(source.frame_times(seq), dtype=np.int64)
         L = source.window_s(seq)
-        segs = split_segments(t, segment_s, L)
-        for method in methods:
-            for seg in segs:
-                if seg.attempt_t_ns:
-                    units.append(Unit(seq, method, sweep, seg, int(t[0]), L))
+        for seg in split_segments(t, segment_s, L):
+            if seg.attempt_t_ns:
+                units.append(Unit(seq, tuple(methods), sweep, seg, int(t[0]), L))
     return units
+
+
+def canonical_order(units: list[Unit]) -> list[UnitKey]:
+    """Rows are ordered by sequence, method, segment whatever ran first or where."""
+    keys = [k for u in units for k in u.keys()]
+    seq_rank = {s: i for i, s in enumerate(dict.fromkeys(k[0] for k in keys))}
+    meth_rank = {m: i for i, m in enumerate(dict.fromkeys(k[1] for k in keys))}
+    return sorted(keys, key=lambda k: (seq_rank[k[0]], meth_rank[k[1]], k[3]))
 
 
 def run_unit(
@@ -104,32 +112,32 @@ def run_unit(
     recorder: Recorder | None = None,
     clock: Callable[[], float] | None = None,
 ) -> list[AttemptRecord]:
-    """All attempts of one unit; the successful attempt's keyframe poses go to traj_dir."""
-    if recorder is None:
-        attempt = source.attempt_fn(unit.seq, unit.method)
-    else:
-        observers = recorder.observers(unit.seq, unit.method)
-        attempt = recorder.wrap(
-            unit.seq, unit.method, source.attempt_fn(unit.seq, unit.method, observers)
-        )
+    """All attempts of one unit; the successful attempts' keyframe poses go to traj_dir."""
+    attempts = {}
+    for m in unit.methods:
+        if recorder is None:
+            attempts[m] = source.attempt_fn(unit.seq, m)
+        else:
+            fn = source.attempt_fn(unit.seq, m, recorder.observers(unit.seq, m))
+            attempts[m] = recorder.wrap(unit.seq, m, fn)
 
-    def on_success(result: Any, rec: AttemptRecord) -> None:
+    def on_success(method: str, result: Any, rec: AttemptRecord) -> None:
         if traj_dir is not None:
             from ffinit_core.eval.trajectories import write_attempt_poses
 
-            write_attempt_poses(result, traj_dir / unit.seq / unit.method, unit.segment.index)
+            write_attempt_poses(result, traj_dir / unit.seq / method, unit.segment.index)
 
-    return run_segment(
-        attempt,
+    by_method = run_segment_methods(
+        attempts,
         unit.segment,
         seq=unit.seq,
-        method=unit.method,
         window_s=unit.window_s,
         t0_ns=unit.t0_ns,
         sweep=unit.sweep,
         on_success=on_success,
         clock=clock,
     )
+    return [r for m in unit.methods for r in by_method[m]]
 
 
 def _check_params(out_dir: Path, params: dict) -> None:
@@ -181,9 +189,13 @@ def run_protocol(
         raise ConfigError("jobs", jobs, "at least 1 worker process")
     _check_params(out_dir, {"segment_s": segment_s, "sweep": sweep, **source.params()})
     units = plan_units(source, seqs, methods, segment_s, sweep)
-    order = [u.key for u in units]
+    order = canonical_order(units)
     log = AttemptLog(out_dir / "attempts.csv")
-    todo = [u for u in units if u.key not in log.done]
+    todo = []
+    for u in units:  # only the methods of a segment not yet in attempts.csv
+        missing = tuple(m for m, k in zip(u.methods, u.keys(), strict=True) if k not in log.done)
+        if missing:
+            todo.append(Unit(u.seq, missing, u.sweep, u.segment, u.t0_ns, u.window_s))
     resumed = len(units) - len(todo)
     traj_dir = out_dir / "trajectories" if write_poses else None
     if recorder is not None:
@@ -195,7 +207,8 @@ def run_protocol(
         log.append(recs)
         if on_unit is not None:
             on_unit(unit, recs)
-        bar.set_postfix_str(f"{unit.seq} {unit.method} seg {unit.segment.index}")
+        ok = sum(r.success for r in recs)
+        bar.set_postfix_str(f"{unit.seq} seg {unit.segment.index}: {ok}/{len(unit.methods)} ok")
         bar.update(1)
 
     try:
@@ -216,9 +229,11 @@ def run_protocol(
     by_key: dict[UnitKey, list[AttemptRecord]] = {}
     for rec in attempts:
         by_key.setdefault((rec.seq, rec.method, rec.sweep, rec.segment), []).append(rec)
+    seg_of = {k: u for u in units for k in u.keys()}
     segments = [
-        summarize_segment(by_key[u.key], u.segment, t0_ns=u.t0_ns, window_s=u.window_s)
-        for u in units
-        if u.key in by_key
-    ]
+        summarize_segment(by_key[k], seg_of[k].segment, t0_ns=seg_of[k].t0_ns,
+                          window_s=seg_of[k].window_s)
+        for k in order
+        if k in by_key
+    ]  # fmt: skip
     return ProtocolRun(attempts, segments, len(todo), resumed)

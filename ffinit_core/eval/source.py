@@ -21,6 +21,53 @@ _SEQUENCES: dict[tuple[str, str | None], Any] = {}
 _MODELS: dict[tuple, Any] = {}
 
 
+class SharedPrediction:
+    """Wraps a model so that attempts of several methods on the same window (the protocol
+    runs them frame by frame together) compute the prediction once.
+
+    The key is the keyframe times and the model-grid camera; hits return copies so no
+    method can change what another sees. The emulator is deterministic per window, so this
+    changes timings only.
+    """
+
+    def __init__(self, inner: Any, size: int = 2):
+        self.inner = inner
+        self.name = getattr(inner, "name", "model")
+        self.size = size
+        self._memo: dict[tuple, Any] = {}
+
+    def key(self) -> str:
+        return self.inner.key()
+
+    def __getattr__(self, attr: str) -> Any:  # everything else is the inner model's
+        return getattr(self.inner, attr)
+
+    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+        K = getattr(camera, "K", None)
+        key = (
+            tuple(int(t) for t in np.asarray(t_ns).ravel()),
+            getattr(camera, "width", None),
+            getattr(camera, "height", None),
+            None if K is None else tuple(np.asarray(K, float).ravel()),
+        )
+        if key not in self._memo:
+            while len(self._memo) >= self.size:
+                self._memo.pop(next(iter(self._memo)))
+            self._memo[key] = self.inner.predict(images, camera, t_ns)
+        return _copy_prediction(self._memo[key])
+
+
+def _copy_prediction(pred: Any) -> Any:
+    from ffinit_core.models.base import Prediction
+
+    return Prediction(
+        np.array(pred.points_C0, copy=True),
+        np.array(pred.conf, copy=True),
+        pred.model,
+        dict(pred.meta),
+    )
+
+
 def seq_label(seq: str) -> str:
     """The name a sequence goes by in rows and file names (a path's folder name)."""
     p = Path(seq)
@@ -78,7 +125,8 @@ class PipelineSource:
         if key not in _MODELS:
             from ffinit_core.models.factory import make_model
 
-            _MODELS[key] = make_model(cfg.model, self.sequence(label), cfg.seed, self.cache_dir)
+            inner = make_model(cfg.model, self.sequence(label), cfg.seed, self.cache_dir)
+            _MODELS[key] = SharedPrediction(inner)
         return _MODELS[key]
 
     def attempt_fn(self, label: str, method: str, observers: Seq[Any] = ()) -> Attempt:

@@ -82,7 +82,7 @@ class AttemptLog:
         write_text_atomic(self.path, rows_to_csv(kept, header=True))
 
     def append(self, records: list[AttemptRecord]) -> None:
-        """Append one finished unit in one write, flushed to disk before returning."""
+        """Append finished row groups in one write, flushed to disk before returning."""
         if not records:
             return
         text = rows_to_csv(records, header=False)
@@ -90,7 +90,10 @@ class AttemptLog:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        self.done[unit_key(records[0])] = list(records)
+        groups: dict[UnitKey, list[AttemptRecord]] = {}
+        for rec in records:
+            groups.setdefault(unit_key(rec), []).append(rec)
+        self.done.update(groups)
 
     def finalize(self, order: list[UnitKey]) -> list[AttemptRecord]:
         """Rewrite the file atomically in canonical unit order (jobs-independent)."""

@@ -1,0 +1,97 @@
+"""The protocol on the real pipeline, on rendered synthetic sequences with known answers.
+
+- perfect predictions, noise-free IMU: the very first attempt of every segment succeeds, so
+  SR = 100 % and T_tot = L exactly (shown by running, not assumed);
+- a static camera (replayed constant pose): no excitation, every attempt fails with
+  obs.low_rotation and segments.csv says so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli_eval import main
+from ffinit_core.eval.report import read_segments
+from ffinit_core.eval.runner import run_protocol
+from ffinit_core.eval.source import PipelineSource
+from ffinit_core.eval.store import read_attempts
+
+
+def _static_gt(path: Path, seconds: float = 2.0) -> Path:
+    """A TUM-VI style mocap file holding one constant pose (the camera never moves)."""
+    t0 = 1_500_000_000_000_000_000
+    rows = ["#timestamp [ns],p_x,p_y,p_z,q_w,q_x,q_y,q_z"]
+    for k in range(int(seconds * 120) + 1):
+        rows.append(f"{t0 + k * 8_333_333},1.0,0.5,1.2,1.0,0.0,0.0,0.0")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def perfect_run(sim_dir, tmp_path_factory):
+    seq_dir = sim_dir(imu_noise=False, bias=False)  # 3 s handheld TUM-VI room
+    out = tmp_path_factory.mktemp("eval_perfect")
+    src = PipelineSource(model="perfect")
+    label = src.register(str(seq_dir))
+    run = run_protocol(out, [label], ["ff"], src, segment_s=1.5, progress=False)
+    return out, run
+
+
+def test_perfect_model_initializes_at_the_first_attempt(perfect_run):
+    out, run = perfect_run
+    assert len(run.segments) == 2  # 3 s in segments of 1.5 s
+    for seg in run.segments:
+        assert seg.success and seg.attempts == 1
+        assert seg.T_tot_s == pytest.approx(0.5, abs=1e-9)  # T_tot = L
+        # perfect points and exact IMU: the refined gravity is close to the truth
+        assert seg.gravity_deg_refined < 1.0
+        assert abs(seg.scale_pct_refined) < 5.0
+    rows = read_attempts(out / "attempts.csv")
+    assert [r.success for r in rows] == [True, True]
+    first = rows[0]
+    assert first.t_new_s == pytest.approx(0.5, abs=1e-3)  # first frame at start + L
+    assert first.time_ms > 0 and "prediction" in first.timing_ms
+
+
+def test_perfect_run_writes_tum_poses(perfect_run):
+    from ffinit_core.io.trajectory import read_tum
+
+    out, run = perfect_run
+    label = run.segments[0].seq
+    est = out / "trajectories" / label / "ff" / "seg000_est.tum"
+    gt = out / "trajectories" / label / "ff" / "seg000_gt.tum"
+    t_e, p_e, _ = read_tum(est)
+    t_g, p_g, _ = read_tum(gt)
+    assert len(t_e) == 5 and np.array_equal(t_e, t_g)  # the 5 keyframes
+    # both relative to I0: same path length up to the small refined error
+    length = lambda p: float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))  # noqa: E731
+    assert length(p_e) == pytest.approx(length(p_g), rel=0.05)
+    assert np.allclose(p_e[0], 0.0, atol=1e-6) and np.allclose(p_g[0], 0.0, atol=1e-6)
+
+
+def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, capsys):
+    gt = _static_gt(tmp_path_factory.mktemp("static_gt") / "static.csv")
+    seq_dir = sim_dir(
+        duration_s=1.2,
+        imu_noise=False,
+        bias=False,
+        trajectory={"type": "replay", "gt_file": str(gt), "start_s": 0.0},
+    )
+    out = tmp_path_factory.mktemp("eval_static")
+    argv = ["--seq", str(seq_dir), "--methods", "ff,dongsi", "--model", "perfect",
+            "--segment", "1.2", "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    segs = read_segments(out / "segments.csv")
+    assert [s.method for s in segs] == ["ff", "dongsi"]
+    for s in segs:
+        assert not s.success and s.T_tot_s is None
+        assert s.attempts == s.frames == 14  # every frame from 0.5 s to 1.15 s tried
+        assert s.fail_obs == s.attempts and s.fail_lin == s.fail_nl == s.fail_cov == 0
+        assert s.fail_reasons == f"obs.low_rotation:{s.attempts}"
+    summary = (out / "summary.md").read_text()
+    assert "| Ours (FF) | 1 | 0.0 |" in summary and "| Dong-Si | 1 | 0.0 |" in summary
+    for name in ("failure_sources.png", "t_tot.png", "errors.png", "runtime.png"):
+        assert (out / "figures" / name).stat().st_size > 1000
