@@ -95,3 +95,19 @@ def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, ca
     assert "| Ours (FF) | 1 | 0.0 |" in summary and "| Dong-Si | 1 | 0.0 |" in summary
     for name in ("failure_sources.png", "t_tot.png", "errors.png", "runtime.png"):
         assert (out / "figures" / name).stat().st_size > 1000
+
+
+def test_rrd_holds_every_attempt(sim_dir, tmp_path):
+    import json
+
+    from app.rerun_sink import column, read_rrd
+
+    seq_dir = sim_dir(imu_noise=False, bias=False)
+    out = tmp_path / "rec"
+    argv = ["--seq", str(seq_dir), "--methods", "ff", "--model", "perfect", "--segment", "1.5",
+            "--out", str(out), "--rrd", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    ent = read_rrd(out / "attempts.rrd")
+    params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
+    assert [p["method"] for p in params] == ["ff", "ff"]  # the two attempts of the run
+    assert len(column(ent["overview/success"], "Scalars:scalars")) == 2
