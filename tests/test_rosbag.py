@@ -98,3 +98,37 @@ def test_cli_import_one_line_errors_and_success(bag, tmp_path):
     assert ok.returncode == 0, ok.stderr
     assert f"{FRAMES} images" in ok.stdout
     shutil.rmtree(tmp_path / "o")
+
+
+def test_real_clip_bag_to_review_end_to_end(tmp_path, capsys):
+    """bag -> ffinit-import -> ffinit-predict --model da3 -> ffinit-run --cache: the drone
+    stands still, so every window is refused by the excitation gate before any model is
+    needed (no torch, no weights), and the review says so with the measured rotation."""
+    import json
+
+    from app import cli_predict, cli_run
+
+    mav0 = CLIP / "mav0"
+    seq = tmp_path / "V1_01_clip"
+    full = export_bag(CLIP, tmp_path / "full.bag", pose_topic="/vicon/firefly_sbx/firefly_sbx")
+    import_bag(
+        full,
+        seq,
+        calib=mav0 / "cam0" / "sensor.yaml",
+        imu_yaml=mav0 / "imu0" / "sensor.yaml",
+        groundtruth=mav0 / "state_groundtruth_estimate0" / "data.csv",
+    )
+    cache = tmp_path / "cache"
+    argv = ["--seq", str(seq), "--model", "da3", "--out", str(cache), "--quiet"]
+    capsys.readouterr()
+    assert cli_predict.main(argv) == 0
+    out = capsys.readouterr()
+    assert "0 computed" in out.out and "refused by the window gate" in out.out
+    assert "note" not in out.err  # the imported folder passes the EuRoC profile checks
+    assert (seq / "mav0" / "vicon0" / "data.csv").is_file()
+    code = cli_run.main(
+        ["--seq", str(seq), "--t", "1.5", "--model", "da3", "--cache", str(cache), "--json"]
+    )
+    res = json.loads(capsys.readouterr().out)
+    assert code == 1 and res["failure"]["reason"] == "obs.low_rotation"
+    assert res["failure"]["measured"] < res["failure"]["threshold"] == 5.0  # EuRoC gate
