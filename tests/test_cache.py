@@ -170,6 +170,15 @@ def test_bad_arrays_are_reported(tmp_path):
     bad = Prediction(pred.points_C0, -pred.conf, "fake", {})
     write_entry(path, key, bad, images)
     assert "negative" in read_entry(path).problem
+    nan_valid = pred.points_C0.copy()
+    nan_valid[1, 2, 3, 0] = np.nan  # conf there is > 0
+    assert pred.conf[1, 2, 3] > 0
+    write_entry(path, key, Prediction(nan_valid, pred.conf, "fake", {}), images)
+    assert "non-finite values in cells with conf > 0" in read_entry(path).problem
+    nan_conf = pred.conf.copy()
+    nan_conf[0, 1, 1] = np.nan
+    write_entry(path, key, Prediction(pred.points_C0, nan_conf, "fake", {}), images)
+    assert "non-finite" in read_entry(path).problem
     short = Prediction(pred.points_C0[:3], pred.conf[:3], "fake", {})
     write_entry(path, key, short, images)
     assert "shape" in read_entry(path).problem

@@ -203,10 +203,11 @@ def _check_arrays(key: dict[str, Any], points: np.ndarray, conf: np.ndarray) -> 
         return f"points_C0 has shape {points.shape}, the key asks for {(*shape, 3)}"
     if conf.shape != shape:
         return f"conf has shape {conf.shape}, the key asks for {shape}"
-    if not np.all(np.isfinite(conf)) or np.any(conf < 0):
+    # min/max propagate NaN, so these two reductions catch negative, NaN and inf values.
+    if conf.size and not (conf.min() >= 0 and np.isfinite(conf.max())):
         return "conf has negative or non-finite values"
-    valid = conf > 0
-    if not np.all(np.isfinite(points[valid])):
+    finite = np.isfinite(points)
+    if not finite.all() and np.any(~finite.all(axis=-1) & (conf > 0)):
         return "points_C0 has non-finite values in cells with conf > 0"
     return None
 
