@@ -1,0 +1,118 @@
+"""The refinements end to end on the shipped room1 sample, through the pipeline and emulator.
+
+The sample has a realistic IMU (TUM-VI noise, real-sized biases), so the refinement must
+estimate the biases; truth comes from the simulator (ground truth and the emulator's scale).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ffinit_core.baselines.dongsi import refine_dongsi, solve_dongsi
+from ffinit_core.camera import model_grid_for
+from ffinit_core.features.klt import track_klt
+from ffinit_core.init.config import InitConfig
+from ffinit_core.init.covariance import newest_covariance
+from ffinit_core.init.records import CovarianceResult, Failure, RefinedSolution
+from ffinit_core.init.refine_ff import refine_ff
+from ffinit_core.init.refine_sc import refine_sc
+from ffinit_core.init.regions import compute_regions
+from ffinit_core.io.catalog import load_sequence
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.records: dict[str, Any] = {}
+
+    def on_stage(self, stage: str, record: Any) -> None:
+        self.records[stage] = record
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = a @ b / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+@pytest.fixture(scope="module")
+def room1():
+    seq = load_sequence("room1")
+    return seq, model_grid_for(seq)
+
+
+def attempt(seq, t_s: float, config: InitConfig):
+    """Pipeline run with a recorder: (result, refinement inputs) or None before linear."""
+    from ffinit_core.init.pipeline import initialize
+
+    rec = Recorder()
+    result = initialize(seq, seq.t0_ns + int(t_s * 1e9), config, observers=[rec])
+    r = rec.records
+    if result.linear is None or "ransac" not in r or result.truth is None:
+        return None
+    return result, {
+        "window": r["window"],
+        "preint": r["preintegration"],
+        "prediction": r["prediction"],
+        "inliers": r["samples"].subset(r["ransac"].inlier_mask),
+        "linear": result.linear,
+    }
+
+
+def test_perfect_model_all_three_methods_improve_on_the_linear_gravity(room1):
+    seq, camera = room1
+    cfg = InitConfig.for_dataset(seq.dataset, model="perfect")
+    g = {m: [] for m in ("linear", "ff", "sc", "dongsi")}
+    scale_ff = []
+    for t_s in (12.5, 15.0, 20.0, 25.0, 30.0):
+        out = attempt(seq, t_s, cfg)
+        assert out is not None
+        result, cap = out
+        truth, lin = result.truth, cap["linear"]
+        win, pre, inl = cap["window"], cap["preint"], cap["inliers"]
+        regions = compute_regions(inl.points_C0, cfg.grid_n)
+        ff = refine_ff(win, pre, inl, lin, regions, cfg, seq.calib, camera)
+        assert isinstance(ff, RefinedSolution) and ff.converged
+        assert isinstance(newest_covariance(ff, cfg), CovarianceResult)
+        tracks = track_klt(win.images, cfg)
+        sc = refine_sc(
+            win, pre, inl, lin, regions, tracks, cap["prediction"], cfg, seq.calib, camera
+        )
+        ds_lin = solve_dongsi(win, pre, tracks, cfg, seq.calib, camera)
+        assert not isinstance(ds_lin, Failure), ds_lin
+        ds = refine_dongsi(win, pre, tracks, ds_lin[0], cfg, seq.calib, camera)
+        g["linear"].append(angle_deg(lin.g_I0, truth.g_I0))
+        for name, sol in (("ff", ff), ("sc", sc), ("dongsi", ds)):
+            assert isinstance(sol, RefinedSolution), (name, sol)
+            g[name].append(angle_deg(sol.g_I0, truth.g_I0))
+        scale_ff.append(abs(ff.scale / truth.scale - 1))
+    med = {k: float(np.median(v)) for k, v in g.items()}
+    # measured: linear 1.85°, FF 0.145°, SC 0.20°, Dong-Si 0.30°; FF scale 0.4-0.9 %
+    assert all(f < lin for f, lin in zip(g["ff"], g["linear"], strict=True))
+    assert med["ff"] < 0.3 and med["sc"] < 0.5 and med["dongsi"] < 0.5
+    assert med["ff"] < 0.2 * med["linear"]
+    assert np.median(scale_ff) < 0.01
+
+
+def test_vggt_profile_refinement_improves_gravity_over_linear_on_20_windows(room1):
+    seq, camera = room1
+    cfg = InitConfig.for_dataset(seq.dataset, model="vggt")
+    g_lin, g_ff = [], []
+    for t_s in np.arange(2.0, 29.6, 1.25):
+        out = attempt(seq, float(t_s), cfg)
+        if out is None:
+            continue  # refused before the refinement (e.g. obs.low_rotation)
+        result, cap = out
+        regions = compute_regions(cap["inliers"].points_C0, cfg.grid_n)
+        ff = refine_ff(
+            cap["window"], cap["preint"], cap["inliers"], cap["linear"], regions, cfg,
+            seq.calib, camera,
+        )  # fmt: skip
+        assert isinstance(ff, RefinedSolution)
+        g_lin.append(angle_deg(cap["linear"].g_I0, result.truth.g_I0))
+        g_ff.append(angle_deg(ff.g_I0, result.truth.g_I0))
+    assert len(g_ff) >= 20
+    # measured on 22 windows: linear median 3.8°, FF 1.9°, 15 of 22 windows improved
+    assert np.median(g_ff) < 0.7 * np.median(g_lin)
+    assert np.mean(np.array(g_ff) < np.array(g_lin)) > 0.6
