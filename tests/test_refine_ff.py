@@ -184,10 +184,13 @@ def test_cauchy_per_row_rejects_gross_outliers_that_plain_least_squares_cannot()
         shift = rng.uniform(15, 30, (bad.sum(), 2)) * rng.choice([-1, 1], (bad.sum(), 2))
         prob.samples.pixel[bad] += shift
         g_cauchy = angle_deg(run_ff(prob, robust_loss="cauchy").g_I0, prob.g_I0)
+        g_huber = angle_deg(run_ff(prob, robust_loss="huber").g_I0, prob.g_I0)
         g_plain = angle_deg(run_ff(prob, robust_loss="none").g_I0, prob.g_I0)
-        # measured: clean 0.10-0.18°, Cauchy with outliers 0.02-0.14°, plain 2.3-15°
+        # measured: clean 0.10-0.18°, Cauchy with outliers 0.02-0.14°, Huber 0.14-0.23°,
+        # plain least squares 2.3-15°
         assert g_cauchy < 2 * g_clean + 0.05
-        assert g_plain > 5 * g_cauchy
+        assert g_huber < 2 * g_clean + 0.2
+        assert g_plain > 5 * max(g_cauchy, g_huber)
 
 
 # ------------------------------------------------------------------------- realistic IMU
