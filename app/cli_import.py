@@ -9,8 +9,15 @@ from pathlib import Path
 from ffinit_core.errors import FFInitError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad command line in one line (no usage block), exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="ffinit-import",
         description="Convert a ROS1 bag (or ROS2 bag folder) of EuRoC / TUM-VI to the ASL layout "
         "that --seq PATH and --data-root read.",
@@ -67,7 +74,10 @@ def main_import(args: argparse.Namespace) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse already printed its one line (or --help)
+        return int(exc.code or 0)
     try:
         print(main_import(args))
     except FFInitError as exc:

@@ -26,19 +26,31 @@ import numpy as np
 from ffinit_core.errors import ConfigError, FFInitError
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad command line in one line (no usage block), exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="ffinit-predict",
         description="Run a point-map model over the windows of a sequence; write the cache.",
     )
-    p.add_argument("--seq", required=True, help="sample name (room1), real name, or a path")
+    p.add_argument("--seq", help="sample name (room1), real name, or a path")
     p.add_argument("--data-root", type=Path, help="folder holding real EuRoC / TUM-VI sequences")
     p.add_argument(
         "--model",
-        required=True,
         help="da3 | da3:<preset> | vggt | pi3 (real, needs torch) or emulator:<profile>",
     )
-    p.add_argument("--out", type=Path, required=True, help="cache folder (created)")
+    p.add_argument("--out", type=Path, help="cache folder (created)")
+    p.add_argument(
+        "--check",
+        type=Path,
+        metavar="CACHE_DIR",
+        help="only list and verify a cache folder (exit 1 if any entry is bad)",
+    )
     p.add_argument(
         "--cache-name", help="model name the entries are stored under (default: --model)"
     )
@@ -220,13 +232,29 @@ def _bar(total: int, quiet: bool) -> Any:
     return tqdm(total=total, unit="window", desc="predict", file=sys.stderr, leave=False)
 
 
+def check_cache(cache_dir: Path) -> int:
+    """Print one line per entry; 0 when every entry is valid, 1 otherwise."""
+    from ffinit_core.models.cache import summarize_cache, verify_cache
+
+    text = summarize_cache(cache_dir)
+    print(text or f"{cache_dir}: empty")
+    bad = verify_cache(cache_dir)
+    print(f"{cache_dir}: {len(bad)} bad entries" if bad else f"{cache_dir}: all entries valid")
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse already printed its one line
-        return 2 if exc.code else 0
+    except SystemExit as exc:  # argparse already printed its one line (or --help)
+        return int(exc.code or 0)
     try:
+        if args.check is not None:
+            return check_cache(args.check)
+        for name in ("seq", "model", "out"):
+            if getattr(args, name) is None:
+                raise ConfigError(name, None, f"--{name} (or --check CACHE_DIR alone)")
         print(main_predict(args).summary())
     except FFInitError as exc:
         print(f"ffinit-predict: {exc}", file=sys.stderr)

@@ -18,6 +18,24 @@ from ffinit_core.models.cache import CacheWarning, list_cache
 T_LIST = "1.5,2.0,2.5"
 
 
+def _assert_same(a, b, where="result"):
+    """Equal structure and values; floats to 1e-9 relative. The cached point maps are bit
+    for bit the emulator's, but the emulator's own recorded true scale varies by ~1e-13
+    between calls (threaded reductions), which reaches the scored errors."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12), where
+    else:
+        assert a == b, where
+
+
 def _run_json(capsys, *argv: str) -> dict:
     capsys.readouterr()
     code = cli_run.main([*argv, "--json"])
@@ -54,7 +72,7 @@ def test_predict_then_run_from_cache_reproduces_the_model(seq_path, tmp_path, ca
         )
         # the label says where the prediction came from; every number is the same, bit for bit
         assert (replay.pop("model"), direct.pop("model")) == ("vggt", "emulator:vggt")
-        assert replay == direct
+        _assert_same(replay, direct)
         solved += direct["linear"] is not None
     assert solved >= 1  # the comparison covers real estimates, not only refusals
 
@@ -83,6 +101,12 @@ def test_predict_redoes_a_corrupt_entry(seq_path, tmp_path, capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert all(e.ok for e in list_cache(cache))
+    capsys.readouterr()
+    assert cli_predict.main(["--check", str(cache)]) == 0
+    assert "all entries valid" in capsys.readouterr().out
+    entry.path.write_bytes(b"junk")
+    assert cli_predict.main(["--check", str(cache)]) == 1
+    assert "1 bad entries" in capsys.readouterr().out
 
 
 def test_predict_bad_arguments_exit_2(seq_path, tmp_path, capsys):
@@ -91,6 +115,7 @@ def test_predict_bad_arguments_exit_2(seq_path, tmp_path, capsys):
         ["--t-list", "x"],
         ["--keyframes", "1"],
         ["--model", "dust3r"],
+        ["--out"],  # a missing value: argparse's own one-line error
     ):
         argv = ["--seq", seq_path, "--model", "emulator:vggt", "--out", str(tmp_path / "c")]
         argv.append("--quiet")
