@@ -111,3 +111,23 @@ def test_rrd_holds_every_attempt(sim_dir, tmp_path):
     params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
     assert [p["method"] for p in params] == ["ff", "ff"]  # the two attempts of the run
     assert len(column(ent["overview/success"], "Scalars:scalars")) == 2
+
+
+def test_sweep_writes_one_table_and_plot_per_parameter(sim_dir, tmp_path):
+    import cv2
+
+    seq_dir = sim_dir(imu_noise=False, bias=False)
+    out = tmp_path / "sweep"
+    argv = ["--seq", str(seq_dir), "--methods", "ff", "--model", "perfect", "--segment", "1.5",
+            "--out", str(out), "--sweep", "grid=1,3", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    table = (out / "sweep_grid_n.md").read_text().splitlines()
+    rows = [ln.split("|") for ln in table if ln.startswith("| 1 ") or ln.startswith("| 3 ")]
+    assert [(r[1].strip(), r[3].strip(), r[4].strip()) for r in rows] == [
+        ("1", "100.0", "0.50"), ("3", "100.0", "0.50")
+    ]  # fmt: skip
+    img = cv2.imread(str(out / "sweep_grid_n.png"))
+    assert img is not None and img.std() > 5.0
+    for v in (1, 3):
+        recs = read_attempts(out / "sweep_grid_n" / f"grid_n={v}" / "attempts.csv")
+        assert {r.sweep for r in recs} == {f"grid_n={v}"} and all(r.success for r in recs)
