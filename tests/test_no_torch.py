@@ -96,6 +96,7 @@ def test_everything_but_the_adapters_runs_without_torch(sim_dir):
     assert out["attempt"]["success"] == here["success"]
     assert out["attempt"]["failure"] == here["failure"]
     if here["gravity"] is not None:
-        assert np.allclose(out["attempt"]["gravity"], here["gravity"], rtol=0, atol=1e-12)
+        # same numbers (to 1e-9: the emulator's threaded reductions are not bit-stable)
+        assert np.allclose(out["attempt"]["gravity"], here["gravity"], rtol=0, atol=1e-9)
         assert abs(np.linalg.norm(here["gravity"]) - 9.81) < 1e-6
-        assert out["attempt"]["scale"] == here["scale"]
+        assert np.isclose(out["attempt"]["scale"], here["scale"], rtol=1e-9, atol=0)
