@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -25,6 +26,22 @@ from scipy.spatial.transform import Rotation
 from ffinit_core.errors import DataError
 from ffinit_core.models.base import Prediction
 from ffinit_core.models.profiles import EmulatorProfile, resolve_profile
+
+
+@dataclass
+class _TrueFrame:
+    """Error-free depth of one frame on the model grid (cached: it never changes)."""
+
+    depth: np.ndarray  # [H,W] float32, 0 where no scene (sky, outside, invalid)
+    edge: np.ndarray  # [H,W] bool: bilinear neighbourhood straddles a depth edge
+    sky: np.ndarray  # [H,W] bool: no depth (infinite)
+    valid: np.ndarray  # [H,W] bool: inside the raw image, scene or sky
+    n_scene: int
+    depth_sum: float
+    depth_max: float
+    valid_exact: np.ndarray  # valid without edges and sky (the perfect profile)
+    n_edge: int
+    n_sky: int
 
 
 class Emulator:
@@ -46,7 +63,8 @@ class Emulator:
             raise DataError(sequence.root, None, "ground truth poses for the emulator")
         if sequence.frames.depth_paths is None:
             raise DataError(sequence.root, None, "depth0/ images (synthetic) for the emulator")
-        self._frames: OrderedDict[tuple, tuple] = OrderedDict()
+        self._frames: OrderedDict[tuple, _TrueFrame] = OrderedDict()
+        self._static: dict[tuple, np.ndarray] = {}
         self._cache_frames = cache_frames
 
     # --- PointMapModel -------------------------------------------------------------
@@ -61,33 +79,17 @@ class Emulator:
         rng = np.random.default_rng(self._seed_sequence(t_ns))
         H, W = camera.height, camera.width
         N = t_ns.shape[0]
-        invd, edge, sky = zip(*(self._true_frame(int(t), camera) for t in t_ns), strict=True)
-        invd, edge, sky = np.stack(invd), np.stack(edge), np.stack(sky)
-        inside = self._inside(camera)
-        depth = np.where(invd > 0, 1.0 / np.maximum(invd, 1e-12), 0.0).astype(np.float32)
-        scene = (depth > 0) & inside[None]
-        mean_depth = float(depth[scene].mean()) if np.any(scene) else 1.0
-        max_depth = float(depth[scene].max()) if np.any(scene) else 1.0
+        truth = [self._true_frame(int(t), camera) for t in t_ns]
+        n_scene = sum(f.n_scene for f in truth)
+        mean_depth = sum(f.depth_sum for f in truth) / n_scene if n_scene else 1.0
+        max_depth = max((f.depth_max for f in truth), default=1.0) or 1.0
+        texture = self._texture(images, camera) if images is not None else None
 
-        texture = self._texture(images, camera) if images is not None else np.ones((N, H, W))
-        # --- depth errors (relative, along each pixel's ray) ---
-        if prof.depth_smooth > 0:
-            depth = depth * (1.0 + self._smooth_field(rng, N, H, W))
-        if prof.depth_noise > 0:
-            sigma = prof.depth_noise * (2.0 - texture)  # textureless cells: twice the noise
-            depth = depth * (1.0 + sigma * rng.standard_normal((N, H, W), dtype=np.float32))
-        # sky: finite, wrong depth (the model always answers something)
-        sky_depth = prof.sky_depth_factor * max_depth
-        sky_d = sky_depth * (1.0 + 0.3 * rng.random((N, H, W), dtype=np.float32))
-        depth = np.where(sky & inside[None], sky_d, depth)
-
-        # --- back-projection with the grid K (or a wrong focal when the model guesses it) ---
-        rays = self._rays(camera).reshape(-1, 3)  # [H*W,3], z = 1
+        # window-wide draws first (fixed order keeps a profile's errors reproducible)
+        rays = self._rays(camera)  # [H,W,3], z = 1
         if not prof.intrinsics and prof.focal_err > 0:
             f_scale = 1.0 / (1.0 + prof.focal_err * rng.standard_normal())
             rays = rays * np.array([f_scale, f_scale, 1.0], dtype=np.float32)
-
-        # --- into C0 with the true poses, then per-frame pose error ---
         R_C0_Ci, p_C0_Ci = self._relative_poses(t_ns)
         if prof.pose_rot_deg > 0 or prof.pose_trans_rel > 0:
             dR = Rotation.from_rotvec(
@@ -97,33 +99,46 @@ class Emulator:
             dR[0], dp[0] = np.eye(3), 0.0  # C0 is the map's own frame
             R_C0_Ci = dR @ R_C0_Ci
             p_C0_Ci = p_C0_Ci + dp
-
-        # --- confidence: >= 1 on valid cells, 0 = invalid ---
-        tex = prof.conf_floor + (1.0 - prof.conf_floor) * texture
-        conf = 1.0 + prof.conf_gain * tex
-        conf = np.where(edge, 1.0 + (conf - 1.0) * prof.flying_conf, conf)
-        conf = np.where(sky, 1.0 + prof.sky_conf * rng.random((N, H, W), dtype=np.float32), conf)
-        valid = inside[None] & ((depth > 0) | sky)
-        if prof.mask_edges:
-            valid &= ~edge & ~sky
-        conf = np.where(valid, conf, 0.0).astype(np.float32)
-
-        # P_C0 = R_C0_Ci (d ray) + p_C0_Ci per frame (cv2.transform: SIMD, no temporaries)
-        rays3 = rays.reshape(H, W, 3)
-        pts = np.empty((N, H, W, 3), np.float32)
-        dist_sum, n_valid = 0.0, 0
-        for i in range(N):
-            Rt = np.hstack([R_C0_Ci[i], p_C0_Ci[i][:, None]]).astype(np.float32)
-            pts[i] = cv2.transform(rays3 * depth[i][..., None], Rt)
-            pts[i] *= valid[i][..., None]
-            dist = cv2.magnitude(
-                cv2.magnitude(pts[i][..., 0], pts[i][..., 1]), pts[i][..., 2]
-            )  # |P| per cell
-            dist_sum += float(dist[valid[i]].sum())
-            n_valid += int(np.count_nonzero(valid[i]))
-
-        # --- arbitrary similarity (scale) then normalisation by the mean distance ---
+        fields = self._smooth_fields(rng, N, H, W) if prof.depth_smooth > 0 else None
         arbitrary = float(np.exp(prof.scale_log_std * rng.standard_normal()))
+
+        pts = np.empty((N, H, W, 3), np.float32)
+        conf = np.empty((N, H, W), np.float32)
+        dist_sum, n_valid = 0.0, 0
+        for i, f in enumerate(truth):
+            tex = texture[i] if texture is not None else np.ones((H, W), np.float32)
+            d = f.depth.copy()
+            if fields is not None:  # smooth relative error along each pixel's ray
+                d *= fields[i]
+            if prof.depth_noise > 0:  # fine noise, twice as strong on textureless cells
+                noise = rng.standard_normal((H, W), dtype=np.float32)
+                noise *= np.float32(prof.depth_noise) * (2.0 - tex)
+                noise += 1.0
+                d *= noise
+            c = np.float32(prof.conf_gain * (1.0 - prof.conf_floor)) * tex
+            c += np.float32(1.0 + prof.conf_gain * prof.conf_floor)
+            if prof.mask_edges:
+                valid = f.valid_exact
+            else:
+                valid = f.valid
+                if f.n_edge:  # flying pixels: kept, with a lower confidence
+                    c[f.edge] = 1.0 + (c[f.edge] - 1.0) * prof.flying_conf
+                if f.n_sky:  # the model answers something finite, with low confidence
+                    sky_d = prof.sky_depth_factor * max_depth
+                    d[f.sky] = sky_d * (1.0 + 0.3 * rng.random(f.n_sky, dtype=np.float32))
+                    c[f.sky] = 1.0 + prof.sky_conf * rng.random(f.n_sky, dtype=np.float32)
+            np.copyto(d, 0.0, where=~valid)
+            np.copyto(c, 0.0, where=~valid)
+            conf[i] = c
+            # P_C0 = R_C0_Ci (d ray) + p_C0_Ci on valid cells (cv2: SIMD, multithreaded)
+            P = pts[i]
+            P[:] = cv2.transform(rays * d[..., None], R_C0_Ci[i].astype(np.float32))
+            np.add(P, p_C0_Ci[i].astype(np.float32), out=P, where=valid[..., None])
+            dist = cv2.magnitude(cv2.magnitude(P[..., 0], P[..., 1]), P[..., 2])
+            dist_sum += float(np.sum(dist, dtype=np.float64))  # invalid cells are 0
+            n_valid += int(np.count_nonzero(valid))
+
+        # arbitrary similarity (scale), then normalisation by the mean distance (as VGGT)
         mean_dist = (dist_sum / n_valid if n_valid else 1.0) * arbitrary
         pts *= np.float32(arbitrary / mean_dist)
         true_scale = mean_dist / arbitrary
@@ -147,8 +162,8 @@ class Emulator:
             raise DataError(self.sequence.root, None, f"a camera frame at t = {t_ns} ns")
         return i
 
-    def _true_frame(self, t_ns: int, camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(inverse depth, depth-edge mask, sky mask) on the grid, cached per frame."""
+    def _true_frame(self, t_ns: int, camera) -> _TrueFrame:
+        """True depth on the grid with its edge / sky masks, cached per frame."""
         i = self._frame_index(t_ns)
         key = (i, camera.name, camera.width, camera.height, self.profile.edge_rel)
         if key in self._frames:
@@ -168,24 +183,52 @@ class Emulator:
         lo = cv2.erode(invd, np.ones((3, 3), np.uint8))
         raw_edge = ((hi - lo) > self.profile.edge_rel * hi) & ~hole
         lin = cv2.INTER_LINEAR
+        # bilinear in inverse depth: exact for planes in a pinhole image, and across a depth
+        # edge it gives the in-between values that real models show as flying pixels
         invd_g = cv2.remap(invd, map_x, map_y, lin, borderMode=cv2.BORDER_CONSTANT)
         edge_g = cv2.remap(raw_edge.astype(np.float32), map_x, map_y, lin) > 0
-        hole_f = hole.astype(np.float32)
-        hole_g = cv2.remap(hole_f, map_x, map_y, lin, borderMode=cv2.BORDER_REPLICATE)
+        hole_g = cv2.remap(
+            hole.astype(np.float32), map_x, map_y, lin, borderMode=cv2.BORDER_REPLICATE
+        )
         sky = hole_g > 0.5
         edge_g |= (hole_g > 0) & ~sky  # cells that mix scene and sky
-        invd_g = np.where(sky, 0.0, invd_g)
-        out = (invd_g, edge_g, sky)
+        inside = self._inside(camera)
+        scene = (invd_g > 0) & ~sky & inside
+        d = np.zeros_like(invd_g)
+        d[scene] = 1.0 / invd_g[scene]
+        edge_g &= inside
+        sky &= inside
+        out = _TrueFrame(
+            depth=d,
+            edge=edge_g,
+            sky=sky,
+            valid=(scene | sky) & inside,
+            n_scene=int(np.count_nonzero(scene)),
+            depth_sum=float(np.sum(d, dtype=np.float64)),
+            depth_max=float(d.max()) if d.size else 0.0,
+            valid_exact=scene & ~edge_g,
+            n_edge=int(np.count_nonzero(edge_g)),
+            n_sky=int(np.count_nonzero(sky)),
+        )
         self._frames[key] = out
         if len(self._frames) > self._cache_frames:
             self._frames.popitem(last=False)
         return out
 
     def _inside(self, camera) -> np.ndarray:
-        return np.asarray(camera.valid_mask(self.sequence.calib.camera))
+        key = ("inside", camera.name, camera.width, camera.height)
+        if key not in self._static:
+            self._static[key] = np.asarray(camera.valid_mask(self.sequence.calib.camera))
+        return self._static[key]
+
+    def _rays(self, camera) -> np.ndarray:
+        key = ("rays", camera.name, camera.width, camera.height, camera.fx, camera.cx)
+        if key not in self._static:
+            self._static[key] = self._make_rays(camera)
+        return self._static[key]
 
     @staticmethod
-    def _rays(camera) -> np.ndarray:
+    def _make_rays(camera) -> np.ndarray:
         u = (np.arange(camera.width, dtype=np.float32) - camera.cx) / camera.fx
         v = (np.arange(camera.height, dtype=np.float32) - camera.cy) / camera.fy
         rays = np.empty((camera.height, camera.width, 3), np.float32)
@@ -210,21 +253,21 @@ class Emulator:
         """Texture in [0, 1] per cell: smoothed image gradient magnitude / grad_ref."""
         out = np.empty((images.shape[0], camera.height, camera.width), np.float32)
         for i, img in enumerate(images):
-            f = img.astype(np.float32)
-            gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3)
-            gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3)
-            mag = cv2.blur(np.sqrt(gx * gx + gy * gy), (5, 5))
-            out[i] = np.clip(mag / self.profile.grad_ref, 0.0, 1.0)
+            gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+            gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+            mag = cv2.blur(cv2.magnitude(gx, gy), (5, 5))
+            out[i] = np.minimum(mag * np.float32(1.0 / self.profile.grad_ref), 1.0)
         return out
 
-    def _smooth_field(self, rng: np.random.Generator, N: int, H: int, W: int) -> np.ndarray:
-        """Low-frequency relative depth error [N,H,W]: coarse random grid, cubic upsampling."""
+    def _smooth_fields(self, rng: np.random.Generator, N: int, H: int, W: int) -> np.ndarray:
+        """1 + low-frequency relative depth error [N,H,W]: coarse random grid, cubic upsampled;
+        a fraction depth_smooth_shared of it is common to all frames of the window."""
         c = max(2, self.profile.smooth_cells)
         a = self.profile.depth_smooth_shared
         shared = rng.standard_normal((c, c)).astype(np.float32)
         out = np.empty((N, H, W), np.float32)
         for i in range(N):
             own = rng.standard_normal((c, c)).astype(np.float32)
-            coarse = np.sqrt(a) * shared + np.sqrt(1.0 - a) * own
-            out[i] = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
-        return self.profile.depth_smooth * out
+            coarse = self.profile.depth_smooth * (np.sqrt(a) * shared + np.sqrt(1.0 - a) * own)
+            out[i] = cv2.resize(coarse + 1.0, (W, H), interpolation=cv2.INTER_CUBIC)
+        return out

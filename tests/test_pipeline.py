@@ -1,0 +1,222 @@
+"""The linear stage end to end on rendered sequences with known truth, and its failure paths.
+
+Truth: the simulator's ground truth (poses, velocities, biases) and the emulator's recorded
+true scale. Numbers measured while writing these tests are in docs/linear.md.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ffinit_core.init.config import InitConfig
+from ffinit_core.init.pipeline import initialize, result_to_json
+from ffinit_core.init.records import CATEGORIES, STAGES, Failure, InitResult, Preintegration
+from ffinit_core.types import NS_PER_S, ImuData
+
+ROOT = Path(__file__).resolve().parents[1]
+STATIC_CLIP = ROOT.parent / "shared" / "data" / "euroc_v101_static"
+KEYS = ("gravity_deg_linear", "velocity_mps_linear", "scale_pct_linear")
+
+
+@pytest.fixture(scope="module")
+def clean_seq(sim_seq):
+    """2 s TUM-VI rig, noise-free and bias-free IMU."""
+    return sim_seq(duration_s=2.0, imu_noise=False, bias=False)
+
+
+@pytest.fixture(scope="module")
+def room1():
+    from ffinit_core.io.catalog import load_sequence
+
+    return load_sequence("room1")
+
+
+def _errors(seq, times, cfg, model=None):
+    out = []
+    for t in times:
+        res = initialize(seq, int(t), cfg, model=model)
+        assert res.linear is not None, res.failure
+        out.append([res.errors[k] for k in KEYS])
+    return np.array(out)
+
+
+def _window_times(seq, n, start_s=0.5, stop_s=None):
+    stop = seq.duration_s - 0.01 if stop_s is None else stop_s
+    return seq.t0_ns + (np.linspace(start_s, stop, n) * NS_PER_S).astype(np.int64)
+
+
+def test_perfect_model_noise_free_imu_is_nearly_exact(clean_seq):
+    from ffinit_core.models.emulator import Emulator
+
+    cfg = InitConfig.for_dataset("tumvi", model="perfect")
+    E = _errors(clean_seq, _window_times(clean_seq, 24), cfg, Emulator(clean_seq, "perfect"))
+    med, worst = np.median(E, axis=0), E.max(axis=0)
+    assert med[0] < 0.01 and med[1] < 0.002
+    # the floor is the discrete 200 Hz IMU integration (~3e-5 rad, ~3e-5 m over 0.5 s),
+    # amplified by depth / baseline into the scale: measured median 0.04 %, worst 0.15 %
+    assert med[2] < 0.1
+    assert worst[0] < 0.05 and worst[1] < 0.005 and worst[2] < 0.3
+
+
+def test_perfect_model_with_exact_preintegration_is_exact(clean_seq):
+    """Emulator + sampling + linear solve alone: preintegration from the ground truth."""
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.init import linear, metrics, sampling, window
+    from ffinit_core.models.emulator import Emulator
+
+    cfg = InitConfig.for_dataset("tumvi", model="perfect")
+    grid, emu, gt = model_grid_for(clean_seq), Emulator(clean_seq, "perfect"), clean_seq.gt
+    g_G = np.array([0.0, 0.0, 9.81])
+    for t in _window_times(clean_seq, 6):
+        win = window.select_window(clean_seq, int(t), cfg)
+        tk = win.t_ns
+        R = gt.rotation(tk).as_matrix()
+        p, v = gt.position(tk), gt.velocity(tk)
+        dt = (tk - tk[0]) / NS_PER_S
+        R0 = R[0].T
+        alpha = np.array(
+            [R0 @ (p[i] - p[0] - v[0] * dt[i] + 0.5 * g_G * dt[i] ** 2) for i in range(len(tk))]
+        )
+        pre = Preintegration(
+            dt, R0[None] @ R, alpha, np.zeros_like(alpha), np.zeros(3), np.zeros(3)
+        )
+        pred = emu.predict(win.images, grid, tk)
+        samples = sampling.sample_points(pred, grid, cfg)
+        system = linear.build_linear_system(samples, pre, clean_seq.calib, cfg)
+        x = linear.solve_system(system, None, 9.81)
+        truth = metrics.window_truth(clean_seq, win, pred)
+        assert metrics.gravity_error_deg(x[4:], truth.g_I0) < 1e-3
+        assert metrics.scale_error_pct(x[0], truth.scale) < 2e-3
+        assert metrics.velocity_error_mps(x[1:4], truth.v_I0) < 1e-4
+
+
+def test_perfect_model_on_room1_bias_truth_and_zero(room1):
+    from ffinit_core.models.emulator import Emulator
+
+    model = Emulator(room1, "perfect", cache_frames=128)  # both passes reuse the true depth
+    times = _window_times(room1, 20, 2.0, 29.0)
+    e_truth = _errors(room1, times, InitConfig.for_dataset("tumvi", bias="truth"), model)
+    e_zero = _errors(room1, times, InitConfig.for_dataset("tumvi", bias="zero"), model)
+    med_t, med_z = np.median(e_truth, axis=0), np.median(e_zero, axis=0)
+    # realistic TUM-VI IMU noise over 0.5 s: measured medians 0.057 deg, 0.005 m/s, 0.38 %
+    assert med_t[0] < 0.08 and med_t[1] < 0.01 and med_t[2] < 0.6
+    # the sample's biases (|b_g| ~ 0.024 rad/s: ~0.7 deg over the window) explain the rest:
+    # measured medians with zero bias 1.9 deg, 0.29 m/s, 30 %
+    assert med_z[0] > 10 * med_t[0] and med_z[2] > 10 * med_t[2]
+
+
+def test_vggt_profile_errors_finite_and_larger_than_perfect(room1):
+    times = _window_times(room1, 5, 2.0, 29.0)
+    cfg_p = InitConfig.for_dataset("tumvi", model="perfect", bias="truth")
+    cfg_v = InitConfig.for_dataset("tumvi", model="vggt", bias="truth")
+    e_p, e_v = _errors(room1, times, cfg_p), _errors(room1, times, cfg_v)
+    assert np.all(np.isfinite(e_v))
+    assert np.all(np.median(e_v, axis=0) > 5 * np.median(e_p, axis=0))
+
+
+def test_static_euroc_clip_fails_low_rotation():
+    from ffinit_core.io.asl import read_sequence
+
+    seq = read_sequence(STATIC_CLIP)
+    cfg = InitConfig.for_dataset("euroc")
+    res = initialize(seq, seq.t0_ns + int(1.5 * NS_PER_S), cfg)
+    assert not res.success and res.failure.reason == "obs.low_rotation"
+    assert res.failure.category == "obs"
+    assert res.failure.measured < res.failure.threshold == 5.0
+    assert "deg <" in res.failure.message
+
+
+class Recorder:
+    def __init__(self):
+        self.stages = []
+
+    def on_stage(self, stage, record):
+        self.stages.append((stage, record))
+
+
+class Broken:
+    def on_stage(self, stage, record):
+        raise RuntimeError("observer bug")
+
+
+def test_observers_see_stages_in_order_and_a_broken_one_changes_nothing(clean_seq):
+    cfg = InitConfig.for_dataset("tumvi", model="perfect")
+    t = int(_window_times(clean_seq, 1, 1.5)[0])
+    rec = Recorder()
+    res = initialize(clean_seq, t, cfg, observers=(Broken(), rec))
+    names = [s for s, _ in rec.stages]
+    assert names[-1] == "result" and rec.stages[-1][1] is res
+    assert names == sorted(names, key=STAGES.index)
+    for stage in (
+        "window",
+        "preintegration",
+        "prediction",
+        "samples",
+        "linear_system",
+        "ransac",
+        "linear_solution",
+    ):
+        assert stage in names
+    plain = initialize(clean_seq, t, cfg)
+    assert plain.success == res.success
+    # stateless and deterministic (to the last bits that memory alignment may change in BLAS)
+    assert plain.errors == pytest.approx(res.errors, rel=1e-7)
+
+
+class RaisingModel:
+    name = "raises"
+
+    def key(self):
+        return "raises"
+
+    def predict(self, images, camera, t_ns):
+        raise RuntimeError("model crashed")
+
+
+def _assert_failure(res: InitResult, reason: str):
+    assert isinstance(res, InitResult) and not res.success
+    assert isinstance(res.failure, Failure)
+    assert res.failure.category in CATEGORIES
+    assert res.failure.reason == reason, res.failure
+    assert res.failure.reason.startswith(res.failure.category + ".")
+    assert res.failure.message
+    out = result_to_json(res)
+    assert out["failure"]["reason"] == reason and out["success"] is False
+
+
+def test_every_failure_path_reports_category_and_reason(clean_seq):
+    base = InitConfig.for_dataset("tumvi", model="perfect")
+    t = int(_window_times(clean_seq, 1, 1.5)[0])
+    seq = clean_seq
+    _assert_failure(initialize(seq, seq.t0_ns + int(0.2 * NS_PER_S), base), "obs.window_outside")
+    _assert_failure(initialize(seq, t, base.replace(keyframes=30)), "obs.too_few_frames")
+    _assert_failure(initialize(seq, t, base.replace(min_rotation_deg=500)), "obs.low_rotation")
+    _assert_failure(initialize(seq, t, base.replace(conf_threshold=100)), "obs.too_few_samples")
+    _assert_failure(initialize(seq, t, base.replace(keyframes=2)), "lin.rank_deficient")
+    _assert_failure(initialize(seq, t, base.replace(ransac_threshold=1e-9)), "lin.ransac_inliers")
+    _assert_failure(initialize(seq, t, base.replace(max_linear_residual=1e-12)), "lin.residual")
+    _assert_failure(initialize(seq, t, base, model=RaisingModel()), "error.RuntimeError")
+    # an IMU gap inside the window
+    gap = copy.copy(seq)
+    keep = np.abs(seq.imu.t_ns - (t - int(0.2 * NS_PER_S))) > int(0.05 * NS_PER_S)
+    gap.imu = ImuData(seq.imu.t_ns[keep], seq.imu.gyro[keep], seq.imu.accel[keep])
+    _assert_failure(initialize(gap, t, base), "obs.imu_gap")
+    # a keyframe image that is missing on disk
+    missing = copy.copy(seq)
+    missing.frames = copy.copy(seq.frames)
+    missing.frames.image_paths = list(seq.frames.image_paths)
+    j = seq.frames.nearest(t)
+    missing.frames.image_paths[j] = Path("/nonexistent/frame.png")
+    res = initialize(missing, t, base)
+    _assert_failure(res, "obs.missing_image")
+    assert "/nonexistent/frame.png" in res.failure.message
+    # --bias truth on a sequence without bias ground truth
+    nobias = copy.copy(seq)
+    nobias.gt = copy.copy(seq.gt)
+    nobias.gt.b_g = None
+    nobias.gt.b_a = None
+    _assert_failure(initialize(nobias, t, base.replace(bias="truth")), "error.ConfigError")
