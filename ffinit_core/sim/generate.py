@@ -21,6 +21,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -187,18 +188,36 @@ def _imu_yaml(rig: Rig) -> str:
     )
 
 
-def _write_frames(mav0: Path, t_cam: np.ndarray, frames: list) -> None:
-    """frames: iterable of (image uint8, depth float32) in time order."""
+def _write_frames(
+    mav0: Path,
+    t_cam: np.ndarray,
+    render: Callable[[int], tuple[np.ndarray, np.ndarray]],
+    workers: int,
+    tick: Callable[[], None],
+) -> None:
+    """Render frame i with render(i) and write cam0 / depth0 PNGs, on `workers` threads
+    (numpy, cv2.remap and the PNG encoder release the GIL); every frame is a pure function
+    of its pose, so the bytes do not depend on the thread count."""
     for sub in ("cam0", "depth0"):
         (mav0 / sub / "data").mkdir(parents=True)
-    rows = []
-    for t, (img, depth) in zip(t_cam, frames, strict=True):
-        name = f"{int(t)}.png"
-        cv2.imwrite(str(mav0 / "cam0" / "data" / name), img)
+    names = [f"{int(t)}.png" for t in t_cam]
+
+    def one(i: int) -> None:
+        img, depth = render(i)
+        cv2.imwrite(str(mav0 / "cam0" / "data" / names[i]), img)
         mm = np.rint(depth.astype(np.float64) * 1000.0)
         mm[(mm > 65535) | (mm < 0)] = 0
-        cv2.imwrite(str(mav0 / "depth0" / "data" / name), mm.astype(np.uint16))
-        rows.append(f"{int(t)},{name}")
+        cv2.imwrite(str(mav0 / "depth0" / "data" / names[i]), mm.astype(np.uint16))
+
+    if workers <= 1:
+        for i in range(len(names)):
+            one(i)
+            tick()
+    else:
+        with ThreadPoolExecutor(workers) as pool:
+            for _ in pool.map(one, range(len(names))):
+                tick()
+    rows = [f"{int(t)},{name}" for t, name in zip(t_cam, names, strict=True)]
     table = "#timestamp [ns],filename\n" + "\n".join(rows) + "\n"
     for sub in ("cam0", "depth0"):
         (mav0 / sub / "data.csv").write_text(table)
@@ -209,11 +228,13 @@ def generate(
     out_dir: Path | str,
     base_dir: Path | str | None = None,
     progress: bool | Callable[[int, int], None] = False,
+    workers: int = 2,
 ) -> Path:
     """Render the sequence of spec into out_dir (replaced atomically); returns out_dir.
 
     base_dir: where a relative trajectory.gt_file is looked up (default: the working dir).
     progress: True for a tqdm bar, or a callback (done, total) per frame.
+    workers: rendering threads (the output does not depend on it).
     """
     spec = normalize_spec(spec)
     out_dir = Path(out_dir)
@@ -250,23 +271,29 @@ def generate(
     try:
         mav0 = tmp / "mav0"
 
-        def frames():
-            bar = None
-            if progress is True:
-                from tqdm import tqdm
+        bar = None
+        if progress is True:
+            from tqdm import tqdm
 
-                bar = tqdm(total=len(cam_idx), desc=f"render {spec['name']}", unit="frame")
-            for n_done, k in enumerate(cam_idx, start=1):
-                R_G_C = R_G_I[k].as_matrix() @ rig.T_I_C[:3, :3]
-                yield renderer.render(R_G_C, p_G_C[k])
-                if bar is not None:
-                    bar.update(1)
-                elif callable(progress):
-                    progress(n_done, len(cam_idx))
+            bar = tqdm(total=len(cam_idx), desc=f"render {spec['name']}", unit="frame")
+        done = [0]
+
+        def tick() -> None:
+            done[0] += 1
+            if bar is not None:
+                bar.update(1)
+            elif callable(progress):
+                progress(done[0], len(cam_idx))
+
+        def render(i: int) -> tuple[np.ndarray, np.ndarray]:
+            k = cam_idx[i]
+            return renderer.render(R_G_I[k].as_matrix() @ rig.T_I_C[:3, :3], p_G_C[k])
+
+        try:
+            _write_frames(mav0, t_imu[cam_idx], render, workers, tick)
+        finally:
             if bar is not None:
                 bar.close()
-
-        _write_frames(mav0, t_imu[cam_idx], frames())
         imu_dir = mav0 / "imu0"
         imu_dir.mkdir()
         (imu_dir / "data.csv").write_text(
