@@ -301,3 +301,29 @@ def test_methods_together_give_the_rows_of_each_alone():
     for m in METHODS:
         alone = run_segment(src.attempt_fn("s", m), seg, method=m, **kw)
         assert [r.to_row() for r in alone] == [r.to_row() for r in together[m]]
+
+
+def test_rows_read_back_equal_the_rows_in_memory(tmp_path):
+    rec = record_from_result(
+        _result("ff", T0 + NS, True),
+        seq="s", method="ff", sweep="", segment=0, attempt=0,
+        t_new_ns=T0 + NS, t0_ns=T0, window_ns=NS // 2, wall_ms=1.23456789,
+    )  # fmt: skip
+    rec.gravity_deg_linear = None
+    rec2 = record_from_result(
+        SimpleResult(errors={"scale_pct_refined": 1.0 / 3.0 + 1e-14}, timing={"x": 1.0000004}),
+        seq="s", method="ff", sweep="", segment=0, attempt=1,
+        t_new_ns=T0 + NS, t0_ns=T0, window_ns=NS // 2, wall_ms=1.23456789,
+    )  # fmt: skip
+    rec.attempts_in_segment = rec2.attempts_in_segment = 2
+    log = AttemptLog(tmp_path / "attempts.csv")
+    log.append([rec, rec2])
+    back = read_attempts(tmp_path / "attempts.csv")
+    assert back == [rec, rec2]
+    assert rec2.scale_pct_refined == 0.3333333333 and rec2.time_ms == 1.235
+
+
+class SimpleResult:
+    def __init__(self, errors: dict, timing: dict):
+        self.success, self.failure = True, None
+        self.errors, self.timing_ms = errors, timing

@@ -165,14 +165,16 @@ def _float(text: str) -> float | None:
 
 
 def _num(value: Any) -> float | None:
-    """A finite float or None (errors may be None, NaN or numpy scalars)."""
+    """A finite float rounded to 10 significant digits, or None (errors may be None, NaN or
+    numpy scalars). Rounding makes a row read back from attempts.csv equal to the row in
+    memory, and hides last-digit jitter of the model's true scale between processes."""
     if value is None:
         return None
     try:
         v = float(value)
     except (TypeError, ValueError):
         return None
-    return v if math.isfinite(v) else None
+    return float(f"{v:.10g}") if math.isfinite(v) else None
 
 
 def record_from_result(
@@ -192,8 +194,10 @@ def record_from_result(
     failure = getattr(result, "failure", None)
     success = bool(getattr(result, "success", False)) and failure is None
     errors = getattr(result, "errors", None) or {}
-    timing = {k: float(v) for k, v in (getattr(result, "timing_ms", None) or {}).items()}
-    total = timing.get("total", wall_ms)
+    timing = {
+        k: round(float(v), 3) for k, v in (getattr(result, "timing_ms", None) or {}).items()
+    }  # 1 µs, as written in attempts.csv
+    total = timing.get("total", round(wall_ms, 3))
     stages = {k: v for k, v in timing.items() if k != "total"}
     return AttemptRecord(
         seq=seq,
