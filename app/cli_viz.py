@@ -270,7 +270,10 @@ def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
                 panel.save()
             panel.close()
         if server is not None:
-            server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
+        rec.flush()
+        rec.disconnect()  # before the server goes: no "connection severed" on exit
         if proc is not None:
             proc.terminate()
             proc.wait(timeout=10)
