@@ -132,3 +132,74 @@ def test_real_clip_bag_to_review_end_to_end(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     assert code == 1 and res["failure"]["reason"] == "obs.low_rotation"
     assert res["failure"]["measured"] < res["failure"]["threshold"] == 5.0  # EuRoC gate
+
+
+def test_image_encodings_import_pixel_exact(tmp_path):
+    """mono16 (TUM-VI's 16-bit bags), big-endian mono16, rgb8 and PNG-compressed images."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    rng = np.random.default_rng(0)
+    g16 = rng.integers(0, 65535, (6, 5), dtype=np.uint16)
+    rgb = rng.integers(0, 255, (6, 5, 3), dtype=np.uint8)
+    g8 = rng.integers(0, 255, (6, 5), dtype=np.uint8)
+
+    def header(t):
+        stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id="cam0")
+
+    def image(t, arr, enc, big=0):
+        data = arr.astype(arr.dtype.newbyteorder(">")) if big else arr
+        return T["sensor_msgs/msg/Image"](
+            header=header(t),
+            height=arr.shape[0],
+            width=arr.shape[1],
+            encoding=enc,
+            is_bigendian=big,
+            step=arr.shape[1] * arr.itemsize * (arr.shape[2] if arr.ndim == 3 else 1),
+            data=np.frombuffer(data.tobytes(), np.uint8),
+        )
+
+    bag = tmp_path / "enc.bag"
+    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    with Writer(bag) as w:
+        ci = w.add_connection("/cam0/image_raw", "sensor_msgs/msg/Image", typestore=ts)
+        cc = w.add_connection("/cam0/compressed", "sensor_msgs/msg/CompressedImage", typestore=ts)
+        cu = w.add_connection("/imu0", "sensor_msgs/msg/Imu", typestore=ts)
+        msgs = [
+            (1, image(1, g16, "mono16")),
+            (2, image(2, g16, "mono16", big=1)),
+            (3, image(3, rgb, "rgb8")),
+        ]
+        for t, m in msgs:
+            w.write(ci, t, ts.serialize_ros1(m, "sensor_msgs/msg/Image"))
+        png = cv2.imencode(".png", g8)[1]
+        cm = T["sensor_msgs/msg/CompressedImage"](header=header(4), format="png", data=png)
+        w.write(cc, 4, ts.serialize_ros1(cm, "sensor_msgs/msg/CompressedImage"))
+        z = np.zeros(9)
+        imu = T["sensor_msgs/msg/Imu"](
+            header=header(1),
+            orientation=Q(x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=z,
+            angular_velocity=V3(x=0.1, y=0.2, z=0.3),
+            angular_velocity_covariance=z,
+            linear_acceleration=V3(x=0.0, y=0.0, z=9.81),
+            linear_acceleration_covariance=z,
+        )
+        w.write(cu, 1, ts.serialize_ros1(imu, "sensor_msgs/msg/Imu"))
+
+    def load(out, t):
+        return cv2.imread(str(out / "mav0" / "cam0" / "data" / f"{t}.png"), cv2.IMREAD_UNCHANGED)
+
+    out = tmp_path / "raw"
+    assert import_bag(bag, out).images == 3
+    assert load(out, 1).dtype == np.uint16 and np.array_equal(load(out, 1), g16)
+    assert np.array_equal(load(out, 2), g16)  # big-endian payload
+    assert np.array_equal(load(out, 3), rgb[..., ::-1])  # stored BGR as OpenCV writes it
+    out2 = tmp_path / "compressed"
+    assert import_bag(bag, out2, cam_topic="/cam0/compressed").images == 1
+    assert np.array_equal(load(out2, 4), g8)
+    imu_csv = read_csv_table(out / "mav0" / "imu0" / "data.csv", 7, "imu")
+    assert imu_csv.values.tolist() == [[0.1, 0.2, 0.3, 0.0, 0.0, 9.81]]

@@ -114,7 +114,8 @@ def _image_array(msg, msgtype: str, bag: Path) -> np.ndarray:
     itemsize = np.dtype(dtype).itemsize
     raw = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
     raw = raw[:, : msg.width * ch * itemsize].copy()
-    img = raw.view(dtype.newbyteorder(">") if msg.is_bigendian else dtype).astype(dtype)
+    dt = np.dtype(dtype)
+    img = raw.view(dt.newbyteorder(">") if msg.is_bigendian else dt).astype(dt)
     img = img.reshape(msg.height, msg.width, ch) if ch > 1 else img.reshape(msg.height, msg.width)
     return img[..., ::-1].copy() if enc == "rgb8" else img
 
