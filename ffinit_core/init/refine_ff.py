@@ -37,15 +37,6 @@ from ffinit_core.init.regions import neighbour_pairs
 from ffinit_core.types import Calibration
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (broadcast), cheaper than np.cross for small arrays."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
 class FrameReprojection:
     """The reprojection residuals of all samples of one frame and their Jacobians.
 
@@ -69,6 +60,7 @@ class FrameReprojection:
         self.p_I_C = np.asarray(calib.p_I_C, float)
         self.f = np.array([camera.fx, camera.fy], float)
         self.c = np.array([camera.cx, camera.cy], float)
+        self._rows = np.arange(self.q.shape[0])
 
     def evaluate(
         self,
@@ -88,33 +80,33 @@ class FrameReprojection:
         p_Ii = p_I0 @ R_Ii_I0.T + Ri.T @ (p0 - pi)
         p_C = (p_Ii - self.p_I_C) @ self.R_I_C
         inv_z = 1.0 / p_C[:, 2]
-        x, y = p_C[:, 0] * inv_z, p_C[:, 1] * inv_z
-        r = np.empty((p_C.shape[0], 2))
-        r[:, 0] = self.f[0] * x + self.c[0] - self.z[:, 0]
-        r[:, 1] = self.f[1] * y + self.c[1] - self.z[:, 1]
+        xy = p_C[:, :2] * inv_z[:, None]
+        r = self.f * xy + self.c - self.z
         if not jacobians:
             return r, None
         m = r.shape[0]
-        # d pixel / d p_C = [[fx, 0, -fx x], [0, fy, -fy y]] / z, so for any 3x3 M
-        # (d pixel / d p_C) M has rows f (M[0 or 1] - (x or y) M[2]) / z.
         M1 = self.R_I_C.T  # d p_C / d p_Ii
-        M0 = M1 @ R_Ii_I0  # d p_C / d p_I0 (= d p_C / d p_G @ R0)
-        J_Ii = np.empty((m, 2, 3))
-        A0 = np.empty((m, 2, 3))
-        for J, M in ((J_Ii, M1), (A0, M0)):
-            J[:, 0] = (self.f[0] * inv_z)[:, None] * (M[0] - x[:, None] * M[2])
-            J[:, 1] = (self.f[1] * inv_z)[:, None] * (M[1] - y[:, None] * M[2])
-        J0 = np.empty((m, 2, 6))
-        Ji = np.empty((m, 2, 6))
-        # a^T [p]x = (a x p)^T: rotation columns as cross products, no skew matrices.
-        J0[:, :, :3] = _cross(p_I0[:, None, :], A0)
-        J0[:, :, 3:] = A0
-        Ji[:, :, :3] = _cross(J_Ii, p_Ii[:, None, :])
-        Ji[:, :, 3:] = -J_Ii
-        dq = (A0 @ self.q[:, :, None])[:, :, 0] * ds[self.region][:, None]
+        M0 = M1 @ R_Ii_I0  # d p_C / d p_I0
+        # D [m,3,13] = d p_C / d [omega_0, v_0, omega_i, v_i, s] (tangents: T Exp(xi)):
+        # p_G moves by R0 (omega_0 x p_I0 + v_0); p_Ii then by -(omega_i x p_Ii) - v_i.
+        D = np.empty((m, 3, 13))
+        D[:, :, 0:3] = -(M0 @ viba.skew(p_I0))
+        D[:, :, 3:6] = M0
+        D[:, :, 6:9] = M1 @ viba.skew(p_Ii)
+        D[:, :, 9:12] = -M1
+        D[:, :, 12] = (self.q @ M0.T) * ds[self.region][:, None]
+        Jp = np.zeros((m, 2, 3))  # d pixel / d p_C
+        Jp[:, 0, 0] = self.f[0] * inv_z
+        Jp[:, 1, 1] = self.f[1] * inv_z
+        Jp[:, :, 2] = -(self.f * xy) * inv_z[:, None]
+        J = Jp @ D  # one batched product for all blocks
         JS = np.zeros((m, 2, self.n_regions))
-        JS[np.arange(m), :, self.region] = dq
-        return r, [J0.reshape(2 * m, 6), Ji.reshape(2 * m, 6), JS.reshape(2 * m, -1)]
+        JS[self._rows, :, self.region] = J[:, :, 12]
+        return r, [
+            J[:, :, 0:6].reshape(2 * m, 6),
+            J[:, :, 6:12].reshape(2 * m, 6),
+            JS.reshape(2 * m, -1),
+        ]
 
     def factor(self, frame: int, conf: np.ndarray, config: InitConfig) -> gtsam.CustomFactor:
         sigmas = np.repeat(config.sigma_px / np.maximum(np.asarray(conf, float), 1e-9), 2)
