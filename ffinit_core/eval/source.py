@@ -7,6 +7,7 @@ not ship sequences between processes.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,9 @@ _MODELS: dict[tuple, Any] = {}
 
 class SharedPrediction:
     """Wraps a model so that attempts of several methods on the same window (the protocol
-    runs them frame by frame together) compute the prediction once.
+    runs them frame by frame together) compute the prediction once. Attempts that reuse it
+    are charged its compute time (``_charge_shared_prediction``), so runtimes stay those of
+    each method alone.
 
     The key is the keyframe times and the model-grid camera; hits return copies so no
     method can change what another sees. The emulator is deterministic per window, so this
@@ -34,7 +37,9 @@ class SharedPrediction:
         self.inner = inner
         self.name = getattr(inner, "name", "model")
         self.size = size
-        self._memo: dict[tuple, Any] = {}
+        self._memo: dict[tuple, tuple[Any, float]] = {}
+        #: (hit, ms the prediction took when it was computed) of the last predict call
+        self.last: tuple[bool, float] = (False, 0.0)
 
     def key(self) -> str:
         return self.inner.key()
@@ -50,11 +55,30 @@ class SharedPrediction:
             getattr(camera, "height", None),
             None if K is None else tuple(np.asarray(K, float).ravel()),
         )
-        if key not in self._memo:
+        hit = key in self._memo
+        if not hit:
             while len(self._memo) >= self.size:
                 self._memo.pop(next(iter(self._memo)))
-            self._memo[key] = self.inner.predict(images, camera, t_ns)
-        return _copy_prediction(self._memo[key])
+            t0 = time.perf_counter()
+            pred = self.inner.predict(images, camera, t_ns)
+            self._memo[key] = (pred, 1e3 * (time.perf_counter() - t0))
+        pred, ms = self._memo[key]
+        self.last = (hit, ms)
+        return _copy_prediction(pred)
+
+
+def _charge_shared_prediction(result: Any, last: tuple[bool, float]) -> None:
+    """Per-attempt cost as if the method ran alone: a reused prediction is charged the time
+    it took to compute (the paper's runtime comparison includes inference in every method).
+    """
+    hit, ms = last
+    timing = getattr(result, "timing_ms", None)
+    if not hit or not timing or "prediction" not in timing:
+        return
+    extra = ms - float(timing["prediction"])
+    timing["prediction"] = ms
+    if "total" in timing:
+        timing["total"] = float(timing["total"]) + extra
 
 
 def _copy_prediction(pred: Any) -> Any:
@@ -138,7 +162,10 @@ class PipelineSource:
         obs = tuple(observers)
 
         def attempt(t_new_ns: int) -> Any:
-            return pipeline.initialize(seq, int(t_new_ns), cfg, model=model, observers=obs)
+            model.last = (False, 0.0)
+            result = pipeline.initialize(seq, int(t_new_ns), cfg, model=model, observers=obs)
+            _charge_shared_prediction(result, model.last)
+            return result
 
         return attempt
 
