@@ -33,6 +33,7 @@ class Renderer:
         rays = camera.unproject_unit(px)
         rays[~np.all(np.isfinite(rays), axis=1)] = [0.0, 0.0, -1.0]
         self.rays_C = rays.astype(np.float32)
+        self._rays_soa = [np.ascontiguousarray(self.rays_C[:, k]) for k in range(3)]
         # Angle subtended by one pixel along the ray (for the texture footprint).
         f = float(np.mean(camera.intrinsics[:2]))
         self.pixel_angle = np.float32(1.0 / f)
@@ -53,18 +54,19 @@ class Renderer:
     def render(self, R_G_C: np.ndarray, p_G_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Image and z-depth of the camera at pose (R_G_C [3,3], p_G_C [3])."""
         o = np.asarray(p_G_C, dtype=np.float32)
-        d = self.rays_C @ np.asarray(R_G_C, dtype=np.float32).T
+        R = np.asarray(R_G_C, dtype=np.float32)
+        rc = self._rays_soa
         # Structure of arrays: per-component vectors are much faster than reductions over
         # a length-3 axis.
-        dc = [np.ascontiguousarray(d[:, k]) for k in range(3)]
+        dc = [R[k, 0] * rc[0] + R[k, 1] * rc[1] + R[k, 2] * rc[2] for k in range(3)]
         with np.errstate(divide="ignore"):
             inv = [np.float32(1.0) / c for c in dc]
-        n = d.shape[0]
+        n = rc[0].shape[0]
         t_best = np.full(n, np.inf, dtype=np.float32)
         axis = np.zeros(n, dtype=np.int8)
         box_id = np.full(n, -1, dtype=np.int16)
         for k, box in enumerate(self.scene.boxes):
-            self._intersect(box, k, o, d, inv, t_best, axis, box_id)
+            self._intersect(box, k, o, dc, inv, t_best, axis, box_id)
         hit = box_id >= 0
         image = np.full(n, self.scene.sky, dtype=np.float32)
         if np.any(hit):
@@ -75,7 +77,7 @@ class Renderer:
         img = np.clip(np.rint(image), 0, 255).astype(np.uint8)
         return img.reshape(h, w), depth.astype(np.float32).reshape(h, w)
 
-    def _intersect(self, box: Box, k: int, o, d, inv, t_best, axis, box_id) -> None:
+    def _intersect(self, box: Box, k: int, o, dc, inv, t_best, axis, box_id) -> None:
         """Slab test of one box; updates the nearest hit (t_best, axis, box_id) in place."""
         lo = box.lo.astype(np.float32) - o
         hi = box.hi.astype(np.float32) - o
@@ -86,7 +88,9 @@ class Renderer:
             dist = float(np.linalg.norm(c))
             if dist > r * 1.0001:
                 cos_max = np.sqrt(max(0.0, 1.0 - (r / dist) ** 2))
-                sel = np.nonzero(d @ (c / dist) >= cos_max - 1e-4)[0]
+                e = c / dist
+                cos_ray = e[0] * dc[0] + e[1] * dc[1] + e[2] * dc[2]
+                sel = np.nonzero(cos_ray >= cos_max - 1e-4)[0]
                 if sel.size == 0:
                     return
         iv = inv if sel is None else [c[sel] for c in inv]

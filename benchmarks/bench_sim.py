@@ -1,0 +1,93 @@
+"""Simulator speed: render ms/frame per scene and rig (median, 1 and 2 threads), spline
+fit and IMU synthesis times, and the wall time of rendering the room1 sample.
+
+    python benchmarks/bench_sim.py [--frames 40] [--room1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ffinit_core.sim.imu_synth import synthesize_imu
+from ffinit_core.sim.render import Renderer
+from ffinit_core.sim.rigs import get_rig
+from ffinit_core.sim.scene import build_scene
+from ffinit_core.sim.trajectory import handheld, replay
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _poses(rig, spl, n):
+    out = []
+    for t in np.linspace(0.0, 9.9, n):
+        R = spl.rotation([t]).as_matrix()[0]
+        out.append((R @ rig.T_I_C[:3, :3], spl.position([t])[0] + R @ rig.T_I_C[:3, 3]))
+    return out
+
+
+def bench_render(n_frames: int) -> None:
+    print(f"{'rig':6} {'scene':11} {'1 thread ms':>12} {'2 threads ms/frame':>19} {'ratio':>6}")
+    for rig_name in ("tumvi", "euroc"):
+        rig = get_rig(rig_name)
+        spl = handheld(0, 10.0, rig.T_I_C[:3, :3])
+        p = spl.position(np.arange(0.0, 10.0, 0.01))
+        for kind in ("room", "lowtex", "repetitive", "outdoor"):
+            r = Renderer(rig.camera, build_scene(kind, p.min(0), p.max(0), 0))
+            poses = _poses(rig, spl, n_frames)
+            ts = []
+            for P in poses:
+                t0 = time.perf_counter()
+                r.render(*P)
+                ts.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            with ThreadPoolExecutor(2) as pool:
+                list(pool.map(lambda P, r=r: r.render(*P), poses))
+            par = (time.perf_counter() - t0) / len(poses)
+            med = float(np.median(ts))
+            print(f"{rig_name:6} {kind:11} {med * 1e3:12.1f} {par * 1e3:19.1f} {med / par:6.2f}")
+
+
+def bench_motion() -> None:
+    gt = ROOT.parent / "shared" / "data" / "tumvi_gt" / "dataset-room1_512_16.csv"
+    if gt.is_file():
+        t0 = time.perf_counter()
+        replay(gt, 30.0, 30.0)
+        print(f"replay fit, 30 s of room1: {(time.perf_counter() - t0) * 1e3:.0f} ms")
+    spl = handheld(0, 30.0, get_rig("tumvi").T_I_C[:3, :3])
+    t_ns = np.arange(0, 6001, dtype=np.int64) * 5_000_000
+    t0 = time.perf_counter()
+    synthesize_imu(spl, t_ns, 0, get_rig("tumvi").imu_noise, 0)
+    print(f"IMU synthesis, 30 s at 200 Hz: {(time.perf_counter() - t0) * 1e3:.0f} ms")
+
+
+def bench_room1() -> None:
+    from ffinit_core.sim import generate, load_spec
+
+    sample = ROOT / "sample_data" / "room1"
+    out = Path(tempfile.mkdtemp()) / "room1"
+    t0 = time.perf_counter()
+    generate(load_spec(sample / "spec.yaml"), out, base_dir=sample, progress=True)
+    print(f"room1 sample (601 frames): {time.perf_counter() - t0:.1f} s")
+    shutil.rmtree(out.parent)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--room1", action="store_true", help="also time the room1 sample render")
+    args = ap.parse_args()
+    bench_render(args.frames)
+    bench_motion()
+    if args.room1:
+        bench_room1()
+
+
+if __name__ == "__main__":
+    main()
