@@ -63,3 +63,16 @@ def test_gt_to_imu_applies_the_known_lever_arm():
     # back with the inverse transform
     back = gt_to_imu(imu, np.linalg.inv(T_M_I))
     assert np.allclose(back.p_G_I, gt.p_G_I, atol=1e-12)
+
+
+def test_predict_refuses_a_mismatched_calibration_in_one_line(tmp_path, capsys):
+    from app import cli_predict
+
+    (tmp_path / "seq" / "mav0").parent.mkdir()
+    (tmp_path / "seq" / "mav0").symlink_to((CLIP / "mav0").resolve())
+    camchain = DATA / "calib" / "tumvi_512_camchain-imucam.yaml"
+    (tmp_path / "seq" / "camchain-imucam.yaml").write_text(camchain.read_text())
+    argv = ["--seq", str(tmp_path / "seq"), "--model", "da3", "--out", str(tmp_path / "c")]
+    assert cli_predict.main([*argv, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "512x512" in err and "752x480" in err
