@@ -12,6 +12,8 @@ and ratios only: speed is measured here, never asserted in tests.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import statistics
 import sys
 import tempfile
@@ -103,7 +105,8 @@ def bench_protocol(seq: str, model: str, jobs: int, cache: str | None) -> float:
         if cache:
             argv += ["--cache", cache]
         t0 = time.perf_counter()
-        code = main(argv)
+        with contextlib.redirect_stdout(io.StringIO()):  # the summary is not the benchmark
+            code = main(argv)
         wall = time.perf_counter() - t0
         if code != 0:
             raise SystemExit(f"ffinit-eval exited with {code}")
