@@ -75,7 +75,17 @@ def test_pure_rotation_has_no_parallax_and_fails_with_its_category():
     assert np.median(parallax_deg(tracks, prob.preint, prob.calib, cam)) < 1e-6
     out = solve_dongsi(prob.window, prob.preint, tracks, InitConfig(), prob.calib, prob.camera)
     assert isinstance(out, Failure) and out.reason == "obs.low_parallax" and out.category == "obs"
-    # with the parallax gate off, the system itself is rank deficient
+    # with the parallax gate off, no feature can be triangulated
     cfg = InitConfig(min_parallax_deg=0.0)
     out = solve_dongsi(prob.window, prob.preint, tracks, cfg, prob.calib, prob.camera)
-    assert isinstance(out, Failure) and out.category in ("lin", "obs")
+    assert isinstance(out, Failure) and out.reason == "obs.too_few_tracks" and out.measured == 0
+
+
+def test_two_keyframes_cannot_separate_velocity_from_gravity():
+    # Between two keyframes only v dt - g dt²/2 is observed: the [v, g] system has rank 3.
+    prob = make_problem(seed=0, n_kf=2)
+    tracks = _tracks(prob)
+    cfg = InitConfig(klt_min_track_length=2)
+    out = solve_dongsi(prob.window, prob.preint, tracks, cfg, prob.calib, prob.camera)
+    assert isinstance(out, Failure) and out.reason == "lin.rank_deficient"
+    assert out.measured is None or out.measured > cfg.max_cond_block

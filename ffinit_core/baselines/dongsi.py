@@ -130,7 +130,7 @@ def solve_dongsi(
         return Failure(
             "lin", "lin.rank_deficient",
             f"condition number {cond:.3g} of the [v, g] system > {config.max_cond_block:.3g}",
-            cond, float(config.max_cond_block),
+            cond if np.isfinite(cond) else None, float(config.max_cond_block),
         )  # fmt: skip
     # The linear stage's constrained solver works on [s, v, g]: give it a decoupled dummy s.
     N7 = np.eye(7)
