@@ -141,6 +141,22 @@ def test_constant_scale_start_of_the_authors_converges_too():
     assert np.abs(ref.scales / prob.true_scale - 1).max() < 5e-4
 
 
+def test_a_region_without_samples_does_not_make_the_problem_singular():
+    prob = make_problem(seed=0)
+    cfg = InitConfig(smoothness_weight=0.0)  # nothing else ties the regions together
+    regions = compute_regions(prob.samples.points_C0, 3)
+    keep = regions.index != 4  # empty the centre region
+    samples = prob.samples.subset(keep)
+    regions.index = regions.index[keep]
+    ref = refine_ff(
+        prob.window, prob.preint, samples, prob.linear, regions, cfg, prob.calib, prob.camera
+    )
+    assert isinstance(ref, RefinedSolution)
+    others = np.delete(ref.scales, 4)
+    assert np.abs(others / prob.true_scale - 1).max() < 5e-4
+    assert ref.scales[4] == pytest.approx(prob.linear.scale, rel=1e-3)  # stays at its start
+
+
 def test_yaw_and_position_of_keyframe_0_stay_at_the_prior():
     prob = make_problem(seed=2)
     ref = run_ff(prob)

@@ -157,6 +157,27 @@ def scale_prior_factor(s_start: np.ndarray, sigma: float) -> gtsam.CustomFactor:
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(s0.size, sigma), [viba.S], error)
 
 
+def empty_region_prior(s_start: np.ndarray, used: np.ndarray) -> gtsam.CustomFactor | None:
+    """Weak prior (sigma = the start value) on regions that no sample falls in: their scale
+    is otherwise set only by the smoothness, and with weight 0 not at all (singular)."""
+    empty = np.flatnonzero(~np.asarray(used, dtype=bool))
+    if empty.size == 0:
+        return None
+    s0 = np.asarray(s_start, float)[empty]
+    n = len(s_start)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        s, ds = viba.softplus_scale(values.atVector(this.keys()[0]))
+        if H is not None:
+            J = np.zeros((empty.size, n))
+            J[np.arange(empty.size), empty] = ds[empty]
+            H[0] = J
+        return s[empty] - s0
+
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.maximum(s0, 1e-3))
+    return gtsam.CustomFactor(noise, [viba.S], error)
+
+
 def initial_scales(linear: LinearSolution, n_regions: int, config: InitConfig) -> np.ndarray:
     """Start of every regional scale: the linear scale, or the authors' constant start."""
     value = config.scale_init_value if config.scale_init == "constant" else linear.scale
@@ -203,6 +224,10 @@ def refine_ff(
         graph.add(smooth)
     if config.scale_prior_sigma is not None:
         graph.add(scale_prior_factor(s_start, config.scale_prior_sigma))
+    used = np.bincount(regions.index[frames > 0], minlength=n_regions)[:n_regions] > 0
+    weak = empty_region_prior(s_start, used)
+    if weak is not None:
+        graph.add(weak)
     try:
         outcome = viba.solve_lm(graph, values, config)
     except RuntimeError as exc:  # gtsam: indeterminant system, cheirality, ...

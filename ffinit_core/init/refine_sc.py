@@ -37,7 +37,12 @@ from ffinit_core.init.records import (
     Samples,
     Window,
 )
-from ffinit_core.init.refine_ff import initial_scales, scale_prior_factor, smoothness_factor
+from ffinit_core.init.refine_ff import (
+    empty_region_prior,
+    initial_scales,
+    scale_prior_factor,
+    smoothness_factor,
+)
 from ffinit_core.init.regions import assign_regions
 from ffinit_core.models.base import Prediction
 from ffinit_core.types import Calibration
@@ -177,6 +182,10 @@ def refine_sc(
             graph.add(smooth)
         if config.scale_prior_sigma is not None:
             graph.add(scale_prior_factor(s_start, config.scale_prior_sigma))
+        used = np.bincount(region[old], minlength=n_regions)[:n_regions] > 0
+        weak = empty_region_prior(s_start, used)
+        if weak is not None:
+            graph.add(weak)
         return graph, values, n_kf
 
     sel = np.ones(pixels.shape[0], dtype=bool)
