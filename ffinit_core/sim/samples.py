@@ -16,7 +16,7 @@ from ffinit_core.sim.generate import generate, load_spec, normalize_spec
 RENDER_DIR = "render"
 HASH_FILE = "spec.sha256"
 #: Bump when the simulator's output changes for the same spec (renderer, texture, writer).
-SIM_VERSION = 1
+SIM_VERSION = 2
 
 
 def spec_hash(sample_dir: Path) -> str:
