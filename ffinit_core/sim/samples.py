@@ -6,11 +6,14 @@ spec (and of the trajectory file it replays) that produced it: a changed spec re
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import tempfile
 from pathlib import Path
 
 from ffinit_core.errors import DataError
+from ffinit_core.io.atomic import write_text_atomic
 from ffinit_core.sim.generate import generate, load_spec, normalize_spec
 
 RENDER_DIR = "render"
@@ -40,8 +43,22 @@ def ensure_rendered(sample_dir: Path | str, progress: bool = True) -> Path:
     out = sample_dir / RENDER_DIR
     want = spec_hash(sample_dir)
     stamp = out / HASH_FILE
-    if (out / "mav0").is_dir() and stamp.is_file() and stamp.read_text().strip() == want:
+
+    def fresh() -> bool:
+        return (out / "mav0").is_dir() and stamp.is_file() and stamp.read_text().strip() == want
+
+    if fresh():
         return out
-    generate(load_spec(sample_dir / "spec.yaml"), out, base_dir=sample_dir, progress=progress)
-    stamp.write_text(want + "\n")
+    # One renderer at a time (a viewer and an evaluation may start together): the second
+    # waits for the lock and then finds the render fresh.
+    key = hashlib.sha1(str(sample_dir.resolve()).encode()).hexdigest()[:16]
+    with open(Path(tempfile.gettempdir()) / f"ffinit-render-{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not fresh():
+                spec = load_spec(sample_dir / "spec.yaml")
+                generate(spec, out, base_dir=sample_dir, progress=progress)
+                write_text_atomic(stamp, want + "\n")
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
     return out
