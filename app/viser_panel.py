@@ -460,6 +460,10 @@ class VizPanel:
             self._overview.cancelled = True
         if not self.h_overview_on.value:
             self._overview = None
+            self.h_overview.content = (
+                '<div id="ffinit-overview" data-done="0">overview off '
+                '(tick "sequence overview")</div>'
+            )
             return
         try:
             self._overview = OverviewJob(self.runner, self.params(), self.sink)

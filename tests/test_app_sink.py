@@ -6,10 +6,12 @@ import json
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 from app.rerun_sink import RecordingBook, RerunSink, column, new_stream, read_rrd, read_rrd_bytes
 from ffinit_core.errors import ConfigError
 from ffinit_core.init.records import Failure
+from layouts.blueprints import overview
 
 try:  # pytest's rootdir or the tests folder on sys.path
     from tests.test_app_fakes import fake_attempt, fake_grid, fake_sequence
@@ -124,6 +126,10 @@ def test_book_save_replays_every_attempt_and_refuses_overwrite(tmp_path):
     params = column(ent["diagnostics/params"], "params_json")
     assert [json.loads(p[0])["K"] for p in params] == [100, 101, 102]
     assert len(column(ent["world/points/sampled"], "Points3D:class_ids")) == 3
+    assert RrdReader(str(out)).blueprints() == []  # saved without a layout here
+    with_layout = book.save(tmp_path / "l.rrd", blueprint=overview())
+    (bp,) = RrdReader(str(with_layout)).blueprints()
+    assert bp.application_id == "ffinit"  # the stock viewer opens it with the layout
     with pytest.raises(ConfigError, match="s.rrd"):
         book.save(out)
     book.save(out, force=True)
