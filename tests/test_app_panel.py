@@ -130,3 +130,59 @@ def test_overview_counts_agree_with_one_by_one():
     outcome = ["success" if r.success else r.failure.category for r in singles]
     c = counts(entries)
     assert c["obs"] == outcome.count("obs") == 50 and sum(c.values()) == 50
+
+
+def test_compare_runs_three_methods_on_the_same_window(panel, tmp_path):
+    panel.h_window.value = 7
+    assert panel.wait_idle(20)
+    panel.h_compare.value = True
+    assert panel.wait_idle(20)
+    out = panel.outcomes[-1]
+    assert sorted(out.compare) == ["dongsi", "ff", "sc"]
+    assert {r.t_new_ns for r in out.compare.values()} == {out.t_new_ns}
+    assert {r.method for r in out.compare.values()} == {"ff", "sc", "dongsi"}
+    assert {f"/attempt/compare/{m}" for m in ("ff", "sc", "dongsi")} <= set(panel._nodes)
+    for m in ("ff", "sc", "dongsi"):
+        assert f">{m}</td>" in panel.h_status.content
+    ent = read_rrd(panel.save(tmp_path / "c.rrd"))
+    for m in ("ff", "sc", "dongsi"):
+        assert len(column(ent[f"world/compare/{m}"], "Arrows3D:vectors")[0]) == 1
+        assert column(ent[f"diagnostics/compare/{m}/gravity_deg"], "Scalars:scalars")[0] == [1.16]
+
+
+def test_saving_while_attempts_run_holds_only_whole_attempts(tmp_path):
+    import threading
+    import time
+
+    seq = fake_sequence()
+    book = RecordingBook()
+    sink = RerunSink(new_stream(book.recording_id), sequence=seq, book=book)
+
+    def slow(*args, **kwargs):
+        time.sleep(0.02)  # the attempt is "running" while saves happen
+        return fake_initialize(*args, **kwargs)
+
+    runner = AttemptRunner(seq, sink, initialize=slow, make_model=lambda *a: None)
+    stop = threading.Event()
+
+    def attempts():
+        for i in range(30):
+            runner.run(i, {"seed": i})
+        stop.set()
+
+    t = threading.Thread(target=attempts)
+    t.start()
+    saves = []
+    while not stop.is_set():
+        saves.append(book.save(tmp_path / f"s{len(saves)}.rrd"))
+    t.join()
+    saves.append(book.save(tmp_path / "final.rrd"))
+    assert len(saves) >= 3
+    for path in saves:
+        ent = read_rrd(path)
+        params = column(ent.get("diagnostics/params", []), "params_json")
+        results = column(ent.get("diagnostics/failure", []), "TextLog:text")
+        seeds = [json.loads(p[0])["seed"] for p in params]
+        assert seeds == list(range(len(seeds)))  # a prefix of the attempts, in order
+        assert len(results) == len(params)  # every attempt in the file is complete
+    assert len(seeds) == 30  # the last save holds them all
