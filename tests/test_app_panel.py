@@ -186,3 +186,15 @@ def test_saving_while_attempts_run_holds_only_whole_attempts(tmp_path):
         assert seeds == list(range(len(seeds)))  # a prefix of the attempts, in order
         assert len(results) == len(params)  # every attempt in the file is complete
     assert len(seeds) == 30  # the last save holds them all
+
+
+def test_window_length_change_resizes_the_slider(panel):
+    # 3 s at 20 Hz: 50 windows of 0.5 s, 40 of 1.0 s (the first 20 frames lack a full window)
+    assert panel.h_window.max == 49
+    panel.h_window.value = 45
+    panel.h_window_s.value = 1.0
+    assert panel.wait_idle(20)
+    assert panel.h_window.max == 39 and panel.h_window.value == 39
+    last = panel.outcomes[-1]
+    assert last.params["window_s"] == 1.0 and last.window_index == 39
+    assert last.t_new_ns == fake_sequence().frames.t_ns[-1]
