@@ -68,6 +68,16 @@ def model_profiles() -> tuple[str, ...]:
         return DEFAULT_MODELS
 
 
+def provenance_note(synthetic: bool, model: str) -> str:
+    """Say plainly where the data and the point maps come from."""
+    emulated = model.removeprefix("emulator:") in model_profiles()
+    if synthetic and emulated:
+        return SYNTHETIC_NOTE
+    data = "Synthetic data" if synthetic else "Real data"
+    pred = "emulated model" if emulated else f"model predictions replayed from the cache ({model})"
+    return f"**{data}, {pred}.**"
+
+
 def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "–"
@@ -203,7 +213,7 @@ class VizPanel:
         seq = self.runner.sequence
         gui.configure_theme(control_width="large", show_share_button=False)
         gui.add_markdown(f"### ffinit-viz · {html.escape(getattr(seq, 'name', '?'))}")
-        gui.add_markdown(SYNTHETIC_NOTE)
+        gui.add_markdown(provenance_note(getattr(seq, "synthetic", True), cfg.model))
         n = max(len(self.runner.windows({"window_s": cfg.window_s})), 1)
         self.h_status = gui.add_html(status_html(None))
         with gui.add_folder("Sequence overview"):
