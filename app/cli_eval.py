@@ -225,6 +225,9 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     recorder = None
     if args.rrd:
+        if args.jobs > 1:
+            print("ffinit-eval: --rrd records in this process: running with --jobs 1",
+                  file=sys.stderr)  # fmt: skip
         recorder = RrdRecorder(out / "attempts.rrd", source)
         recorder.keyframes = int(source.overrides.get("keyframes", 5))
     try:

@@ -362,3 +362,16 @@ def test_shared_prediction_computes_once_and_charges_each_attempt():
     res = SimpleNamespace(timing_ms={"prediction": 150.0, "total": 160.0})
     _charge_shared_prediction(res, (False, 150.0))  # computed here: unchanged
     assert res.timing_ms == {"prediction": 150.0, "total": 160.0}
+
+
+def test_two_sequences_give_a_success_rate_per_sequence(tmp_path):
+    run = run_protocol(tmp_path, ["a", "b"], METHODS, ScriptedSource(), progress=False,
+                       clock=frozen_clock)  # fmt: skip
+    write_tables(tmp_path, run.segments, run.attempts, METHODS)
+    text = (tmp_path / "summary.md").read_text()
+    assert "| Ours (FF) | 6 | 100.0 |" in text  # 3 segments of each sequence
+    assert "## Success rate per sequence (%)" in text
+    assert "| Dong-Si | 66.7 | 66.7 |" in text
+    assert [(s.seq, s.method) for s in run.segments][:4] == [
+        ("a", "ff"), ("a", "ff"), ("a", "ff"), ("a", "sc")
+    ]  # fmt: skip
