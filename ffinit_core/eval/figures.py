@@ -204,5 +204,6 @@ def sweep_plot(param: str, values: list[str], rows: dict, methods: list[str], pa
         ax.set_xticks(x, values)
         ax.set_xlabel(param)
         ax.set_title(title)
+    axes[0].set_ylim(0, 105)  # SR on its full scale: a flat 100 % must look flat
     axes[0].legend(fontsize=8)
     return _save(fig, path)
