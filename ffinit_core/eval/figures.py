@@ -80,7 +80,7 @@ def t_tot_distribution(segments: list[SegmentOutcome], methods: list[str], path:
     pos = np.arange(1, len(methods) + 1)
     keep = [i for i, d in enumerate(data) if d]
     if keep:
-        ax.boxplot([data[i] for i in keep], positions=pos[keep], widths=0.5)
+        ax.boxplot([data[i] for i in keep], positions=pos[keep], widths=0.5, showfliers=False)
         for i in keep:
             jitter = np.linspace(-0.12, 0.12, len(data[i])) if len(data[i]) > 1 else [0.0]
             ax.plot(pos[i] + np.asarray(jitter), data[i], ".", color="#4c72b0", alpha=0.6)
