@@ -40,8 +40,8 @@ def _spec(**kw) -> dict:
 
 def test_same_spec_gives_identical_bytes(tmp_path):
     a = _digest(generate(_spec(), tmp_path / "a"))
-    b = _digest(generate(_spec(), tmp_path / "b"))
-    assert a == b and len(a) > 20
+    b = _digest(generate(_spec(), tmp_path / "b", workers=1))
+    assert a == b and len(a) > 20  # also independent of the number of render threads
     c = _digest(generate(_spec(seeds={"imu": 4, "scene": 3}), tmp_path / "c"))
     # Another IMU seed changes the IMU (and the biases in the ground truth), not the frames.
     assert c["mav0/imu0/data.csv"] != a["mav0/imu0/data.csv"]
@@ -93,6 +93,16 @@ def test_handheld_motion_has_room1_statistics():
     for s in stats:
         ext = np.array(s["extent"])
         assert np.all(ext <= VOLUME + 1e-9) and np.all(ext >= 0.6 * VOLUME), ext
+
+
+def test_handheld_camera_looks_at_the_walls(sim_seq):
+    """Optical axis near horizontal, walls 1-4 m ahead (DESIGN §8 handheld motion)."""
+    seq = sim_seq()
+    R = Rotation.from_quat(seq.gt.q_G_I[::10]).as_matrix() @ seq.calib.T_I_C[:3, :3]
+    elevation = np.degrees(np.arcsin(R[:, 2, 2]))  # z of the optical axis in G
+    assert np.percentile(np.abs(elevation), 90) < 30
+    centre = [seq.frames.load_depth(i)[248:264, 248:264].mean() for i in range(len(seq.frames))]
+    assert 1.0 < np.percentile(centre, 10) and np.percentile(centre, 90) < 4.5
 
 
 @pytest.mark.parametrize("kind", ["room", "repetitive", "lowtex"])
