@@ -42,6 +42,8 @@ from ffinit_core.sim.trajectory import handheld, replay
 HANDHELD_T0_NS = 1_700_000_000_000_000_000
 IMU_DT_NS = 5_000_000  # 200 Hz
 CAM_EVERY = 10  # camera at 20 Hz on every 10th IMU sample
+# Fast zlib level: as quick as OpenCV's default and half the size for 16-bit depth.
+_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 DEFAULT_SPEC: dict[str, Any] = {
     "name": "sim",
@@ -204,10 +206,10 @@ def _write_frames(
 
     def one(i: int) -> None:
         img, depth = render(i)
-        cv2.imwrite(str(mav0 / "cam0" / "data" / names[i]), img)
+        cv2.imwrite(str(mav0 / "cam0" / "data" / names[i]), img, _PNG)
         mm = np.rint(depth.astype(np.float64) * 1000.0)
         mm[(mm > 65535) | (mm < 0)] = 0
-        cv2.imwrite(str(mav0 / "depth0" / "data" / names[i]), mm.astype(np.uint16))
+        cv2.imwrite(str(mav0 / "depth0" / "data" / names[i]), mm.astype(np.uint16), _PNG)
 
     if workers <= 1:
         for i in range(len(names)):
