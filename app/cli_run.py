@@ -106,6 +106,12 @@ def run(args: argparse.Namespace) -> tuple[dict, object]:
         )
     if cfg.bias == "truth" and (seq.gt is None or seq.gt.biases(seq.t0_ns) is None):
         raise ConfigError("bias", "truth", f"ground-truth biases, which {seq.name} has not")
+    from ffinit_core.models.factory import EMULATOR_PROFILES
+
+    if args.cache is None and cfg.model.removeprefix("emulator:") not in EMULATOR_PROFILES:
+        raise ConfigError(
+            "model", cfg.model, f"an emulator profile ({', '.join(EMULATOR_PROFILES)}) or --cache"
+        )
     model = None
     if args.cache is not None:
         from ffinit_core.models.factory import make_model

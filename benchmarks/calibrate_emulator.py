@@ -25,12 +25,14 @@ PAPER = {  # mean linear-stage errors on TUM-VI (gravity deg, velocity m/s, scal
 }
 
 
-def run_profile(seq, profile: str, times_ns, overrides: dict, seed: int = 0) -> dict:
+def run_profile(
+    seq, profile: str, times_ns, overrides: dict, seed: int = 0, bias: str = "zero"
+) -> dict:
     from ffinit_core.init.config import InitConfig
     from ffinit_core.init.pipeline import initialize
     from ffinit_core.models.emulator import Emulator
 
-    cfg = InitConfig.for_dataset(seq.dataset, model=profile, seed=seed)
+    cfg = InitConfig.for_dataset(seq.dataset, model=profile, seed=seed, bias=bias)
     model = Emulator(seq, profile, seed=seed, overrides=overrides)
     rows, reasons = [], {}
     t0 = time.perf_counter()
@@ -81,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profiles", nargs="+", default=["vggt", "pi3"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", nargs="*", default=[], help="profile.field=value overrides")
+    ap.add_argument(
+        "--bias",
+        choices=("zero", "truth"),
+        default="zero",
+        help="zero: the paper's linear stage; truth: the map's share of the error",
+    )
     args = ap.parse_args(argv)
 
     from ffinit_core.io.catalog import load_sequence
@@ -90,7 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = seq.t0_ns + int(0.5 * NS_PER_S)
     times = np.arange(t0, seq.frames.t_ns[-1], int(args.step * NS_PER_S))
     sets = _parse_sets(args.set)
-    print(f"sequence {seq.name}: {len(times)} windows of 0.5 s, 5 keyframes, seed {args.seed}")
+    print(
+        f"sequence {seq.name}: {len(times)} windows of 0.5 s, 5 keyframes, seed {args.seed}, "
+        f"bias {args.bias}"
+    )
     header = (
         f"{'profile':8s} {'windows':>8s} | {'grav deg':>9s} {'paper':>6s} {'ratio':>6s} | "
         f"{'vel m/s':>8s} {'paper':>6s} {'ratio':>6s} | {'scale %':>8s} {'paper':>6s} "
@@ -99,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     print(header)
     print("-" * len(header))
     for prof in args.profiles:
-        r = run_profile(seq, prof, times, sets.get(prof, {}), seed=args.seed)
+        r = run_profile(seq, prof, times, sets.get(prof, {}), seed=args.seed, bias=args.bias)
         m, med = r["mean"], r["median"]
         paper = PAPER.get(prof, (None, None, None))
         cells = []

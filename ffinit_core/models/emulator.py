@@ -130,12 +130,22 @@ class Emulator:
             np.copyto(d, 0.0, where=~valid)
             np.copyto(c, 0.0, where=~valid)
             conf[i] = c
-            # P_C0 = R_C0_Ci (d ray) + p_C0_Ci on valid cells (cv2: SIMD, multithreaded)
-            P = pts[i]
-            P[:] = cv2.transform(rays * d[..., None], R_C0_Ci[i].astype(np.float32))
-            np.add(P, p_C0_Ci[i].astype(np.float32), out=P, where=valid[..., None])
-            dist = cv2.magnitude(cv2.magnitude(P[..., 0], P[..., 1]), P[..., 2])
-            dist_sum += float(np.sum(dist, dtype=np.float64))  # invalid cells are 0
+            # P_C0 = d (R_C0_Ci ray) + p_C0_Ci on valid cells, one plane per axis. Plain
+            # numpy elementwise float32: bit-identical on every run (cv2's SIMD paths may
+            # round the last bit differently with the buffer's alignment)
+            R = R_C0_Ci[i].astype(np.float32)
+            p = p_C0_Ci[i].astype(np.float32)
+            vf = valid.astype(np.float32)
+            sq = np.zeros((H, W), np.float32)
+            for k in range(3):
+                plane = rays[..., 0] * R[k, 0]
+                plane += rays[..., 1] * R[k, 1]
+                plane += R[k, 2]
+                plane *= d
+                plane += p[k] * vf
+                pts[i, ..., k] = plane
+                sq += plane * plane
+            dist_sum += float(np.sum(np.sqrt(sq), dtype=np.float64))  # invalid cells are 0
             n_valid += int(np.count_nonzero(valid))
 
         # arbitrary similarity (scale), then normalisation by the mean distance (as VGGT)
@@ -175,21 +185,18 @@ class Emulator:
             raise DataError(
                 self.sequence.frames.depth_paths[i], None, f"{raw.width}x{raw.height} depth"
             )
-        map_x, map_y = camera.remap_maps(raw)
         hole = depth <= 0
         invd = np.where(hole, 0.0, 1.0 / np.where(hole, 1.0, depth)).astype(np.float32)
         # a raw pixel is on an edge when its 3x3 neighbourhood spans a relative step
         hi = cv2.dilate(invd, np.ones((3, 3), np.uint8))
         lo = cv2.erode(invd, np.ones((3, 3), np.uint8))
         raw_edge = ((hi - lo) > self.profile.edge_rel * hi) & ~hole
-        lin = cv2.INTER_LINEAR
         # bilinear in inverse depth: exact for planes in a pinhole image, and across a depth
         # edge it gives the in-between values that real models show as flying pixels
-        invd_g = cv2.remap(invd, map_x, map_y, lin, borderMode=cv2.BORDER_CONSTANT)
-        edge_g = cv2.remap(raw_edge.astype(np.float32), map_x, map_y, lin) > 0
-        hole_g = cv2.remap(
-            hole.astype(np.float32), map_x, map_y, lin, borderMode=cv2.BORDER_REPLICATE
-        )
+        bil = self._bilinear(camera)
+        invd_g = bil(invd)
+        edge_g = bil(raw_edge.astype(np.float32)) > 0
+        hole_g = bil(hole.astype(np.float32))
         sky = hole_g > 0.5
         edge_g |= (hole_g > 0) & ~sky  # cells that mix scene and sky
         inside = self._inside(camera)
@@ -214,6 +221,32 @@ class Emulator:
         if len(self._frames) > self._cache_frames:
             self._frames.popitem(last=False)
         return out
+
+    def _bilinear(self, camera):
+        """Bilinear sampler raw image -> grid (numpy, bit-reproducible), cached per camera."""
+        key = ("bilinear", camera.name, camera.width, camera.height)
+        if key not in self._static:
+            raw = self.sequence.calib.camera
+            map_x, map_y = camera.remap_maps(raw)
+            x = np.clip(map_x, 0, raw.width - 1.0)
+            y = np.clip(map_y, 0, raw.height - 1.0)
+            x0 = np.minimum(np.floor(x).astype(np.int64), raw.width - 2)
+            y0 = np.minimum(np.floor(y).astype(np.int64), raw.height - 2)
+            wx = (x - x0).astype(np.float32)
+            wy = (y - y0).astype(np.float32)
+            idx = y0 * raw.width + x0
+            w = [(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy]
+            offs = [0, 1, raw.width, raw.width + 1]
+
+            def sample(img: np.ndarray) -> np.ndarray:
+                flat = img.reshape(-1)
+                out = w[0] * flat[idx]
+                for wk, o in zip(w[1:], offs[1:], strict=True):
+                    out += wk * flat[idx + o]
+                return out
+
+            self._static[key] = sample
+        return self._static[key]
 
     def _inside(self, camera) -> np.ndarray:
         key = ("inside", camera.name, camera.width, camera.height)
@@ -253,9 +286,11 @@ class Emulator:
         """Texture in [0, 1] per cell: smoothed image gradient magnitude / grad_ref."""
         out = np.empty((images.shape[0], camera.height, camera.width), np.float32)
         for i, img in enumerate(images):
-            gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
-            gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
-            mag = cv2.blur(cv2.magnitude(gx, gy), (5, 5))
+            # integer Sobel and box filter: exact, so confidences are bit-reproducible
+            gx = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3).astype(np.float32)
+            gy = cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3).astype(np.float32)
+            mag = np.sqrt(gx * gx + gy * gy).astype(np.uint16)
+            mag = cv2.blur(mag, (5, 5)).astype(np.float32)
             out[i] = np.minimum(mag * np.float32(1.0 / self.profile.grad_ref), 1.0)
         return out
 

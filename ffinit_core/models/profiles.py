@@ -79,15 +79,16 @@ PROFILES: dict[str, EmulatorProfile] = {
     # docs/emulator.md) to the paper's TUM-VI linear stage. Depth errors along a pixel's own
     # ray are invisible to the linear system; pose and focal errors drive its error, and
     # per-frame rotation errors above ~0.05 deg already push the FF reprojection residual
-    # over its 0.55 px acceptance threshold.
+    # over its 0.55 px acceptance threshold. On room1 the sample's IMU biases (zero-bias
+    # linearization) alone give a perfect model 2.3 deg / 0.37 m/s / 31 %.
     "vggt": EmulatorProfile(
         name="vggt",
         intrinsics=False,
         pose_rot_deg=0.04,
-        pose_trans_rel=0.001,
+        pose_trans_rel=0.0008,
         depth_smooth=0.03,
         depth_noise=0.01,
-        focal_err=0.01,
+        focal_err=0.003,
     ),
     # pi3X: takes the intrinsics (no focal error), smaller pose errors
     "pi3": EmulatorProfile(
