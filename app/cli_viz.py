@@ -80,6 +80,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
     p.add_argument("--force", action="store_true", help="overwrite an existing --record file")
     p.add_argument("--window", type=int, default=0, help="window index to start at")
     p.add_argument(
+        "--points-stride",
+        type=int,
+        default=8,
+        help="every n-th point-map pixel goes to world/points/all (file size)",
+    )
+    p.add_argument(
         "--overview",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -192,7 +198,7 @@ def main_record_all(args: argparse.Namespace, names: list[str]) -> int:
     target = Path(args.record)
     with atomic_path(target, suffix=".rrd.tmp") as tmp:
         rec.save(tmp, default_blueprint=overview())
-        sink = RerunSink(rec)
+        sink = RerunSink(rec, points_stride=args.points_stride)
         _, runner = _session(args, names, sink)
         n = len(runner.windows({}))
         entries = []
@@ -232,7 +238,7 @@ def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
         proc = start_rerun_server(args.host, args.rerun_port, args.rerun_web_port)
         grpc_url, viewer_url = rerun_urls(args.host, args.rerun_port, args.rerun_web_port)
         rec.set_sinks(rr.GrpcSink(grpc_url), default_blueprint=overview())
-    sink = RerunSink(rec, book=book)
+    sink = RerunSink(rec, book=book, points_stride=args.points_stride)
     server = panel = None
     try:
         _, runner = _session(args, names, sink)
