@@ -55,6 +55,7 @@ ENTITY_PATHS = (
     "world/keyframes/truth/kf{i}",
     "camera/kf{i}/image",
     "camera/kf{i}/samples",
+    "camera/kf{i}/tracks",
     "diagnostics/failure",
     "diagnostics/errors/gravity_deg/linear",
     "diagnostics/errors/gravity_deg/refined",
@@ -314,10 +315,23 @@ class RerunSink:
             )
         elif stage == "ransac" and isinstance(record, RansacResult):
             self._emit("diagnostics/inlier_ratio", rr.Scalars(float(record.inlier_ratio)))
+        elif stage == "tracks" and hasattr(record, "pixels") and hasattr(record, "valid"):
+            self._log_tracks(record)
         elif stage == "result" and isinstance(record, InitResult):
             self._log_result(record)
 
     # ----------------------------------------------------------------- per kind of data
+    def _log_tracks(self, tracks: Any) -> None:
+        """KLT tracks (sc, dongsi): pixels [tracks, keyframes, 2], valid [tracks, keyframes]."""
+        pixels, valid = np.asarray(tracks.pixels, float), np.asarray(tracks.valid, bool)
+        colors = palette(16)[np.arange(pixels.shape[0]) % 16]
+        for i in range(pixels.shape[1]):
+            sel = valid[:, i]
+            self._emit(
+                f"camera/kf{i}/tracks",
+                rr.Points2D(pixels[sel, i], colors=colors[sel], radii=1.5),
+            )
+
     def _log_images(self, window: Window) -> None:
         if window.images is None:
             return

@@ -134,3 +134,17 @@ def test_book_save_replays_every_attempt_and_refuses_overwrite(tmp_path):
         book.save(out)
     book.save(out, force=True)
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_tracks_stage_logs_the_tracked_pixels_per_keyframe():
+    from ffinit_core.features.klt import Tracks
+
+    pixels = np.zeros((4, 3, 2))
+    pixels[:, :, 0] = np.arange(4)[:, None] * 10.0
+    valid = np.array([[1, 1, 1], [1, 1, 0], [1, 0, 0], [1, 1, 1]], bool)
+    stages = fake_attempt(n_kf=3)
+    stages.insert(7, ("tracks", Tracks(pixels, valid)))
+    ent = run_sink([stages])
+    for i, expect in enumerate(([0, 10, 20, 30], [0, 10, 30], [0, 30])):
+        got = column(ent[f"camera/kf{i}/tracks"], "Points2D:positions")[0]
+        assert [p[0] for p in got] == expect
