@@ -162,7 +162,12 @@ class Renderer:
                 (near[0] >= near[1]) & (near[0] >= near[2]), 0, np.where(near[1] >= near[2], 1, 2)
             )
             ok = (t <= t_exit) & (t > 1e-4) & (t < tb_cur)
-        upd = np.nonzero(ok)[0] if sel is None else sel[ok]
+        if sel is None:  # masked copies: much faster than scattering every pixel
+            np.copyto(t_best, t, where=ok)
+            np.copyto(axis, ax, where=ok, casting="unsafe")
+            np.copyto(box_id, k, where=ok, casting="unsafe")
+            return
+        upd = sel[ok]
         t_best[upd] = t[ok]
         axis[upd] = ax[ok]
         box_id[upd] = k
