@@ -69,10 +69,12 @@ def attempt(path):
 """
 
 
-def _run_blocked(code: str) -> dict:
-    script = BLOCKER + IMPORT_ALL + ATTEMPT + code
+def _run(code: str, blocked: bool) -> dict:
+    """Run ``code`` in a fresh interpreter (torch refused when ``blocked``); its last line
+    of output is a JSON object."""
+    script = (BLOCKER if blocked else "import sys\n") + IMPORT_ALL + ATTEMPT + code
     proc = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=120
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=180
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -80,23 +82,23 @@ def _run_blocked(code: str) -> dict:
 
 def test_everything_but_the_adapters_runs_without_torch(sim_dir):
     path = sim_dir(duration_s=3.0)
-    out = _run_blocked(
+    out = _run(
         f"print(json.dumps({{'modules': names, 'refusals': refusals, "
-        f"'attempt': attempt({str(path)!r})}}))"
+        f"'attempt': attempt({str(path)!r})}}))",
+        blocked=True,
     )
     modules = set(out["modules"])
     assert {"ffinit_core.models.cache", "ffinit_core.init.pipeline", "app.cli_predict"} <= modules
     for spec, msg in out["refusals"].items():
         assert "torch" in msg and "install" in msg, (spec, msg)
     assert set(out["refusals"]) == {"da3", "vggt", "pi3"}
-    # the same attempt in this process (torch importable or not) gives the same numbers
-    ns: dict = {}
-    exec(ATTEMPT, ns)
-    here = ns["attempt"](path)
-    assert out["attempt"]["success"] == here["success"]
-    assert out["attempt"]["failure"] == here["failure"]
+    # the same attempt in a fresh process where torch may be imported gives the same numbers
+    # (a fresh process: module-level caches of this test session must not take part)
+    here = _run(f"print(json.dumps(attempt({str(path)!r})))", blocked=False)
+    got = out["attempt"]
+    assert got["success"] == here["success"] and got["failure"] == here["failure"]
     if here["gravity"] is not None:
-        # same numbers (to 1e-9: the emulator's threaded reductions are not bit-stable)
-        assert np.allclose(out["attempt"]["gravity"], here["gravity"], rtol=0, atol=1e-9)
+        # to 1e-9: the emulator's threaded reductions are not bit-stable between runs
+        assert np.allclose(got["gravity"], here["gravity"], rtol=0, atol=1e-9)
         assert abs(np.linalg.norm(here["gravity"]) - 9.81) < 1e-6
-        assert np.isclose(out["attempt"]["scale"], here["scale"], rtol=1e-9, atol=0)
+        assert np.isclose(got["scale"], here["scale"], rtol=1e-9, atol=0)
