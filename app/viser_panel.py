@@ -56,6 +56,8 @@ DEFAULT_MODELS = ("perfect", "vggt", "pi3")
 #: Every SCENE_STRIDE-th pixel of each point map goes into the viser scene (the browser may
 #: render in software; Rerun gets the denser cloud).
 SCENE_STRIDE = 16
+NO_JUMP = "—"
+MAX_JUMP_OPTIONS = 300
 
 
 def model_profiles() -> tuple[str, ...]:
@@ -224,6 +226,7 @@ class VizPanel:
             )
             self.h_play = gui.add_checkbox("play", False)
             self.h_next_fail = gui.add_button("next failure →")
+            self.h_failures = gui.add_dropdown("jump to failure", (NO_JUMP,), initial_value=NO_JUMP)
         with gui.add_folder("Initializer"):
             self.h_K = gui.add_slider("K (points / frame)", 10, 400, 10, int(cfg.K))
             self.h_window_s = gui.add_slider(
@@ -274,6 +277,7 @@ class VizPanel:
         self.h_run.on_click(lambda _e: self.request_run())
         self.h_save.on_click(lambda _e: threading.Thread(target=self.save, daemon=True).start())
         self.h_next_fail.on_click(lambda _e: self.jump_to_next_failure())
+        self.h_failures.on_update(lambda _e: self._jump_to_selected())
         self.h_overview_on.on_update(lambda _e: self.restart_overview())
         if rerun_url:
             panel = gui.add_panel()
@@ -496,7 +500,18 @@ class VizPanel:
         if job is None or (not force and time.monotonic() - self._overview_drawn < 0.5):
             return
         self._overview_drawn = time.monotonic()
-        self.h_overview.content = strip_html(job.snapshot(), job.total, int(self.h_window.value))
+        entries = job.snapshot()
+        self.h_overview.content = strip_html(entries, job.total, int(self.h_window.value))
+        fails = [f"{e.window_index}: {e.reason}" for e in entries if e.outcome != "success"]
+        options = (NO_JUMP, *fails[:MAX_JUMP_OPTIONS])
+        if tuple(self.h_failures.options) != options:
+            self.h_failures.options = options
+
+    def _jump_to_selected(self) -> None:
+        """The 'jump to failure' list: its entries are '<window>: <reason>'."""
+        choice = self.h_failures.value
+        if choice != NO_JUMP:
+            self.h_window.value = int(choice.split(":", 1)[0])
 
     def overview_counts(self) -> dict[str, int] | None:
         return counts(self._overview.snapshot()) if self._overview is not None else None

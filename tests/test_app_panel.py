@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 import viser
@@ -108,8 +109,6 @@ def test_worker_latest_request_wins():
 
     w = LatestWorker(handle, on_dropped=lambda r: dropped.append(r.request_id))
     w.submit(Request(1, 0, {}))
-    import time
-
     time.sleep(0.2)  # request 1 is running and blocked
     for k in range(2, 7):
         w.submit(Request(k, 0, {}))
@@ -152,7 +151,6 @@ def test_compare_runs_three_methods_on_the_same_window(panel, tmp_path):
 
 def test_saving_while_attempts_run_holds_only_whole_attempts(tmp_path):
     import threading
-    import time
 
     seq = fake_sequence()
     book = RecordingBook()
@@ -198,3 +196,27 @@ def test_window_length_change_resizes_the_slider(panel):
     last = panel.outcomes[-1]
     assert last.params["window_s"] == 1.0 and last.window_index == 39
     assert last.t_new_ns == fake_sequence().frames.t_ns[-1]
+
+
+def test_overview_in_the_panel_lists_failures_and_jumps(tmp_path):
+    seq = fake_sequence()
+    runner = AttemptRunner(seq, None, initialize=fake_initialize, make_model=lambda *a: None)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    p = VizPanel(server, runner, overview=True, auto_run=False, start={"K": 20})
+    try:
+        deadline = time.monotonic() + 30
+        while p._overview is not None and not p._overview.done:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        p._draw_overview(force=True)
+        assert p.overview_counts()["obs"] == 50  # K = 20 fails every window in the fake
+        assert 'data-done="50"' in p.h_overview.content
+        assert len(p.h_failures.options) == 51 and p.h_failures.options[8].startswith("7: obs.")
+        p.h_failures.value = p.h_failures.options[8]
+        assert p.h_window.value == 7
+        p.h_window.value = 20
+        p.jump_to_next_failure()
+        assert p.h_window.value == 21
+    finally:
+        p.close()
+        server.stop()
