@@ -169,20 +169,17 @@ def _secular_g_impl(D, d, gravity, lam0):
     lo = lam_D[..., 0] - en / gravity  # f(lo) <= g²: left of (or at) the root
     lam = lo if lam0 is None else np.minimum(lam0, lam_D[..., 0] - 1e-300)
     lam = np.where(np.isfinite(lam), lam, lo)
-    for _ in range(30):
+    cap = lam_D[..., 0] - 1e-15 * np.maximum(1.0, np.abs(lam_D[..., 0]))
+    for _ in range(40):
         den = lam_D - lam[..., None]
-        den = np.where(np.abs(den) < 1e-300, 1e-300, den)
-        q = e / den
-        f = np.sum(q * q, axis=-1)
-        fp = 2.0 * np.sum(q * q / den, axis=-1)
-        nrm = np.sqrt(f)
-        # phi = 1/|g| - 1/G ; phi' = -f'/(2 f^{3/2})
-        phi = 1.0 / np.maximum(nrm, 1e-300) - 1.0 / gravity
-        dphi = -fp / (2.0 * np.maximum(f, 1e-300) * np.maximum(nrm, 1e-300))
-        step = np.where(np.abs(dphi) > 0, phi / np.where(dphi == 0, 1.0, dphi), 0.0)
-        new = lam - step
-        new = np.minimum(new, lam_D[..., 0] - 1e-15 * np.maximum(1.0, np.abs(lam_D[..., 0])))
-        done = np.all(np.abs(new - lam) <= 1e-15 * np.maximum(1.0, np.abs(lam)))
+        q2 = (e / den) ** 2
+        f = np.sum(q2, axis=-1)
+        fp = 2.0 * np.sum(q2 / den, axis=-1)
+        # Newton on phi = 1/|g(λ)| - 1/G: λ += 2 f (1 - |g|/G) / f'
+        new = np.minimum(lam + 2.0 * f * (1.0 - np.sqrt(f) / gravity) / fp, cap)
+        done = np.all(
+            (np.abs(new - lam) <= 1e-13 * np.maximum(1.0, np.abs(lam))) | ~np.isfinite(new)
+        )
         lam = new
         if done:
             break

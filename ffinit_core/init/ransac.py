@@ -27,7 +27,8 @@ from ffinit_core.init.linear import (
 )
 from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Samples
 
-_CHUNK = 50  # hypotheses per batch: early stops save work, chunks keep numpy efficient
+_CHUNK = 48  # hypotheses per batch: early stops save work, chunks keep numpy efficient
+_FIRST_CHUNK = 8
 
 #: A sample counts as an inlier only if its point lies at least this far in front of the
 #: camera that sees it (cheirality with a margin). The rows are metric, so shrinking the
@@ -53,9 +54,13 @@ def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) 
     return mask
 
 
-def inlier_mask(system: LinearSystem, X: np.ndarray, tau: float) -> np.ndarray:
+def inlier_mask(
+    system: LinearSystem, X: np.ndarray, tau: float, res: np.ndarray | None = None
+) -> np.ndarray:
     """Inliers [M] or [B,M]: 2-row residual norm < tau and depth > MIN_DEPTH_M."""
-    inl = sample_residuals(system, X) < tau  # NaN (singular hypothesis) -> False
+    if res is None:
+        res = sample_residuals(system, X)
+    inl = res < tau  # NaN (singular hypothesis) -> False
     z = sample_depths(system, X)
     if z is not None:
         inl &= z > MIN_DEPTH_M
@@ -108,12 +113,14 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
     by_residual = config.ransac_select == "residual"
     best = None  # (key tuple, mask, score)
     done = 0
-    for q0 in range(0, Q, _CHUNK):
-        sub = subsets[q0 : q0 + _CHUNK]
+    # a first small chunk: clean windows usually stop on their first hypotheses
+    starts = [0, *range(_FIRST_CHUNK, Q, _CHUNK)] if Q > _FIRST_CHUNK else [0]
+    for q0, q1 in zip(starts, [*starts[1:], Q], strict=True):
+        sub = subsets[q0:q1]
         N, r = normal_equations(A_w, b_w, sub)
         X = solve_constrained_batch(N, r, config.gravity)
         res = sample_residuals(system, X)  # [b, M] unweighted
-        inl = inlier_mask(system, X, tau)
+        inl = inlier_mask(system, X, tau, res)
         cnt, mean_res = _scores(res, inl)
         over = np.flatnonzero(cnt > config.ransac_early_stop * M)
         stop = int(over[0]) + 1 if over.size else sub.shape[0]
@@ -151,7 +158,7 @@ def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacRes
         except np.linalg.LinAlgError:
             x = np.full(7, np.nan)
         res = sample_residuals(system, x)
-        inl = inlier_mask(system, x, tau)
+        inl = inlier_mask(system, x, tau, res)
         cnt = int(inl.sum())
         done = q + 1
         if config.ransac_select == "residual":
