@@ -40,8 +40,8 @@ def _spec(**kw) -> dict:
 
 def test_same_spec_gives_identical_bytes(tmp_path):
     a = _digest(generate(_spec(), tmp_path / "a"))
-    b = _digest(generate(_spec(), tmp_path / "b", workers=1))
-    assert a == b and len(a) > 20  # also independent of the number of render threads
+    b = _digest(generate(_spec(), tmp_path / "b", workers=0))
+    assert a == b and len(a) > 20  # also independent of the PNG threads
     c = _digest(generate(_spec(seeds={"imu": 4, "scene": 3}), tmp_path / "c"))
     # Another IMU seed changes the IMU (and the biases in the ground truth), not the frames.
     assert c["mav0/imu0/data.csv"] != a["mav0/imu0/data.csv"]

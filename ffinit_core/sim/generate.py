@@ -20,6 +20,7 @@ import copy
 import os
 import shutil
 import tempfile
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -197,28 +198,38 @@ def _write_frames(
     workers: int,
     tick: Callable[[], None],
 ) -> None:
-    """Render frame i with render(i) and write cam0 / depth0 PNGs, on `workers` threads
-    (numpy, cv2.remap and the PNG encoder release the GIL); every frame is a pure function
-    of its pose, so the bytes do not depend on the thread count."""
+    """Render frame i with render(i) in this thread and encode the cam0 / depth0 PNGs on
+    `workers` background threads (zlib releases the GIL, so encoding overlaps the next
+    frame's ray casting; numpy's many small operations would not parallelize as well).
+    workers = 0 encodes inline. The bytes do not depend on it."""
     for sub in ("cam0", "depth0"):
         (mav0 / sub / "data").mkdir(parents=True)
     names = [f"{int(t)}.png" for t in t_cam]
 
-    def one(i: int) -> None:
-        img, depth = render(i)
+    def write(i: int, img: np.ndarray, mm: np.ndarray) -> None:
         cv2.imwrite(str(mav0 / "cam0" / "data" / names[i]), img, _PNG)
+        cv2.imwrite(str(mav0 / "depth0" / "data" / names[i]), mm, _PNG)
+
+    def frame(i: int) -> tuple[np.ndarray, np.ndarray]:
+        img, depth = render(i)
         mm = np.rint(depth.astype(np.float64) * 1000.0)
         mm[(mm > 65535) | (mm < 0)] = 0
-        cv2.imwrite(str(mav0 / "depth0" / "data" / names[i]), mm.astype(np.uint16), _PNG)
+        return img, mm.astype(np.uint16)
 
-    if workers <= 1:
+    if workers <= 0:
         for i in range(len(names)):
-            one(i)
+            write(i, *frame(i))
             tick()
     else:
+        pending: deque = deque()
         with ThreadPoolExecutor(workers) as pool:
-            for _ in pool.map(one, range(len(names))):
+            for i in range(len(names)):
+                pending.append(pool.submit(write, i, *frame(i)))
+                while len(pending) > 2 * workers:  # bounded memory
+                    pending.popleft().result()
                 tick()
+            for fut in pending:
+                fut.result()
     rows = [f"{int(t)},{name}" for t, name in zip(t_cam, names, strict=True)]
     table = "#timestamp [ns],filename\n" + "\n".join(rows) + "\n"
     for sub in ("cam0", "depth0"):
@@ -230,13 +241,14 @@ def generate(
     out_dir: Path | str,
     base_dir: Path | str | None = None,
     progress: bool | Callable[[int, int], None] = False,
-    workers: int = 2,
+    workers: int = 1,
 ) -> Path:
     """Render the sequence of spec into out_dir (replaced atomically); returns out_dir.
 
     base_dir: where a relative trajectory.gt_file is looked up (default: the working dir).
     progress: True for a tqdm bar, or a callback (done, total) per frame.
-    workers: rendering threads (the output does not depend on it).
+    workers: PNG-encoding threads beside the renderer (0: inline); the output does not
+        depend on it.
     """
     spec = normalize_spec(spec)
     out_dir = Path(out_dir)

@@ -198,8 +198,8 @@ class Renderer:
         tiles = self._tiles3[code] & hit
         if np.any(tiles):
             k = np.float32(2 * np.pi / self.scene.tile_m)
-            pat = np.tanh(4.0 * np.sin(k * q0[tiles]) * np.sin(k * q1[tiles]))
-            tex[tiles] = pat + 0.1 * tex[tiles]
+            pat = np.tanh(np.float32(4.0) * np.sin(k * q0) * np.sin(k * q1))
+            tex = np.where(tiles, pat + np.float32(0.1) * tex, tex)
         return self._base3[code] + self._gain3[code] * tex
 
 
