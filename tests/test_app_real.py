@@ -78,3 +78,18 @@ def test_overview_counts_agree_with_windows_one_by_one(sim_seq):
     c = counts(entries)
     assert c == {k: outcomes.count(k) for k in c}
     assert [e.outcome for e in entries] == outcomes
+
+
+def test_memoized_prediction_gives_the_same_attempt_as_a_fresh_model(sim_seq):
+    """Re-running a window with other parameters reuses the prediction: same answer."""
+    seq = sim_seq(duration_s=2.0)
+    params = {"model": "vggt", "seed": 3}
+    warm = AttemptRunner(seq, None, base=params)
+    warm.run(12, {"K": 100})
+    again = warm.run(12, {"K": 60}).result
+    model = warm._models[("vggt", 3)]
+    assert model.hits == 1
+    fresh = AttemptRunner(seq, None, base=params).run(12, {"K": 60}).result
+    assert again.success == fresh.success and again.failure == fresh.failure
+    for key, value in fresh.errors.items():
+        assert again.errors[key] == value, key
