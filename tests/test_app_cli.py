@@ -61,12 +61,15 @@ def test_port_in_use_names_the_port_and_the_flag(capsys):
     assert len(err) == 1 and str(port) in err[0] and "--port" in err[0]
 
 
-def test_bad_parameter_and_bad_sequence_are_one_line(sim_dir, capsys):
+def test_bad_parameter_and_bad_sequence_are_one_line(sim_dir, tmp_path, capsys):
     seq_dir = sim_dir(duration_s=2.0)
-    assert main(["--seq", str(seq_dir), "--all", "--record", "/tmp/x.rrd", "--grid-n", "9"]) == 2
+    assert (
+        main(["--seq", str(seq_dir), "--all", "--record", str(tmp_path / "x.rrd"), "--grid-n", "9"])
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "grid_n" in err[0]
-    assert main(["--seq", "/nonexistent/seq", "--all", "--record", "/tmp/y.rrd"]) == 2
+    assert main(["--seq", "/nonexistent/seq", "--all", "--record", str(tmp_path / "y.rrd")]) == 2
     assert "/nonexistent/seq" in capsys.readouterr().err
     assert main(["--K", "many"]) == 2
     assert "--K" in capsys.readouterr().err
