@@ -134,10 +134,12 @@ def report(out: dict) -> str:
     if lin:
         sv = lin["singular_values"]
         speed = sum(v * v for v in lin["velocity_I0"]) ** 0.5
+        ratio = lin["inlier_ratio"]
+        inl = f"inliers {100 * ratio:.1f} % of " if ratio is not None else "observations "
+        cond = f"  cond {sv[0] / sv[-1]:.3g}" if sv and sv[-1] else ""
         lines.append(
-            f"linear: scale {lin['scale']:.4f}  |v| {speed:.3f}"
-            f" m/s  inliers {100 * (lin['inlier_ratio'] or 0):.1f} % of {lin['num_samples']}"
-            f"  cond {sv[0] / sv[-1] if sv and sv[-1] else float('inf'):.3g}"
+            f"linear: scale {lin['scale']:.4f}  |v| {speed:.3f} m/s  {inl}{lin['num_samples']}"
+            + cond
         )
     ref = out["refined"]
     if ref:

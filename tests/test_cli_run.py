@@ -101,3 +101,16 @@ def test_readable_report(capsys):
     rc = main(["--seq", "room1", "--t", "12.5", "--model", "perfect", "--bias", "truth"])
     text = capsys.readouterr().out
     assert rc == 0 and "success" in text and "errors linear: gravity" in text
+
+
+def test_cache_stores_then_replays_the_same_prediction(capsys, tmp_path):
+    args = ("--t", "12.5", "--model", "emulator:perfect", "--cache", str(tmp_path))
+    rc1, first = _run_json(capsys, *args)
+    assert rc1 == 0 and len(list(tmp_path.glob("*.npz"))) == 1
+    rc2, second = _run_json(capsys, *args)
+    first.pop("timing_ms"), second.pop("timing_ms")
+    assert rc2 == 0 and first == second
+    # a real model name replays only: an empty cache is a reported failure, not a crash
+    rc3, out = _run_json(capsys, "--t", "12.5", "--model", "vggt", "--cache", str(tmp_path))
+    assert rc3 == 1 and out["failure"]["reason"] == "error.DataError"
+    assert str(tmp_path) in out["failure"]["message"]

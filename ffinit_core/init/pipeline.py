@@ -170,6 +170,9 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
         config.gravity,
     )
     att.report("preintegration", preint)
+    if config.method == "dongsi":
+        _run_dongsi(sequence, config, att, win, preint, calib, camera)
+        return
     # --- prediction --------------------------------------------------------------------
     if model is None:
         from ffinit_core.models.factory import make_model
@@ -218,42 +221,71 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
     _refine(sequence, config, att, win, preint, inliers, sol, pred, calib, camera)
 
 
-def _refine(sequence, config, att, win, preint, inliers, sol, pred, calib, camera) -> None:
+def _run_dongsi(sequence, config, att, win, preint, calib, camera) -> None:
+    """Dong-Si baseline: KLT tracks instead of a point map (no model, no samples).
+
+    Its closed-form solution is reported as the linear stage; the KLT time counts as
+    "sampling" (the observation-extraction stage of the timing contract).
+    """
+    from ffinit_core.init import metrics
+
     res = att.result
+    res.model = "none"
+    res.truth = metrics.window_truth(sequence, win, None)
+    track_klt = _optional("ffinit_core.features.klt", "track_klt")
+    solve = _optional("ffinit_core.baselines.dongsi", "solve_dongsi")
+    refine = _optional("ffinit_core.baselines.dongsi", "refine_dongsi")
+    if track_klt is None or solve is None:
+        return
+    tracks = att.timed("sampling", track_klt, win.images, config)
+    out = att.check(att.timed("linear", solve, win, preint, tracks, config, calib, camera))
+    sol, info = out if isinstance(out, tuple) else (out, {})
+    res.linear = sol
+    res.linear_info = {
+        "num_samples": int(tracks.num_tracks),
+        "inlier_ratio": None,
+        "singular_values": [float(v) for v in (info or {}).get("singular_values", [])],
+        "dongsi": info,
+    }
+    att.report("linear_solution", sol)
+    att.report("tracks", tracks)
+    if refine is None:
+        return
+    refined = att.check(
+        att.timed("refine", refine, win, preint, tracks, sol, config, calib, camera)
+    )
+    _finish_refined(config, att, refined)
+
+
+def _refine(sequence, config, att, win, preint, inliers, sol, pred, calib, camera) -> None:
     method = config.method
     tracks = None
-    if method in ("sc", "dongsi"):
+    if method == "sc":
         track_klt = _optional("ffinit_core.features.klt", "track_klt")
         if track_klt is None:
             return
         tracks = att.timed("refine", track_klt, win.images, config)
         att.report("tracks", tracks)
-    if method == "dongsi":
-        solve = _optional("ffinit_core.baselines.dongsi", "solve_dongsi")
-        refine = _optional("ffinit_core.baselines.dongsi", "refine_dongsi")
-        if solve is None or refine is None:
-            return
-        out = att.check(att.timed("refine", solve, win, preint, tracks, config, calib, camera))
-        dongsi_linear = out[0] if isinstance(out, tuple) else out
-        res.linear_info["dongsi"] = out[1] if isinstance(out, tuple) else {}
-        refined = att.check(
-            att.timed("refine", refine, win, preint, tracks, dongsi_linear, config, calib, camera)
-        )
+    compute_regions = _optional("ffinit_core.init.regions", "compute_regions")
+    if method == "ff":
+        refine = _optional("ffinit_core.init.refine_ff", "refine_ff")
     else:
-        compute_regions = _optional("ffinit_core.init.regions", "compute_regions")
-        if method == "ff":
-            refine = _optional("ffinit_core.init.refine_ff", "refine_ff")
-        else:
-            refine = _optional("ffinit_core.init.refine_sc", "refine_sc")
-        if compute_regions is None or refine is None:
-            return
-        regions = att.timed("refine", compute_regions, inliers.points_C0, config.grid_n)
-        att.report("regions", regions)
-        if method == "ff":
-            args = (win, preint, inliers, sol, regions, config, calib, camera)
-        else:
-            args = (win, preint, inliers, sol, regions, tracks, pred, config, calib, camera)
-        refined = att.check(att.timed("refine", refine, *args))
+        refine = _optional("ffinit_core.init.refine_sc", "refine_sc")
+    if compute_regions is None or refine is None:
+        return
+    regions = att.timed("refine", compute_regions, inliers.points_C0, config.grid_n)
+    att.report("regions", regions)
+    if method == "ff":
+        args = (win, preint, inliers, sol, regions, config, calib, camera)
+    else:
+        args = (win, preint, inliers, sol, regions, tracks, pred, config, calib, camera)
+    refined = att.check(att.timed("refine", refine, *args))
+    _finish_refined(config, att, refined)
+
+
+def _finish_refined(config, att, refined) -> None:
+    """Report the refined solution, run the nl checks, then the covariance stage."""
+    res = att.result
     res.refined = refined
     att.report("refined", refined)
     check_refined = _optional("ffinit_core.init.refine_checks", "check_refined")
