@@ -1,5 +1,6 @@
-"""Simulator speed: render ms/frame per scene and rig (median, 1 and 2 threads), spline
-fit and IMU synthesis times, and the wall time of rendering the room1 sample.
+"""Simulator speed: render ms/frame per scene and rig (median, min), whole-sequence time
+with PNG encoding inline or on a thread, spline fit and IMU synthesis times, and (--room1)
+the wall time of rendering the room1 sample.
 
     python benchmarks/bench_sim.py [--frames 40] [--room1]
 """
@@ -10,7 +11,6 @@ import argparse
 import shutil
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,25 +33,39 @@ def _poses(rig, spl, n):
 
 
 def bench_render(n_frames: int) -> None:
-    print(f"{'rig':6} {'scene':11} {'1 thread ms':>12} {'2 threads ms/frame':>19} {'ratio':>6}")
+    print(f"{'rig':6} {'scene':11} {'render ms/frame':>16} {'min':>6}")
     for rig_name in ("tumvi", "euroc"):
         rig = get_rig(rig_name)
         spl = handheld(0, 10.0, rig.T_I_C[:3, :3])
         p = spl.position(np.arange(0.0, 10.0, 0.01))
         for kind in ("room", "lowtex", "repetitive", "outdoor"):
             r = Renderer(rig.camera, build_scene(kind, p.min(0), p.max(0), 0))
-            poses = _poses(rig, spl, n_frames)
             ts = []
-            for P in poses:
+            for P in _poses(rig, spl, n_frames):
                 t0 = time.perf_counter()
                 r.render(*P)
                 ts.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            with ThreadPoolExecutor(2) as pool:
-                list(pool.map(lambda P, r=r: r.render(*P), poses))
-            par = (time.perf_counter() - t0) / len(poses)
             med = float(np.median(ts))
-            print(f"{rig_name:6} {kind:11} {med * 1e3:12.1f} {par * 1e3:19.1f} {med / par:6.2f}")
+            print(f"{rig_name:6} {kind:11} {med * 1e3:16.1f} {min(ts) * 1e3:6.1f}")
+
+
+def bench_generate() -> None:
+    """Whole sequences (5 s, 101 frames): PNG encoding inline vs on a background thread."""
+    from ffinit_core.sim import generate
+
+    tmp = Path(tempfile.mkdtemp())
+    times: dict[int, list[float]] = {0: [], 1: []}
+    for _ in range(3):
+        for workers in (0, 1):
+            t0 = time.perf_counter()
+            generate({"duration_s": 5.0}, tmp / f"w{workers}", workers=workers)
+            times[workers].append(time.perf_counter() - t0)
+    m0, m1 = (float(np.median(times[w])) for w in (0, 1))
+    print(
+        f"generate 5 s TUM-VI room: inline PNG {m0:.2f} s, PNG thread {m1:.2f} s, "
+        f"ratio {m0 / m1:.2f}"
+    )
+    shutil.rmtree(tmp)
 
 
 def bench_motion() -> None:
@@ -84,6 +98,7 @@ def main() -> None:
     ap.add_argument("--room1", action="store_true", help="also time the room1 sample render")
     args = ap.parse_args()
     bench_render(args.frames)
+    bench_generate()
     bench_motion()
     if args.room1:
         bench_room1()
