@@ -7,6 +7,7 @@ viewer frame loaded, and saves a screenshot to test-artifacts/ui.png.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -17,6 +18,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from app.rerun_sink import column, read_rrd
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -43,9 +46,10 @@ def free_ports(n: int) -> list[int]:
 
 
 @pytest.fixture
-def viz_url(sim_dir):
+def viz_url(sim_dir, tmp_path):
     seq_dir = sim_dir(duration_s=2.0)
     port, grpc, web = free_ports(3)
+    record = tmp_path / "session.rrd"
     cmd = [
         sys.executable,
         "-m",
@@ -61,6 +65,8 @@ def viz_url(sim_dir):
         "--rerun-web-port",
         str(web),
         "--no-overview",
+        "--record",
+        str(record),
     ]
     proc = subprocess.Popen(
         cmd,
@@ -76,23 +82,29 @@ def viz_url(sim_dir):
     deadline = time.monotonic() + 60
     while not lines and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
+
+    def stop() -> int:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)  # the app saves --record, stops its Rerun server
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return proc.returncode
+
     try:
         assert lines, f"ffinit-viz printed no URL: {proc.stderr.read() if proc.poll() else ''}"
-        yield lines[0].strip(), lines, port, web
+        yield lines[0].strip(), lines, port, web, record, stop
     finally:
-        proc.send_signal(signal.SIGINT)  # the app stops its Rerun server itself
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop()
 
 
 @pytest.mark.browser
 def test_page_slider_run_status_and_rerun_frame(viz_url):
     from playwright.sync_api import sync_playwright
 
-    url, lines, port, web = viz_url
+    url, lines, port, web, record, stop = viz_url
     assert url == f"http://127.0.0.1:{port}/"
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
@@ -137,4 +149,10 @@ def test_page_slider_run_status_and_rerun_frame(viz_url):
             assert out.stat().st_size > 10_000
         finally:
             browser.close()
+    assert stop() == 0  # Ctrl-C: a clean exit that saves --record
     assert len(lines) == 1  # the app printed one URL and nothing else on stdout
+    ent = read_rrd(record)
+    params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
+    assert params[0]["window_index"] == 0 and params[-1]["window_index"] == 3
+    assert len(params) >= 3  # the first attempt, the slider's last, Run
+    assert len(column(ent["diagnostics/failure"], "TextLog:text")) == len(params)
