@@ -220,3 +220,23 @@ def test_every_failure_path_reports_category_and_reason(clean_seq):
     nobias.gt.b_g = None
     nobias.gt.b_a = None
     _assert_failure(initialize(nobias, t, base.replace(bias="truth")), "error.ConfigError")
+
+
+def test_every_method_reports_its_stages_in_contract_order(room1):
+    t = room1.t0_ns + int(12.5 * NS_PER_S)
+    for method in ("ff", "sc", "dongsi"):
+        rec = Recorder()
+        cfg = InitConfig.for_dataset("tumvi", model="perfect", method=method, bias="truth")
+        res = initialize(room1, t, cfg, observers=(rec,))
+        names = [s for s, _ in rec.stages]
+        assert names == sorted(names, key=STAGES.index) and names[-1] == "result"
+        assert res.linear is not None and "linear_solution" in names
+        if method != "ff":
+            assert "tracks" in names
+        if method == "dongsi":  # no point map: no prediction, samples, RANSAC
+            assert "prediction" not in names and res.truth.scale is None
+        out = result_to_json(res)
+        if res.refined is not None:
+            assert out["refined"]["iterations"] == res.refined.iterations
+            # errors of the refined stage are scored against the same truth
+            assert out["errors"]["gravity_deg_refined"] is not None
