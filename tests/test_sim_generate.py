@@ -64,6 +64,8 @@ def test_written_sequence_reads_back_with_the_real_rig(sim_seq):
     np.testing.assert_allclose(seq.calib.camera.distortion, kalibr.camera.distortion, atol=1e-12)
     assert seq.calib.camera.model == "equidistant"
     assert seq.spec == normalize_spec(seq.spec)
+    q = seq.gt.q_G_I
+    assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)  # one quaternion hemisphere
     # The biases of the ground truth are the ones in the IMU: a real-sensor size.
     assert 0.002 <= np.abs(seq.gt.b_g[0]).min() and np.abs(seq.gt.b_g[0]).max() <= 0.08
 

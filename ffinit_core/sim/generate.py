@@ -325,6 +325,9 @@ def generate(
         gt_dir = mav0 / "state_groundtruth_estimate0"
         gt_dir.mkdir()
         q = R_G_I.as_quat()  # x, y, z, w
+        # One hemisphere along the trajectory, so readers may interpolate componentwise.
+        flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+        q[1:] *= flip[:, None]
         gt = np.concatenate([p_G_I, q[:, 3:], q[:, :3], v_G_I, sim.b_g, sim.b_a], axis=1)
         (gt_dir / "data.csv").write_text(
             "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], "
