@@ -74,6 +74,14 @@ def test_bad_spec_value_and_foreign_out_dir_exit_2(tmp_path, capsys):
     assert (foreign / "notes.txt").read_text() == "keep me"
 
 
+def test_invalid_yaml_names_the_file_and_line(tmp_path, capsys):
+    spec = tmp_path / "broken.yaml"
+    spec.write_text("name: x\nscene: [room\n")
+    assert main(["--spec", str(spec), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "broken.yaml" in err and "line" in err and "YAML" in err
+
+
 def test_missing_arguments_exit_2():
     assert main(["--spec", "x.yaml"]) == 2  # --out missing
     assert main([]) == 2
