@@ -121,6 +121,17 @@ def test_scene_encloses_the_trajectory(kind):
             assert np.all(np.linalg.norm(gap, axis=1) >= CLEARANCE_M - 1e-9)
 
 
+def test_outdoor_buildings_stand_6_m_off_and_the_ground_below():
+    p = handheld(5, 20.0, get_rig("tumvi").T_I_C[:3, :3]).position(np.arange(0.0, 20.0, 0.01))
+    ground, *buildings = scene_boxes("outdoor", p.min(0), p.max(0), seed=5)
+    assert ground.hi[2] == pytest.approx(p[:, 2].min() - 1.5)
+    assert np.all(ground.lo[:2] < p.min(0)[:2] - 40) and np.all(ground.hi[:2] > p.max(0)[:2] + 40)
+    for b in buildings:
+        gap = np.maximum(np.maximum(b.lo[:2] - p[:, :2], p[:, :2] - b.hi[:2]), 0.0)
+        assert np.linalg.norm(gap, axis=1).min() >= 6.0
+        assert np.all(b.lo[:2] > ground.lo[:2]) and np.all(b.hi[:2] < ground.hi[:2])
+
+
 def test_replay_follows_the_real_motion_capture():
     gt = read_groundtruth_csv(ROOM1_GT)
     t = (gt.t_ns - gt.t_ns[0]) / 1e9
