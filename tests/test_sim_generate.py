@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import ConfigError, DataError
@@ -207,3 +210,27 @@ def test_replay_beyond_the_file_or_missing_file_is_a_data_error(tmp_path):
     with pytest.raises(DataError, match="nothere.csv"):
         generate({"trajectory": {"type": "replay", "gt_file": "nothere.csv"}}, tmp_path / "y")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+@given(
+    scene=st.sampled_from(["room", "lowtex", "repetitive", "outdoor"]),
+    rig=st.sampled_from(["tumvi", "euroc"]),
+    duration=st.floats(0.5, 600.0),
+    seeds=st.tuples(st.integers(0, 2**31), st.integers(0, 2**31), st.integers(0, 2**31)),
+    flags=st.tuples(st.booleans(), st.booleans(), st.booleans()),
+)
+@settings(max_examples=40, deadline=None)
+def test_normalized_specs_are_fixed_points(scene, rig, duration, seeds, flags):
+    """spec.yaml holds the normalized spec; normalizing it again must change nothing, or a
+    sample's hash (and its cached render) would not survive a round trip."""
+    spec = {
+        "scene": scene,
+        "rig": rig,
+        "duration_s": duration,
+        "trajectory": {"type": "handheld", "seed": seeds[0]},
+        "imu": dict(zip(("noise", "initial_bias", "bias_walk"), flags, strict=True)),
+        "seeds": {"imu": seeds[1], "scene": seeds[2]},
+    }
+    once = normalize_spec(spec)
+    assert normalize_spec(yaml.safe_load(yaml.safe_dump(once))) == once
+    assert once["seeds"]["motion"] == seeds[0] == once["trajectory"]["seed"]
