@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ffinit_core.camera import CameraModel
 from ffinit_core.sim.render import Renderer
 from ffinit_core.sim.rigs import get_rig
 from ffinit_core.sim.scene import TEX_SIZE, Box, Scene
@@ -81,9 +82,10 @@ def _one_room(lo, hi) -> Scene:
 
 def test_depth_of_a_fronto_parallel_wall_is_its_distance():
     """Closed form: a camera at the centre of a box looking along +x sees the +x wall at
-    z-depth = distance to the wall for every pixel that hits it (pinhole and fisheye)."""
-    for rig in ("tumvi", "euroc"):
-        cam = get_rig(rig).camera
+    z-depth = distance to the wall for every pixel that hits it (fisheye, radtan, and a
+    plain pinhole whose size is not a multiple of the 16 px tiles)."""
+    odd = CameraModel("pinhole", 90, 70, np.array([60.0, 60.0, 44.5, 34.5]))  # 2 px tiles
+    for cam in (get_rig("tumvi").camera, get_rig("euroc").camera, odd):
         r = Renderer(cam, _one_room([-2.5, -20, -20], [2.5, 20, 20]))
         R_G_C = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # z_C = +x_G
         img, depth = r.render(R_G_C, np.zeros(3))
