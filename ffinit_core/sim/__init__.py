@@ -4,7 +4,8 @@
 ``ensure_rendered(sample_dir)`` renders a shipped sample's spec on first use (cached).
 """
 
-from ffinit_core.sim.generate import generate, load_spec, normalize_spec
+from ffinit_core.sim.generate import generate
 from ffinit_core.sim.samples import ensure_rendered
+from ffinit_core.sim.spec import load_spec, normalize_spec
 
 __all__ = ["generate", "load_spec", "normalize_spec", "ensure_rendered"]

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from ffinit_core.errors import DataError
 from ffinit_core.io.atomic import write_text_atomic
-from ffinit_core.sim.generate import generate, load_spec, normalize_spec
+from ffinit_core.sim.generate import generate
+from ffinit_core.sim.spec import load_spec, normalize_spec
 
 RENDER_DIR = "render"
 HASH_FILE = "spec.sha256"
