@@ -179,3 +179,14 @@ def test_sampling_caps_at_K_per_frame():
     # 3 x 3 patches, 7 kept per frame: the most confident patch winners
     for f in (1, 2):
         assert np.sum(s.frame == f) == 7
+
+
+def test_sampling_ignores_nan_confidences():
+    pred = _prediction()
+    grid = _Grid(60, 40, 50.0)
+    cfg = CFG.replace(K=12, conf_threshold=1.5, min_samples=1)
+    clean = sample_points(pred, grid, cfg)
+    r, c = np.unravel_index(np.argmin(pred.conf[1]), pred.conf[1].shape)
+    pred.conf[1, r, c] = np.nan  # a NaN cell: its patch still gives its best valid cell
+    with_nan = sample_points(pred, grid, cfg)
+    np.testing.assert_array_equal(clean.pixel, with_nan.pixel)

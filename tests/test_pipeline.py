@@ -240,3 +240,44 @@ def test_every_method_reports_its_stages_in_contract_order(room1):
             assert out["refined"]["iterations"] == res.refined.iterations
             # errors of the refined stage are scored against the same truth
             assert out["errors"]["gravity_deg_refined"] is not None
+
+
+def test_ransac_on_a_point_map_with_thirty_percent_gross_outliers(room1):
+    """Perfect map of room1 with 30 % of its cells pushed to a grossly wrong depth (x0.2-0.5
+    or x2-5 along the C0 ray): RANSAC (2 samples per frame, see docs/linear.md) keeps the
+    true inliers and the gravity; the plain solve does not."""
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.imu import preintegrate_window
+    from ffinit_core.init import linear, metrics, ransac, sampling, window
+    from ffinit_core.models.emulator import Emulator
+
+    cfg = InitConfig.for_dataset("tumvi", bias="truth", ransac_samples_per_frame=2)
+    grid, emu = model_grid_for(room1), Emulator(room1, "perfect")
+    rng = np.random.default_rng(0)
+    for t in _window_times(room1, 3, 5.0, 25.0):
+        win = window.select_window(room1, int(t), cfg)
+        b_g, b_a = room1.gt.biases(int(win.t_ns[0]))
+        pre = preintegrate_window(room1.imu, win.t_ns, b_g, b_a, room1.calib.imu_noise)
+        pred = emu.predict(win.images, grid, win.t_ns)
+        bad = rng.random(pred.conf.shape) < 0.3
+        f = np.where(
+            rng.random(pred.conf.shape) < 0.5,
+            rng.uniform(0.2, 0.5, bad.shape),
+            rng.uniform(2.0, 5.0, bad.shape),
+        ).astype(np.float32)
+        pred.points_C0[bad] *= f[bad][:, None]
+        samples = sampling.sample_points(pred, grid, cfg)
+        is_bad = bad[
+            samples.frame, samples.pixel[:, 1].astype(int), samples.pixel[:, 0].astype(int)
+        ]
+        assert 0.2 < is_bad.mean() < 0.4
+        system = linear.build_linear_system(samples, pre, room1.calib, cfg)
+        rr = ransac.run_ransac(system, samples, cfg)
+        assert not isinstance(rr, Failure)
+        assert (rr.inlier_mask & ~is_bad).sum() / (~is_bad).sum() >= 0.95
+        truth = metrics.window_truth(room1, win, pred)
+        x = linear.solve_system(system, rr.inlier_mask, 9.81)
+        x_all = linear.solve_system(system, None, 9.81)
+        err = metrics.gravity_error_deg(x[4:], truth.g_I0)
+        assert err < 0.5
+        assert metrics.gravity_error_deg(x_all[4:], truth.g_I0) > 5 * max(err, 0.05)

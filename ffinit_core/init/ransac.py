@@ -2,10 +2,12 @@
 
 Each hypothesis is solved from ``ransac_samples_per_frame`` random samples of every frame;
 a sample is an inlier when its unweighted 2-row residual norm is below tau and its point lies
-in front of the camera that sees it (see MIN_DEPTH_M). The winner has
+in front of the camera that sees it with a small residual relative to its depth (see
+MIN_DEPTH_M, MAX_ANGULAR_RESIDUAL). The winner has
 the most inliers (ties: lower mean inlier residual) or, as in the paper's Alg. 1, the lowest
 residual after a refit on its inliers (among hypotheses reaching the minimum inlier ratio:
-the literal rule would prefer tiny inlier sets). Hypotheses are processed in order, so "stop early
+the literal rule would prefer tiny inlier sets). The winner's inlier set is then refined by
+refit and re-classification (LOCAL_REFITS). Hypotheses are processed in order, so "stop early
 above 95 %" means: the first hypothesis over the ratio ends the search.
 
 ``run_ransac`` solves all hypotheses of a chunk as one batched computation (normal equations
@@ -24,6 +26,7 @@ from ffinit_core.init.linear import (
     sample_residuals,
     solve_constrained,
     solve_constrained_batch,
+    solve_system,
 )
 from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Samples
 
@@ -36,6 +39,11 @@ _FIRST_CHUNK = 8
 #: translation, a few cm over 0.5 s: below tau for nearly every sample, outliers included.
 #: Those collapsed hypotheses put the points next to (or behind) the cameras.
 MIN_DEPTH_M = 0.1
+#: ... and only if its residual, divided by that depth, stays below this (an angle in
+#: normalized image units, ~6 px on the TUM-VI grid). tau is metric, so a map shrunk
+#: towards C0 fits more samples below tau the smaller it gets; divided by depth the same
+#: residuals grow instead. At the depths of indoor scenes (> 1.5 m) tau binds first.
+MAX_ANGULAR_RESIDUAL = 0.02
 
 
 def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) -> np.ndarray:
@@ -63,7 +71,7 @@ def inlier_mask(
     inl = res < tau  # NaN (singular hypothesis) -> False
     z = sample_depths(system, X)
     if z is not None:
-        inl &= z > MIN_DEPTH_M
+        inl &= (z > MIN_DEPTH_M) & (res < MAX_ANGULAR_RESIDUAL * z)
     return inl
 
 
@@ -89,7 +97,30 @@ def _refit_rms(system, A_w, b_w, inl: np.ndarray, gravity: float) -> np.ndarray:
     return np.where(np.isfinite(rms) & (cnt > 0), rms, np.inf)
 
 
-def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config):
+#: Local optimisation of the winner: refit on its inliers, re-classify, at most this often.
+LOCAL_REFITS = 3
+
+
+def _local_refit(system: LinearSystem, mask: np.ndarray, config) -> np.ndarray:
+    """Refit on the inliers and re-classify until the set is stable (LO-RANSAC).
+
+    A hypothesis from 2-10 samples per frame leaves borderline samples on either side;
+    the refit on hundreds of inliers is more accurate and sorts them again.
+    """
+    for _ in range(LOCAL_REFITS):
+        if mask.sum() < 3:
+            break
+        x = solve_system(system, mask, config.gravity)
+        new = inlier_mask(system, x, config.ransac_threshold)
+        if np.array_equal(new, mask) or new.sum() < config.ransac_min_inlier_ratio * mask.size:
+            break
+        mask = new
+    return mask
+
+
+def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config, system=None):
+    if system is not None:
+        best_mask = _local_refit(system, best_mask, config)
     M = best_mask.shape[0]
     ratio = float(best_mask.sum()) / M if M else 0.0
     if ratio < config.ransac_min_inlier_ratio:
@@ -139,7 +170,7 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
         done = q0 + stop
         if over.size:
             break
-    return _finish(best[1].copy(), best[2], done, config)
+    return _finish(best[1].copy(), best[2], done, config, system)
 
 
 def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
@@ -177,4 +208,4 @@ def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacRes
             best_key, best_mask, best_score = key, inl, score
         if cnt > config.ransac_early_stop * M:
             break
-    return _finish(best_mask.copy(), best_score, done, config)
+    return _finish(best_mask.copy(), best_score, done, config, system)

@@ -68,10 +68,15 @@ def sample_points(prediction, camera, config) -> Samples | Failure:
     N1, H, W = conf.shape
     xs, ys = patch_edges(H, W, config.K)
     thr = max(float(config.conf_threshold), np.finfo(np.float32).tiny)
-    c = np.where(conf >= thr, conf, -np.inf).astype(np.float32, copy=False)
+    # The most confident cell of a patch is valid exactly when its confidence reaches the
+    # threshold, so the maxima are taken on the raw confidences (no thresholded copy);
+    # only NaN confidences (real models) need cleaning first.
+    c = conf.astype(np.float32, copy=False)
+    if np.isnan(c).any():
+        c = np.where(np.isnan(c), -np.inf, c).astype(np.float32)
     best, row, col = _patch_argmax(c, xs, ys)
     frame = np.broadcast_to(np.arange(1, N1 + 1)[:, None], best.shape)
-    keep = np.isfinite(best)
+    keep = best >= thr
     if best.shape[1] > config.K:  # more patches than K: the K most confident of each frame
         order = np.argsort(-np.where(keep, best, -np.inf), axis=1, kind="stable")
         rank = np.empty_like(order)
