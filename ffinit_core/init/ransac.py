@@ -46,12 +46,9 @@ MIN_DEPTH_M = 0.1
 MAX_ANGULAR_RESIDUAL = 0.02
 
 
-def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) -> np.ndarray:
-    """Boolean [iterations, M]: per_frame random samples of every frame (all when fewer)."""
-    rng = np.random.default_rng(seed)
-    M = frame.shape[0]
-    keys = rng.random((iterations, M))
-    mask = np.zeros((iterations, M), dtype=bool)
+def _subsets_from_keys(frame: np.ndarray, keys: np.ndarray, per_frame: int) -> np.ndarray:
+    """Boolean [B, M]: in every frame the per_frame samples with the smallest keys."""
+    mask = np.zeros(keys.shape, dtype=bool)
     for f in np.unique(frame):
         cols = np.flatnonzero(frame == f)
         if cols.size <= per_frame:
@@ -60,6 +57,12 @@ def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) 
         kth = np.partition(keys[:, cols], per_frame - 1, axis=1)[:, per_frame - 1 : per_frame]
         mask[:, cols] = keys[:, cols] <= kth
     return mask
+
+
+def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) -> np.ndarray:
+    """Boolean [iterations, M]: per_frame random samples of every frame (all when fewer)."""
+    rng = np.random.default_rng(seed)
+    return _subsets_from_keys(frame, rng.random((iterations, frame.shape[0])), per_frame)
 
 
 def inlier_mask(
@@ -139,7 +142,9 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
     A_w, b_w = _weighted(system)
     M = len(samples)
     Q = config.ransac_iterations
-    subsets = draw_subsets(samples.frame, Q, config.ransac_samples_per_frame, config.seed)
+    # drawn chunk by chunk from one generator: the same subsets as draw_subsets(Q) (numpy
+    # fills arrays from the stream in order), without drawing those an early stop skips
+    rng = np.random.default_rng(config.seed)
     tau = config.ransac_threshold
     by_residual = config.ransac_select == "residual"
     best = None  # (key tuple, mask, score)
@@ -147,7 +152,9 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
     # a first small chunk: clean windows usually stop on their first hypotheses
     starts = [0, *range(_FIRST_CHUNK, Q, _CHUNK)] if Q > _FIRST_CHUNK else [0]
     for q0, q1 in zip(starts, [*starts[1:], Q], strict=True):
-        sub = subsets[q0:q1]
+        sub = _subsets_from_keys(
+            samples.frame, rng.random((q1 - q0, M)), config.ransac_samples_per_frame
+        )
         N, r = normal_equations(A_w, b_w, sub)
         X = solve_constrained_batch(N, r, config.gravity)
         res = sample_residuals(system, X)  # [b, M] unweighted
