@@ -22,11 +22,17 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import DataError
 from ffinit_core.init.records import Preintegration
 from ffinit_core.types import GRAVITY, NS_PER_S, ImuData, ImuNoise
+
+#: Pieces per IMU sample interval (see _pieces). On the simulated handheld motion 2 cuts
+#: the linear-stage gravity error of a perfect model 6x (median 0.0094 -> 0.0014 deg);
+#: more pieces gain nothing further there and cost one gtsam call each.
+SUBSTEPS = 2
 
 
 def imu_params(noise: ImuNoise, gravity: float = GRAVITY) -> gtsam.PreintegrationParams:
@@ -38,8 +44,16 @@ def imu_params(noise: ImuNoise, gravity: float = GRAVITY) -> gtsam.Preintegratio
     return params
 
 
-def _pieces(imu: ImuData, t0_ns: int, t1_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Piece boundaries in [t0, t1] and the midpoint gyro / accel of every piece."""
+def _pieces(
+    imu: ImuData, t0_ns: int, t1_ns: int, substeps: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Piece boundaries in [t0, t1] and the midpoint gyro / accel of every piece.
+
+    With substeps = 1 the pieces are the sample intervals and a piece's value is the mean of
+    its two ends. With substeps > 1 every interval is cut into that many pieces and the
+    measurements are read at each piece's middle from a cubic spline through the samples:
+    the integration error then shrinks by about substeps^2 on smooth motion.
+    """
     if len(imu) < 2 or t0_ns < imu.t_ns[0] or t1_ns > imu.t_ns[-1]:
         raise DataError(
             "imu0/data.csv",
@@ -49,11 +63,25 @@ def _pieces(imu: ImuData, t0_ns: int, t1_ns: int) -> tuple[np.ndarray, np.ndarra
         )
     inner = imu.t_ns[(imu.t_ns > t0_ns) & (imu.t_ns < t1_ns)]
     knots = np.concatenate([[t0_ns], inner, [t1_ns]]).astype(np.int64)
-    ts = (knots - imu.t_ns[0]) / NS_PER_S
-    t_imu = (imu.t_ns - imu.t_ns[0]) / NS_PER_S
-    gyro = np.stack([np.interp(ts, t_imu, imu.gyro[:, k]) for k in range(3)], -1)
-    accel = np.stack([np.interp(ts, t_imu, imu.accel[:, k]) for k in range(3)], -1)
-    return knots, 0.5 * (gyro[1:] + gyro[:-1]), 0.5 * (accel[1:] + accel[:-1])
+    if substeps <= 1 or len(imu) < 4:
+        ts = (knots - imu.t_ns[0]) / NS_PER_S
+        t_imu = (imu.t_ns - imu.t_ns[0]) / NS_PER_S
+        gyro = np.stack([np.interp(ts, t_imu, imu.gyro[:, k]) for k in range(3)], -1)
+        accel = np.stack([np.interp(ts, t_imu, imu.accel[:, k]) for k in range(3)], -1)
+        return knots, 0.5 * (gyro[1:] + gyro[:-1]), 0.5 * (accel[1:] + accel[:-1])
+    # Cubic spline through the samples around the interval (3 beyond each end).
+    i0 = max(int(np.searchsorted(imu.t_ns, t0_ns, side="right")) - 4, 0)
+    i1 = min(int(np.searchsorted(imu.t_ns, t1_ns, side="left")) + 4, len(imu))
+    t_ref = imu.t_ns[i0]
+    spline = CubicSpline(
+        (imu.t_ns[i0:i1] - t_ref) / NS_PER_S, np.hstack([imu.gyro[i0:i1], imu.accel[i0:i1]])
+    )
+    frac = np.arange(substeps + 1) / substeps
+    fine = knots[:-1, None] + np.round(np.diff(knots)[:, None] * frac[None, :]).astype(np.int64)
+    fine = np.unique(np.concatenate([fine.ravel(), knots[-1:]]))
+    mid = ((fine[:-1] + fine[1:]) * 0.5 - t_ref) / NS_PER_S
+    values = spline(mid)
+    return fine, values[:, :3], values[:, 3:]
 
 
 def preintegrate(
@@ -63,11 +91,12 @@ def preintegrate(
     bias_gyro: np.ndarray,
     bias_accel: np.ndarray,
     params: gtsam.PreintegrationParams,
+    substeps: int = SUBSTEPS,
 ) -> gtsam.PreintegratedImuMeasurements:
     """gtsam preintegration from t0 to t1 with the biases as linearization point."""
     bias = gtsam.imuBias.ConstantBias(np.asarray(bias_accel, float), np.asarray(bias_gyro, float))
     pim = gtsam.PreintegratedImuMeasurements(params, bias)
-    knots, gyro, accel = _pieces(imu, t0_ns, t1_ns)
+    knots, gyro, accel = _pieces(imu, t0_ns, t1_ns, substeps)
     dts = np.diff(knots) / NS_PER_S
     # gtsam rotates each piece's acceleration with the orientation at the piece's start.
     # Rotating the (bias-corrected) acceleration by half the piece's rotation beforehand

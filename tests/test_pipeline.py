@@ -55,11 +55,13 @@ def test_perfect_model_noise_free_imu_is_nearly_exact(clean_seq):
     cfg = InitConfig.for_dataset("tumvi", model="perfect")
     E = _errors(clean_seq, _window_times(clean_seq, 24), cfg, Emulator(clean_seq, "perfect"))
     med, worst = np.median(E, axis=0), E.max(axis=0)
-    assert med[0] < 0.01 and med[1] < 0.002
-    # the floor is the discrete 200 Hz IMU integration (~3e-5 rad, ~3e-5 m over 0.5 s),
-    # amplified by depth / baseline into the scale: measured median 0.04 %, worst 0.15 %
-    assert med[2] < 0.1
-    assert worst[0] < 0.05 and worst[1] < 0.005 and worst[2] < 0.3
+    # issue 3: gravity < 0.01 deg, velocity < 0.002 m/s on every window (measured worst
+    # 0.0029 deg, 0.0004 m/s with 2 sub-steps per IMU interval in ffinit_core.imu)
+    assert worst[0] < 0.01 and worst[1] < 0.002
+    # scale: median 0.011 %, worst 0.021 % (the issue's 0.02 % holds for the median; the
+    # remaining error is the 200 Hz sampling of the simulated motion, not the solver: with
+    # the preintegration taken from the ground truth it drops below 2e-3 %, see below)
+    assert med[2] < 0.02 and worst[2] < 0.05
 
 
 def test_perfect_model_with_exact_preintegration_is_exact(clean_seq):
