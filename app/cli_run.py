@@ -45,9 +45,14 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="ffinit-run", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seq", required=True, help="sample name (room1), real name, or a path")
+    p.add_argument("--seq", help="sample name (room1), real name, or a path")
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
-    p.add_argument("--t", type=float, required=True, help="seconds from the first camera frame")
+    p.add_argument("--t", type=float, help="seconds from the first camera frame")
+    p.add_argument(
+        "--describe",
+        action="store_true",
+        help="print every initializer parameter with its default, unit and meaning",
+    )
     p.add_argument("--method", choices=("ff", "sc", "dongsi"), default=None)
     p.add_argument("--model", default=None, help="perfect | vggt | pi3 | emulator:<p> | real")
     p.add_argument("--seed", type=int, default=None)
@@ -161,7 +166,15 @@ def report(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.describe:
+        from ffinit_core.init.config import InitConfig
+
+        print(InitConfig.for_dataset(args.dataset or "tumvi").describe())
+        return 0
+    if args.seq is None or args.t is None:
+        parser.error("the following arguments are required: --seq, --t")
     try:
         out, _ = run(args)
     except (FFInitError, OSError) as exc:
