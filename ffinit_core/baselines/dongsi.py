@@ -25,8 +25,7 @@ from ffinit_core.init.landmarks import (
     camera_pose_factors,
     mean_reprojection_px,
     normalized,
-    observation_errors_px,
-    outlier_tracks,
+    solve_rejecting_tracks,
     triangulate,
     warm_start,
 )
@@ -193,17 +192,10 @@ def refine_dongsi(
             graph.add(f)
         return graph, values, n_kf
 
-    sel = np.ones(L.shape[0], dtype=bool)
     try:
-        graph, values, n_kf = build(sel, None)
-        outcome = viba.solve_lm(graph, values, config)
-        bad = outlier_tracks(
-            observation_errors_px(outcome.values, pixels, valid, calib, camera), config
+        outcome, graph, n_kf, sel = solve_rejecting_tracks(
+            build, pixels, valid, calib, camera, config
         )
-        if np.any(bad) and (~bad).sum() >= config.min_tracks:
-            sel = ~bad
-            graph, values, n_kf = build(sel, outcome.values)
-            outcome = viba.solve_lm(graph, values, config)
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     mean_px = mean_reprojection_px(outcome.values, pixels[sel], valid[sel], calib, camera)

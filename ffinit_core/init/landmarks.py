@@ -9,6 +9,7 @@ landmark p_G_f linearly once the pose is known (paper Eq. basic_reprojection_mod
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gtsam
@@ -128,6 +129,34 @@ def warm_start(values: gtsam.Values, previous: gtsam.Values, n_kf: int) -> None:
         values.update(viba.B(i), previous.atConstantBias(viba.B(i)))
     if previous.exists(viba.S) and values.exists(viba.S):
         values.update(viba.S, previous.atVector(viba.S))
+
+
+def solve_rejecting_tracks(
+    build: Callable[[np.ndarray, gtsam.Values | None], tuple],
+    pixels: np.ndarray,
+    valid: np.ndarray,
+    calib: Calibration,
+    camera: Any,
+    config: InitConfig,
+) -> tuple[viba.LMOutcome, gtsam.NonlinearFactorGraph, int, np.ndarray]:
+    """Solve, drop the tracks with an outlying observation, solve again warm-started.
+
+    build(selected_tracks [T] bool, previous values | None) -> (graph, values, n_kf).
+    Returns the final LM outcome, its graph, the keyframe count and the selected tracks.
+    One round of rejection only, and only when enough tracks (config.min_tracks) remain.
+    Raises RuntimeError when gtsam fails.
+    """
+    sel = np.ones(pixels.shape[0], dtype=bool)
+    graph, values, n_kf = build(sel, None)
+    outcome = viba.solve_lm(graph, values, config)
+    bad = outlier_tracks(
+        observation_errors_px(outcome.values, pixels, valid, calib, camera), config
+    )
+    if np.any(bad) and (~bad).sum() >= config.min_tracks:
+        sel = ~bad
+        graph, values, n_kf = build(sel, outcome.values)
+        outcome = viba.solve_lm(graph, values, config)
+    return outcome, graph, n_kf, sel
 
 
 def mean_reprojection_px(
