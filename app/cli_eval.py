@@ -15,20 +15,15 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.init.config import InitConfig
 
 METHODS = ("ff", "sc", "dongsi")
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (no usage dump)
-        print(f"ffinit-eval: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ffinit-eval", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="ffinit-eval", description=__doc__.split("\n")[0])
     p.add_argument(
         "--seq",
         action="append",

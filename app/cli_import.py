@@ -6,14 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import FFInitError
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports a bad command line in one line (no usage block), exit 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

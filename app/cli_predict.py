@@ -23,14 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports a bad command line in one line (no usage block), exit 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

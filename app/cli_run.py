@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.types import NS_PER_S
 
@@ -37,14 +38,8 @@ PARAM_OPTIONS: dict[str, tuple[str, type]] = {
 }
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (no usage dump)
-        print(f"ffinit-run: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ffinit-run", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="ffinit-run", description=__doc__.split("\n\n")[0])
     p.add_argument("--seq", help="sample name (room1), real name, or a path")
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
     p.add_argument("--t", type=float, help="seconds from the first camera frame")

@@ -14,16 +14,12 @@ import argparse
 import sys
 from pathlib import Path
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import FFInitError
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the usage too)
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ffinit-sim", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="ffinit-sim", description=__doc__.split("\n")[0])
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--spec", type=Path, help="simulator spec YAML")
     src.add_argument("--twin", type=Path, metavar="GT.csv", help="replay a real trajectory")
