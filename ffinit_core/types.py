@@ -8,6 +8,7 @@ int64 nanoseconds for keys and files, float64 seconds for arithmetic.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -76,20 +77,33 @@ class CameraFrames:
     t_ns: np.ndarray
     image_paths: list[Path]
     depth_paths: list[Path] | None = None
+    #: decoded images kept (least recently used dropped): consecutive attempts of a sweep
+    #: or of the debugger's slider share most of their keyframes.
+    cache_size: int = 64
+    _images: OrderedDict = field(default_factory=OrderedDict, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
 
     def load_image(self, i: int) -> np.ndarray:
-        """Grayscale uint8 image [H, W] of frame i."""
+        """Grayscale uint8 image [H, W] of frame i (read-only: it may be shared)."""
         import cv2
 
-        path = self.image_paths[i]
+        path = self.image_paths[int(i)]
+        cached = self._images.get(path)  # keyed by file: a changed path is a new image
+        if cached is not None:
+            self._images.move_to_end(path, last=True)
+            return cached
         img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if img is None:
             from ffinit_core.errors import DataError
 
             raise DataError(path, None, "a readable image file")
+        img.flags.writeable = False
+        if self.cache_size > 0:
+            self._images[path] = img
+            while len(self._images) > self.cache_size:
+                self._images.popitem(last=False)
         return img
 
     def load_depth(self, i: int) -> np.ndarray | None:
