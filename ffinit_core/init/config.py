@@ -155,6 +155,20 @@ class InitConfig:
         need(self.sigma_px > 0, "sigma_px", "a positive pixel noise")
         need(self.lm_max_iterations >= 1, "lm_max_iterations", "at least 1")
         need(self.gravity > 0, "gravity", "a positive magnitude")
+        # Noise sigmas and factors the solvers divide by: 0 would silently pin a state (or
+        # turn every covariance singular) and show up as a misleading nl.* / cov.* failure.
+        for name in ("prior_yaw_pos_sigma", "prior_bg_sigma", "prior_ba_sigma", "robust_k"):
+            need(getattr(self, name) > 0, name, "a positive value")
+        need(
+            self.scale_prior_sigma is None or self.scale_prior_sigma > 0,
+            "scale_prior_sigma",
+            "none or a positive sigma",
+        )
+        need(self.covariance_inflation > 0, "covariance_inflation", "a positive factor")
+        need(self.smoothness_weight >= 0, "smoothness_weight", "a non-negative weight")
+        need(self.max_imu_gap_s > 0, "max_imu_gap_s", "a positive gap in seconds")
+        need(self.lm_rel_tol >= 0, "lm_rel_tol", "a non-negative tolerance")
+        need(self.min_tracks >= 1, "min_tracks", "at least 1")
 
 
 #: Dataset profiles: the defaults of DESIGN.md §5 that differ between TUM-VI and EuRoC.
