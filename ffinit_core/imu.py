@@ -13,9 +13,11 @@ the rotation, velocity and position deltas without gravity, expressed in I0, so 
 with g_I0 = R_I0_G g_G and g_G = [0, 0, +9.81] (DESIGN.md §3).
 
 Measurements are integrated piecewise on the union of the sample times and the requested
-times, each piece with the mean of the (linearly interpolated) measurements at its two ends
-and the acceleration taken at the piece's middle orientation: a midpoint rule, whose error
-over a 0.5 s window at 200 Hz (~1e-6 m) is far below the sensor noise.
+times. By default (SUBSTEPS = 2) every such interval is cut into SUBSTEPS pieces, each
+integrated with the gyro and accelerometer values read at its middle from a cubic spline
+through the samples; with substeps = 1 a piece is one interval and its value the mean of the
+(linearly interpolated) measurements at its two ends. Either way the acceleration is taken
+at the piece's middle orientation: a midpoint rule (see _pieces and preintegrate).
 """
 
 from __future__ import annotations
