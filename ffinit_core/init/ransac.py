@@ -68,7 +68,8 @@ def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) 
 def inlier_mask(
     system: LinearSystem, X: np.ndarray, tau: float, res: np.ndarray | None = None
 ) -> np.ndarray:
-    """Inliers [M] or [B,M]: 2-row residual norm < tau and depth > MIN_DEPTH_M."""
+    """Inliers [M] or [B,M]: 2-row residual norm < tau and, when the depth rows exist,
+    depth > MIN_DEPTH_M and residual < MAX_ANGULAR_RESIDUAL * depth."""
     if res is None:
         res = sample_residuals(system, X)
     inl = res < tau  # NaN (singular hypothesis) -> False

@@ -163,7 +163,9 @@ class LinearSolution:
 
     R_G_I0 [3,3] from g_I0 by Gram-Schmidt (yaw free). Keyframe states in G (origin at I0):
     R_G_Ii [N,3,3], p_G_Ii [N,3], v_G_Ii [N,3], propagated with the preintegration.
-    mean_residual: mean weighted residual over all rows.
+    mean_residual: mean |weighted row residual| over the rows of the solve (both rows of
+    every RANSAC inlier; of every sample without RANSAC). Dong-Si: mean 2-row residual
+    norm of its track observations.
     """
 
     scale: float
