@@ -150,6 +150,7 @@ class InitConfig:
         need(0 <= self.ransac_min_inlier_ratio <= 1, "ransac_min_inlier_ratio", "a ratio in [0, 1]")
         need(1 <= self.grid_n <= 5, "grid_n", "a grid side from 1 to 5")
         need(self.scale_init in ("linear", "constant"), "scale_init", "linear or constant")
+        need(self.scale_init_value > 0, "scale_init_value", "a positive start scale")
         losses = ("cauchy", "huber", "none")
         need(self.robust_loss in losses, "robust_loss", "cauchy, huber or none")
         need(self.sigma_px > 0, "sigma_px", "a positive pixel noise")

@@ -201,7 +201,13 @@ def refine_ff(
     n_regions = regions.n * regions.n
     s_start = initial_scales(linear, n_regions, config)
     if not np.all(np.isfinite(s_start)) or np.any(s_start <= viba.SCALE_EPS):
-        return Failure("nl", "nl.bad_start", f"start scale {s_start[0]:.3g} is not positive")
+        return Failure(
+            "nl",
+            "nl.bad_start",
+            f"start scale {s_start[0]:.3g} is not above {viba.SCALE_EPS:g}",
+            float(s_start[0]),
+            viba.SCALE_EPS,
+        )
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
