@@ -175,25 +175,21 @@ def test_unknown_or_missing_models_say_what_to_do():
     with pytest.raises(ConfigError, match="da3, da3:<preset>, vggt or pi3"):
         make_real_model("dust3r")
     for name, hint in (("vggt", "facebookresearch/vggt"), ("pi3", "yyfz/Pi3")):
-        if importlib.util.find_spec(name) is None:
+        if importlib.util.find_spec(name) is None:  # not on PyPI: say where to get it
             with pytest.raises(ModelUnavailable, match=hint):
                 make_real_model(name, device="cpu")
         else:  # installed: without weights it must refuse to download
-            with pytest.raises((ModelUnavailable, Exception), match="weights|--weights"):
+            with pytest.raises(ModelUnavailable, match="--weights"):
                 make_real_model(name, device="cpu")
 
 
-HAVE_DA3 = all(importlib.util.find_spec(m) is not None for m in ("torch", "depth_anything_3"))
 GRID_DA3 = PinholeGrid("test14", 70, 56, 50.0, 50.0, 35.0, 28.0)
 
 
-def test_da3_small_random_weights_on_cpu_or_clear_message(tmp_path):
-    """With torch + depth-anything-3 installed: the real network (random weights) through
-    the whole adapter; saved weights load back to the same output. Without: a clear refusal."""
-    if not HAVE_DA3:
-        with pytest.raises(ModelUnavailable, match="torch|depth-anything-3"):
-            make_real_model("da3:da3-small", device="cpu")
-        return
+def test_da3_small_random_weights_on_cpu(tmp_path):
+    """The real network (random weights; torch and depth-anything-3 are test dependencies,
+    installed by tests/run.sh) through the whole adapter; saved weights load back to the
+    same output. The refusal without torch is tested in test_no_torch.py."""
     import json
 
     import torch

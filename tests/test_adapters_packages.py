@@ -4,13 +4,12 @@ The real projects are not installable here (not on PyPI, no weights), so small s
 with the same module paths, call signatures and output layouts (documented in the projects'
 READMEs and examples) return a known scene: a plane seen from known poses, in a world that
 is not C0. The adapters must import them, load ``--weights``, feed [0, 1] RGB on the model
-grid (Pi3X: with the grid's K) and hand back the plane in C0. Without torch the adapters
-must refuse with what to install instead.
+grid (Pi3X: with the grid's K) and hand back the plane in C0. torch is a test dependency
+(tests/run.sh); the refusal without it is tested in test_no_torch.py.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 import textwrap
 
@@ -21,7 +20,6 @@ from ffinit_core.camera import PinholeGrid
 from ffinit_core.models.adapters import make_real_model
 from ffinit_core.models.adapters.common import ModelUnavailable
 
-HAVE_TORCH = importlib.util.find_spec("torch") is not None
 GRID = PinholeGrid("test14", 42, 28, 30.0, 31.0, 21.0, 14.0)
 PLANE_N = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
 PLANE_D = 2.5
@@ -169,10 +167,6 @@ def _on_plane(points):
 
 @pytest.mark.parametrize("spec", ["vggt", "pi3"])
 def test_adapter_through_the_package_interface(spec, stand_ins, tmp_path):
-    if not HAVE_TORCH:
-        with pytest.raises(ModelUnavailable, match="torch"):
-            make_real_model(spec, device="cpu")
-        return
     with pytest.raises(ModelUnavailable, match="--weights"):  # never downloads by itself
         make_real_model(spec, device="cpu")
     model = make_real_model(spec, weights=_weights(tmp_path, spec), device="cpu")
@@ -192,8 +186,6 @@ def test_adapter_through_the_package_interface(spec, stand_ins, tmp_path):
 
 
 def test_vggt_depth_head_option_gives_the_same_plane(stand_ins, tmp_path):
-    if not HAVE_TORCH:
-        return test_adapter_through_the_package_interface("vggt", stand_ins, tmp_path)
     model = make_real_model(
         "vggt", weights=_weights(tmp_path, "vggt"), device="cpu", source="depth"
     )

@@ -29,11 +29,15 @@ def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
     assert attempts == list(range(n))
     assert len(column(ent["diagnostics/failure"], "TextLog:text")) == n
     assert len(column(ent["overview/outcome"], "TextLog:text")) == n
-    # the emulated perfect model on a rendered room: the successful windows' gravity is exact
+    # the emulated perfect model on a rendered room with a realistic IMU (noise, unknown
+    # biases): every window initializes, and its gravity error against the simulator's truth
+    # stays small (measured 0.24-0.49 deg over the 11 windows; the bias is not estimated
+    # exactly in 0.5 s)
     outcomes = [t[0] for t in column(ent["overview/outcome"], "TextLog:text")]
     errors = np.array([v[0] for v in column(ent["overview/gravity_deg"], "Scalars:scalars")])
-    assert sum(o.startswith("success") for o in outcomes) >= 1
-    assert np.all(errors[np.isfinite(errors)] >= 0)
+    assert all(o.startswith("success") for o in outcomes), outcomes
+    assert len(errors) == n and np.all(np.isfinite(errors))
+    assert np.all(errors < 1.0), errors
     assert not [p for p in tmp_path.iterdir() if p.name != "out.rrd"]  # no temp file left
 
 

@@ -101,15 +101,16 @@ def test_worker_latest_request_wins():
     seen, dropped = [], []
     import threading
 
-    gate = threading.Event()
+    gate, started = threading.Event(), threading.Event()
 
     def handle(req):
+        started.set()
         gate.wait(5)
         seen.append(req.request_id)
 
     w = LatestWorker(handle, on_dropped=lambda r: dropped.append(r.request_id))
     w.submit(Request(1, 0, {}))
-    time.sleep(0.2)  # request 1 is running and blocked
+    assert started.wait(5)  # request 1 is running and blocked (no sleep-based guess)
     for k in range(2, 7):
         w.submit(Request(k, 0, {}))
     gate.set()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -65,8 +66,13 @@ def test_json_contract_on_room1(capsys):
     assert out["errors"]["gravity_deg_linear"] == pytest.approx(ang, abs=1e-6)
     s, st = lin["scale"], out["truth"]["scale"]
     assert out["errors"]["scale_pct_linear"] == pytest.approx(100 * abs(s - st) / st)
-    if out["refined"] is not None:
-        assert set(out["refined"]) == REFINED
+    ref = out["refined"]
+    assert ref is not None and set(ref) == REFINED  # a success has a refined estimate
+    g = np.array(ref["gravity_I0"])
+    ang = np.degrees(np.arccos(g @ gt / np.linalg.norm(g) / np.linalg.norm(gt)))
+    assert out["errors"]["gravity_deg_refined"] == pytest.approx(ang, abs=1e-6)
+    s = ref["scale"]
+    assert out["errors"]["scale_pct_refined"] == pytest.approx(100 * abs(s - st) / st)
 
 
 def test_failure_is_a_result_with_exit_code_1(capsys):
@@ -100,7 +106,17 @@ def test_bad_arguments_one_line_exit_2(capsys, args, word):
 def test_readable_report(capsys):
     rc = main(["--seq", "room1", "--t", "12.5", "--model", "perfect", "--bias", "truth"])
     text = capsys.readouterr().out
-    assert rc == 0 and "success" in text and "errors linear: gravity" in text
+    assert rc == 0 and "success" in text.splitlines()
+    # perfect points and the true biases: the printed errors against the simulator's truth
+    # are small (measured: gravity 0.08 / 0.09 deg, scale 0.94 / 0.76 %)
+    for stage in ("linear", "refined"):
+        m = re.search(
+            rf"errors {stage}: gravity ([0-9.]+) deg\s+velocity ([0-9.]+) m/s\s+scale ([0-9.]+) %",
+            text,
+        )
+        assert m, text
+        gravity, velocity, scale = map(float, m.groups())
+        assert gravity < 0.3 and velocity < 0.05 and scale < 2.0, (stage, m.group(0))
 
 
 def test_cache_stores_then_replays_the_same_prediction(capsys, tmp_path):

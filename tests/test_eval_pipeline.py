@@ -46,9 +46,10 @@ def test_perfect_model_initializes_at_the_first_attempt(perfect_run):
     for seg in run.segments:
         assert seg.success and seg.attempts == 1
         assert seg.T_tot_s == pytest.approx(0.5, abs=1e-9)  # T_tot = L
-        # perfect points and exact IMU: the refined gravity is close to the truth
-        assert seg.gravity_deg_refined < 1.0
-        assert abs(seg.scale_pct_refined) < 5.0
+        # perfect points and exact IMU: the refined state is nearly exact against the
+        # simulator's truth (measured: gravity 0.004-0.007 deg, scale 0.017-0.025 %)
+        assert seg.gravity_deg_refined < 0.05
+        assert abs(seg.scale_pct_refined) < 0.2
     rows = read_attempts(out / "attempts.csv")
     assert [r.success for r in rows] == [True, True]
     first = rows[0]
@@ -66,9 +67,14 @@ def test_perfect_run_writes_tum_poses(perfect_run):
     t_e, p_e, _ = read_tum(est)
     t_g, p_g, _ = read_tum(gt)
     assert len(t_e) == 5 and np.array_equal(t_e, t_g)  # the 5 keyframes
-    # both relative to I0: same path length up to the small refined error
+    # both relative to I0 (their world frames differ by a yaw): the same path length and the
+    # same distance of every keyframe from I0, up to the refined scale error (measured 3e-4)
     length = lambda p: float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))  # noqa: E731
-    assert length(p_e) == pytest.approx(length(p_g), rel=0.05)
+    assert length(p_g) > 0.1  # the keyframes do move
+    assert length(p_e) == pytest.approx(length(p_g), rel=5e-3)
+    np.testing.assert_allclose(
+        np.linalg.norm(p_e[1:], axis=1), np.linalg.norm(p_g[1:], axis=1), rtol=5e-3
+    )
     assert np.allclose(p_e[0], 0.0, atol=1e-6) and np.allclose(p_g[0], 0.0, atol=1e-6)
 
 

@@ -7,7 +7,6 @@ T_tot, failure counts, resuming and --jobs can be checked against numbers worked
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
@@ -259,8 +258,14 @@ def test_segments_csv_round_trip(tmp_path):
     with open(tmp_path / "segments.csv", newline="") as fh:
         header = next(csv.reader(fh))
     assert header == SegmentOutcome.columns()
-    assert os.path.getsize(tmp_path / "attempts.csv") > 0
-    assert len(run.segments) == 9
+    assert len(run.segments) == 9  # 3 methods x 3 segments
+    assert read_segments(tmp_path / "segments.csv") == run.segments
+    # every attempt of the script is in attempts.csv, read back equal to the rows in memory
+    # (ff 3 x 1, sc 3 x 4, dongsi 190 + 2 + 2)
+    back = read_attempts(tmp_path / "attempts.csv")
+    assert len(back) == 3 + 12 + 194
+    rows = lambda recs: sorted(tuple(r.to_row().items()) for r in recs)  # noqa: E731
+    assert rows(back) == rows(run.attempts)
 
 
 def test_successful_poses_are_written_in_tum(tmp_path):

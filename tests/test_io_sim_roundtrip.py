@@ -31,6 +31,13 @@ def test_simulated_tumvi_sequence_reads_back(sim_dir):
     assert np.all(np.diff(seq.frames.t_ns) == 50_000_000)
     assert np.all(np.diff(seq.imu.t_ns) == 5_000_000)
     assert seq.frames.depth_paths is not None and len(seq.frames.depth_paths) == n
-    assert seq.gt.b_g is not None and seq.gt.v_G_I is not None
+    # the velocity column is the derivative of the position column (central differences
+    # at 200 Hz: measured 2.5e-4 m/s off at speeds up to 2.3 m/s), biases on every row
+    gt = seq.gt
+    assert len(gt) == len(seq.imu) and np.array_equal(gt.t_ns, seq.imu.t_ns)
+    dp = (gt.p_G_I[2:] - gt.p_G_I[:-2]) / 0.01
+    assert np.abs(gt.v_G_I[1:-1] - dp).max() < 2e-3 < np.abs(gt.v_G_I).max()
+    assert gt.b_g.shape == gt.b_a.shape == (len(gt), 3)
+    assert np.all(np.abs(gt.b_g[0]) > 0) and np.all(np.abs(gt.b_a[0]) > 0)  # bias: True
     img, depth = seq.frames.load_image(0), seq.frames.load_depth(0)
     assert img.shape == depth.shape == (512, 512)

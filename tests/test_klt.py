@@ -123,7 +123,6 @@ def test_tracks_on_a_rendered_window_land_on_the_true_projection(sim_seq):
     assert within / total >= 0.8
 
 
-@pytest.mark.skipif(not EUROC_CLIP.exists(), reason="shared EuRoC clip not present")
 def test_tracks_on_the_real_euroc_clip_stay_put_while_the_drone_stands_still():
     from ffinit_core.io.asl import read_sequence
 

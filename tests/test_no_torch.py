@@ -97,8 +97,9 @@ def test_everything_but_the_adapters_runs_without_torch(sim_dir):
     here = _run(f"print(json.dumps(attempt({str(path)!r})))", blocked=False)
     got = out["attempt"]
     assert got["success"] == here["success"] and got["failure"] == here["failure"]
-    if here["gravity"] is not None:
-        # to 1e-9: the emulator's threaded reductions are not bit-stable between runs
-        assert np.allclose(got["gravity"], here["gravity"], rtol=0, atol=1e-9)
-        assert abs(np.linalg.norm(here["gravity"]) - 9.81) < 1e-6
-        assert np.isclose(got["scale"], here["scale"], rtol=1e-9, atol=0)
+    # the window at 2 s has a linear estimate (measured: success, gravity 1.05 deg off)
+    assert here["gravity"] is not None and got["gravity"] is not None, here["failure"]
+    # to 1e-9: the emulator's threaded reductions are not bit-stable between runs
+    assert np.allclose(got["gravity"], here["gravity"], rtol=0, atol=1e-9)
+    assert abs(np.linalg.norm(here["gravity"]) - 9.81) < 1e-6
+    assert np.isclose(got["scale"], here["scale"], rtol=1e-9, atol=0)

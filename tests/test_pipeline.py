@@ -237,11 +237,17 @@ def test_every_method_reports_its_stages_in_contract_order(room1):
             assert "tracks" in names
         if method == "dongsi":  # no point map: no prediction, samples, RANSAC
             assert "prediction" not in names and res.truth.scale is None
+        assert res.success and res.refined is not None, res.failure
         out = result_to_json(res)
-        if res.refined is not None:
-            assert out["refined"]["iterations"] == res.refined.iterations
-            # errors of the refined stage are scored against the same truth
-            assert out["errors"]["gravity_deg_refined"] is not None
+        assert out["refined"]["iterations"] == res.refined.iterations
+        # the refined gravity error is the angle between the refined and the true gravity
+        # (recomputed here), and small for the perfect model with the true biases
+        # (measured: FF 0.09 deg, SC 0.24 deg, Dong-Si 0.19 deg)
+        g, g_true = res.refined.g_I0, res.truth.g_I0
+        c = g @ g_true / (np.linalg.norm(g) * np.linalg.norm(g_true))
+        angle = float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+        assert out["errors"]["gravity_deg_refined"] == pytest.approx(angle, abs=1e-6)
+        assert angle < 0.5, (method, angle)
 
 
 def test_ransac_on_a_point_map_with_thirty_percent_gross_outliers(room1):

@@ -214,8 +214,6 @@ def test_realistic_imu_gyro_bias_is_recovered_and_gravity_stays_within_its_covar
     # TUM-VI noise densities and real-sized biases (EuRoC V2_01), linearized at zero bias.
     # In 0.5 s the accelerometer bias is barely separable from gravity (it stays near its
     # prior), so gravity is only as good as b_a / 9.81 allows; the gyro bias is observable.
-    from ffinit_core.init.covariance import newest_covariance  # noqa: F401
-
     g_lin, g_ref, bg_err, z = [], [], [], []
     for seed in range(6):
         prob = make_problem(seed=seed, imu_noise=True, biases=True, shake=0.03)
