@@ -93,13 +93,27 @@ def analyse_system(A: np.ndarray, b: np.ndarray, w: np.ndarray, rank_rtol: float
     return LinearSystem(A, b, w, sv, svb, cond, cond_b, rank)
 
 
-def check_rank(system: LinearSystem, config) -> Failure | None:
-    """lin.rank_deficient when A has rank < 7 or its [s, v] block is badly conditioned."""
+def check_rank(
+    system: LinearSystem, config, sample_mask: np.ndarray | None = None
+) -> Failure | None:
+    """lin.rank_deficient when A has rank < 7 or its [s, v] block is badly conditioned.
+
+    With sample_mask (the RANSAC inliers) the rows of those samples are checked instead: an
+    inlier set from a single keyframe besides keyframe 0 has rank 4 (paper supp., two
+    images) even when A has rank 7.
+    """
+    what = "linear system"
+    if sample_mask is not None:
+        rows = np.repeat(np.asarray(sample_mask, dtype=bool), 2)
+        system = analyse_system(
+            system.A[rows], system.b[rows], system.weights[rows], config.rank_rtol
+        )
+        what = "linear system of the RANSAC inliers"
     if system.rank < N_STATE:
         return Failure(
             "lin",
             "lin.rank_deficient",
-            f"linear system has rank {system.rank} < {N_STATE} "
+            f"{what} has rank {system.rank} < {N_STATE} "
             f"(smallest singular value {system.singular_values[-1]:.3g})",
             float(system.rank),
             float(N_STATE),
@@ -108,7 +122,8 @@ def check_rank(system: LinearSystem, config) -> Failure | None:
         return Failure(
             "lin",
             "lin.rank_deficient",
-            f"[s, v] block condition number {system.cond_block:.3g} > {config.max_cond_block:.3g}",
+            f"[s, v] block condition number {system.cond_block:.3g} > "
+            f"{config.max_cond_block:.3g} ({what})",
             float(system.cond_block),
             float(config.max_cond_block),
         )

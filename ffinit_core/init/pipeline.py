@@ -206,6 +206,7 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
         res.linear_info["inlier_ratio"] = rr.inlier_ratio
         res.linear_info["ransac_iterations"] = rr.iterations
         att.report("ransac", rr)
+        att.check(linear.check_rank(system, config, mask))
     else:
         res.linear_info["inlier_ratio"] = 1.0
     # --- linear solution and its acceptance --------------------------------------------
