@@ -182,9 +182,10 @@ def _secular_g_impl(D, d, gravity, lam0):
     e = np.einsum("...ji,...j->...i", Q, d)
     en = np.linalg.norm(e, axis=-1)
     lo = lam_D[..., 0] - en / gravity  # f(lo) <= g²: left of (or at) the root
-    lam = lo if lam0 is None else np.minimum(lam0, lam_D[..., 0] - 1e-300)
-    lam = np.where(np.isfinite(lam), lam, lo)
     cap = lam_D[..., 0] - 1e-15 * np.maximum(1.0, np.abs(lam_D[..., 0]))
+    # A start at or right of Λ_min (lam0 rounded up in a near hard case) would divide by
+    # zero and end in NaN: start from the safe bracket lo instead.
+    lam = lo if lam0 is None else np.where(np.isfinite(lam0) & (lam0 < cap), lam0, lo)
     for _ in range(40):
         den = lam_D - lam[..., None]
         q2 = (e / den) ** 2
