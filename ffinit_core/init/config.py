@@ -49,7 +49,7 @@ class InitConfig:
     ransac_select: str = _f("inliers", "inliers (most inliers) or residual (paper Alg. 1)")
     ransac_early_stop: float = _f(0.95, "stop early above this inlier ratio")
     ransac_min_inlier_ratio: float = _f(0.5, "fail lin.ransac_inliers below this inlier ratio")
-    max_linear_residual: float = _f(0.1, "post-check: mean weighted residual over all rows")
+    max_linear_residual: float = _f(0.1, "post-check: mean weighted residual, RANSAC inlier rows")
     gravity_norm_tol: float = _f(1e-3, "post-check: | |g| - 9.81 |", "m/s^2")
     # --- refinement ---
     grid_n: int = _f(3, "regional scale grid n x n (1..5)")
