@@ -180,6 +180,7 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
         model = make_model(config.model, sequence, seed=config.seed)
         res.model = str(model.name)
     pred = att.timed("prediction", model.predict, win.images, camera, win.t_ns)
+    _check_prediction(pred, len(win.t_ns), camera)
     att.report("prediction", pred)
     res.truth = metrics.window_truth(sequence, win, pred)
     # --- samples -----------------------------------------------------------------------
@@ -220,6 +221,18 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
     inliers = samples if mask is None else samples.subset(mask)
     # --- refinement (lazily: modules of the refinement engineer) -----------------------
     _refine(sequence, config, att, win, preint, inliers, sol, pred, calib, camera)
+
+
+def _check_prediction(pred, n_keyframes: int, camera) -> None:
+    """A model must answer one map per keyframe on the model grid: anything else would be
+    sampled with the wrong pixel rays (or index past the keyframes) without an error."""
+    want = (n_keyframes, camera.height, camera.width)
+    pts, conf = np.shape(pred.points_C0), np.shape(pred.conf)
+    if pts != (*want, 3) or conf != want:
+        raise ValueError(
+            f"model {getattr(pred, 'model', '?')} returned points_C0 {pts} and conf {conf}; "
+            f"the window and model grid {getattr(camera, 'name', '')} need {(*want, 3)} and {want}"
+        )
 
 
 def _run_dongsi(sequence, config, att, win, preint, calib, camera) -> None:
