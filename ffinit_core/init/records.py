@@ -149,7 +149,9 @@ class LinearSystem:
 
 @dataclass
 class RansacResult:
-    """inlier_mask [M] over samples; inlier_ratio; iterations actually run."""
+    """inlier_mask [M] over samples (after the local refits); inlier_ratio of that mask;
+    iterations actually run; best_score of the winning hypothesis before the local refits:
+    its inlier ratio (ransac_select = inliers) or its refit RMS residual (residual)."""
 
     inlier_mask: np.ndarray
     inlier_ratio: float
