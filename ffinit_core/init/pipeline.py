@@ -10,7 +10,8 @@ observer that raises is logged and skipped: watching must not change the attempt
 
 Each attempt is a stateless function of its window: nothing carries over between calls.
 The refinement modules (init.refine_ff, init.refine_sc, baselines.dongsi, ...) are imported
-lazily; while one is missing the attempt stops after the linear stage with refined=None.
+on first use; one that cannot be imported is an ``error.ModuleNotFoundError`` failure (it
+used to end the attempt early as a "success" without refinement).
 """
 
 from __future__ import annotations
@@ -47,15 +48,9 @@ class _Stop(Exception):
         self.failure = failure
 
 
-def _optional(module: str, attr: str):
-    """module.attr, or None while that module (another engineer's) does not exist yet."""
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and module.startswith(exc.name):
-            return None
-        raise
-    return getattr(mod, attr, None)
+def _stage_fn(module: str, attr: str):
+    """module.attr, imported on first use (gtsam, cv2 load only when a stage needs them)."""
+    return getattr(importlib.import_module(module), attr)
 
 
 class _Attempt:
@@ -246,11 +241,9 @@ def _run_dongsi(sequence, config, att, win, preint, calib, camera) -> None:
     res = att.result
     res.model = "none"
     res.truth = metrics.window_truth(sequence, win, None)
-    track_klt = _optional("ffinit_core.features.klt", "track_klt")
-    solve = _optional("ffinit_core.baselines.dongsi", "solve_dongsi")
-    refine = _optional("ffinit_core.baselines.dongsi", "refine_dongsi")
-    if track_klt is None or solve is None:
-        return
+    track_klt = _stage_fn("ffinit_core.features.klt", "track_klt")
+    solve = _stage_fn("ffinit_core.baselines.dongsi", "solve_dongsi")
+    refine = _stage_fn("ffinit_core.baselines.dongsi", "refine_dongsi")
     tracks = att.timed("sampling", track_klt, win.images, config)
     out = att.check(att.timed("linear", solve, win, preint, tracks, config, calib, camera))
     sol, info = out if isinstance(out, tuple) else (out, {})
@@ -263,8 +256,6 @@ def _run_dongsi(sequence, config, att, win, preint, calib, camera) -> None:
     }
     att.report("linear_solution", sol)
     att.report("tracks", tracks)
-    if refine is None:
-        return
     refined = att.check(
         att.timed("refine", refine, win, preint, tracks, sol, config, calib, camera)
     )
@@ -275,18 +266,14 @@ def _refine(sequence, config, att, win, preint, inliers, sol, pred, calib, camer
     method = config.method
     tracks = None
     if method == "sc":
-        track_klt = _optional("ffinit_core.features.klt", "track_klt")
-        if track_klt is None:
-            return
+        track_klt = _stage_fn("ffinit_core.features.klt", "track_klt")
         tracks = att.timed("refine", track_klt, win.images, config)
         att.report("tracks", tracks)
-    compute_regions = _optional("ffinit_core.init.regions", "compute_regions")
+    compute_regions = _stage_fn("ffinit_core.init.regions", "compute_regions")
     if method == "ff":
-        refine = _optional("ffinit_core.init.refine_ff", "refine_ff")
+        refine = _stage_fn("ffinit_core.init.refine_ff", "refine_ff")
     else:
-        refine = _optional("ffinit_core.init.refine_sc", "refine_sc")
-    if compute_regions is None or refine is None:
-        return
+        refine = _stage_fn("ffinit_core.init.refine_sc", "refine_sc")
     regions = att.timed("refine", compute_regions, inliers.points_C0, config.grid_n)
     att.report("regions", regions)
     if method == "ff":
@@ -302,12 +289,9 @@ def _finish_refined(config, att, refined) -> None:
     res = att.result
     res.refined = refined
     att.report("refined", refined)
-    check_refined = _optional("ffinit_core.init.refine_checks", "check_refined")
-    if check_refined is not None:
-        att.check(check_refined(refined, config))
-    newest_covariance = _optional("ffinit_core.init.covariance", "newest_covariance")
-    if newest_covariance is None:
-        return
+    check_refined = _stage_fn("ffinit_core.init.refine_checks", "check_refined")
+    att.check(check_refined(refined, config))
+    newest_covariance = _stage_fn("ffinit_core.init.covariance", "newest_covariance")
     cov = att.check(att.timed("covariance", newest_covariance, refined, config))
     res.covariance = cov
     att.report("covariance", cov)
