@@ -154,6 +154,9 @@ def solve_dongsi(
         "num_tracks": int(ok.sum()),
         "parallax_deg": par,
         "cond": cond,
+        # of the [v, g] system with the features eliminated (sqrt of its normal matrix's
+        # eigenvalues, largest first): what the pipeline reports as linear singular values
+        "singular_values": np.sqrt(np.clip(eig[::-1], 0.0, None)).tolist(),
         "mean_residual": mean_res,
     }
     return linear, info
