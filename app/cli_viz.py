@@ -37,6 +37,17 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _port(text: str) -> int:
+    """argparse type of the port options: an integer in 1..65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number from 1 to 65535, got {text!r}")
+    return port
+
+
 def _config_arguments(parser: argparse.ArgumentParser) -> list[str]:
     """One option per InitConfig field (default None: the dataset profile decides)."""
     group = parser.add_argument_group("initializer parameters (starting values)")
@@ -66,9 +77,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
     p.add_argument(
         "--host", default="127.0.0.1", help="address the servers bind (default 127.0.0.1)"
     )
-    p.add_argument("--port", type=int, default=8080, help="viser page port")
-    p.add_argument("--rerun-port", type=int, default=9876, help="Rerun gRPC port (data)")
-    p.add_argument("--rerun-web-port", type=int, default=9090, help="Rerun web viewer port")
+    p.add_argument("--port", type=_port, default=8080, help="viser page port")
+    p.add_argument("--rerun-port", type=_port, default=9876, help="Rerun gRPC port (data)")
+    p.add_argument("--rerun-web-port", type=_port, default=9090, help="Rerun web viewer port")
     p.add_argument("--no-rerun", action="store_true", help="do not start the Rerun viewer")
     p.add_argument("--record", type=Path, default=None, help="write the session's .rrd here")
     p.add_argument("--all", action="store_true", help="headless: run every window into --record")
