@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import errno
 import io
 import os
 import socket
@@ -107,11 +108,20 @@ def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
 
 
 def port_free(host: str, port: int) -> bool:
+    """True when ``port`` can be bound on ``host``; FFInitError when ``host`` itself is bad."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
-        except OSError:
+        except socket.gaierror as exc:
+            raise FFInitError(
+                f"--host {host}: expected an IPv4 address or host name ({exc})"
+            ) from None
+        except OSError as exc:
+            if exc.errno == errno.EADDRNOTAVAIL:
+                raise FFInitError(
+                    f"--host {host}: expected an address of this machine ({exc})"
+                ) from None
             return False
     return True
 
