@@ -24,7 +24,7 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
-from ffinit_core.errors import FFInitError
+from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.init.config import InitConfig
 
 
@@ -204,7 +204,14 @@ def _session(args: argparse.Namespace, names: list[str], sink: Any):
     runner = AttemptRunner(
         sequence, sink, base=_params(args, names), cache_dir=args.cache, grid=grid
     )
-    runner.config({})  # validates every starting value now
+    config = runner.config({})  # validates every starting value now
+    _ = runner.model(config).inner  # and the model: an unknown --model or a missing --cache
+    if len(runner.windows({})) == 0:
+        raise ConfigError(
+            "window_s",
+            config.window_s,
+            f"a window shorter than {sequence.name} ({sequence.duration_s:.2f} s)",
+        )
     return sequence, runner
 
 
