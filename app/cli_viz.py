@@ -226,17 +226,21 @@ def main_record_all(args: argparse.Namespace, names: list[str]) -> int:
     target = Path(args.record)
     with atomic_path(target, suffix=".rrd.tmp") as tmp:
         rec.save(tmp, default_blueprint=overview())
-        sink = RerunSink(rec, points_stride=args.points_stride)
-        _, runner = _session(args, names, sink)
-        n = len(runner.windows({}))
-        entries = []
-        for i in range(n):
-            out = runner.run(i, {})
-            entry = entry_of(i, out.t_new_ns, out.result)
-            sink.log_overview_entry(out.t_new_ns, entry.outcome, entry.reason, entry.gravity_deg)
-            entries.append(entry)
-        rec.flush()
-        rec.disconnect()
+        try:
+            sink = RerunSink(rec, points_stride=args.points_stride)
+            _, runner = _session(args, names, sink)
+            n = len(runner.windows({}))
+            entries = []
+            for i in range(n):
+                out = runner.run(i, {})
+                entry = entry_of(i, out.t_new_ns, out.result)
+                sink.log_overview_entry(
+                    out.t_new_ns, entry.outcome, entry.reason, entry.gravity_deg
+                )
+                entries.append(entry)
+        finally:  # closed before the temporary file is renamed or removed (else it reappears)
+            rec.flush()
+            rec.disconnect()
         tmp.chmod(0o644)
     c = counts(entries)
     summary = ", ".join(f"{k} {v}" for k, v in c.items() if v)
@@ -326,7 +330,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.all:
             if args.record is None:
                 raise FFInitError("--all writes a recording: give --record <file.rrd>")
-            return main_record_all(args, names)
+            try:
+                return main_record_all(args, names)
+            except KeyboardInterrupt:
+                print(f"ffinit-viz: interrupted, {args.record} not written", file=sys.stderr)
+                return 130
         return main_interactive(args, names)
     except FFInitError as exc:
         return _fail(f"ffinit-viz: {exc}")
