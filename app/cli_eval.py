@@ -72,12 +72,13 @@ def _cast(name: str, text: str) -> Any:
         if text.lower() not in ("true", "false", "1", "0"):
             raise ConfigError(name, text, "true or false")
         return text.lower() in ("true", "1")
-    if default is None:
-        return None if text.lower() == "none" else float(text)
     try:
+        if default is None:  # an optional number
+            return None if text.lower() == "none" else float(text)
         return type(default)(text)
     except ValueError as exc:
-        raise ConfigError(name, text, f"a {type(default).__name__}") from exc
+        kind = "a float or none" if default is None else f"a {type(default).__name__}"
+        raise ConfigError(name, text, kind) from exc
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
