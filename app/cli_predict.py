@@ -249,8 +249,10 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("seq", "model", "out"):
             if getattr(args, name) is None:
                 raise ConfigError(name, None, f"--{name} (or --check CACHE_DIR alone)")
+        if args.out.exists() and not args.out.is_dir():
+            raise ConfigError("out", str(args.out), "a cache folder, not an existing file")
         print(main_predict(args).summary())
-    except FFInitError as exc:
+    except (FFInitError, OSError) as exc:
         print(f"ffinit-predict: {exc}", file=sys.stderr)
         return 2
     return 0
