@@ -249,7 +249,7 @@ class VizPanel:
             if cfg.model not in models:
                 models = (cfg.model, *models)
             self.h_model = gui.add_dropdown("model profile", models, initial_value=cfg.model)
-            self.h_seed = gui.add_number("seed", int(cfg.seed), step=1)
+            self.h_seed = gui.add_number("seed", int(cfg.seed), min=0, step=1)
         with gui.add_folder("Run"):
             self.h_run = gui.add_button("Run", color="blue")
             self.h_auto = gui.add_checkbox("auto-run", auto_run)
