@@ -70,9 +70,16 @@ def model_profiles() -> tuple[str, ...]:
         return DEFAULT_MODELS
 
 
-def provenance_note(synthetic: bool, model: str) -> str:
-    """Say plainly where the data and the point maps come from."""
-    emulated = model.removeprefix("emulator:") in model_profiles()
+def provenance_note(synthetic: bool, model: str, cached: bool = False) -> str:
+    """Say plainly where the data and the point maps come from.
+
+    ``cached``: a prediction cache folder is in use, where a plain model name replays the
+    cached predictions and only ``emulator:<profile>`` runs the emulator
+    (ffinit_core.models.factory.make_model).
+    """
+    emulated = model.removeprefix("emulator:") in model_profiles() and (
+        not cached or model.startswith("emulator:")
+    )
     if synthetic and emulated:
         return SYNTHETIC_NOTE
     data = "Synthetic data" if synthetic else "Real data"
@@ -215,7 +222,7 @@ class VizPanel:
         seq = self.runner.sequence
         gui.configure_theme(control_width="large", show_share_button=False)
         gui.add_markdown(f"### ffinit-viz · {html.escape(getattr(seq, 'name', '?'))}")
-        gui.add_markdown(provenance_note(getattr(seq, "synthetic", True), cfg.model))
+        self.h_provenance = gui.add_markdown(self._provenance(cfg.model))
         n = max(len(self.runner.windows({"window_s": cfg.window_s})), 1)
         self.h_status = gui.add_html(status_html(None))
         with gui.add_folder("Sequence overview"):
@@ -272,6 +279,7 @@ class VizPanel:
         }
         for handle in self._controls.values():
             handle.on_update(lambda _e: self._changed(config_changed=True))
+        self.h_model.on_update(lambda _e: self._update_provenance())
         self.h_window.on_update(lambda _e: self._changed(config_changed=False))
         self.h_compare.on_update(lambda _e: self._changed(config_changed=False))
         self.h_run.on_click(lambda _e: self.request_run())
@@ -289,6 +297,15 @@ class VizPanel:
                 )
             panel.dock_right()
             panel.set_width(720)
+
+    def _provenance(self, model: str) -> str:
+        seq = self.runner.sequence
+        cached = getattr(self.runner, "cache_dir", None) is not None
+        return provenance_note(getattr(seq, "synthetic", True), model, cached)
+
+    def _update_provenance(self) -> None:
+        """The note follows the model dropdown (emulated vs replayed from the cache)."""
+        self.h_provenance.content = self._provenance(str(self.h_model.value))
 
     def params(self) -> dict[str, Any]:
         """The InitConfig overrides the handles hold now."""
