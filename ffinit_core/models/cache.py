@@ -183,6 +183,8 @@ def read_entry(path: Path | str) -> CacheEntry:
         meta = json.loads(str(data["meta_json"]))
     except (json.JSONDecodeError, ValueError) as exc:
         return CacheEntry(path, None, None, None, f"bad key or meta ({exc})")
+    if not (isinstance(key, dict) and isinstance(meta, dict)):
+        return CacheEntry(path, None, None, None, "bad key or meta (expected JSON objects)")
     points, conf = data["points_C0"], data["conf"]
     thumbs = data.get("thumbs")
     problem = _check_arrays(key, points, conf)
