@@ -325,7 +325,11 @@ class AttemptRunner:
         failure = result.failure
         error = failure.message if failure is not None and failure.category == "error" else None
         if raised and self.sink is not None:
-            self.sink.on_stage("result", result)  # the pipeline never reported its result
+            try:  # the pipeline never reported its result
+                self.sink.on_stage("result", result)
+            except Exception as exc:  # noqa: BLE001 - the sink itself raised: still one attempt
+                log.exception("logging the error result of the attempt at %d raised", t_new_ns)
+                self.sink.log_exception(exc)
         compared = None
         if compare:
             compared = {config.method: result}
