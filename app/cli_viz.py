@@ -16,9 +16,11 @@ import dataclasses
 import errno
 import io
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.parse
 from pathlib import Path
@@ -248,6 +250,17 @@ def main_record_all(args: argparse.Namespace, names: list[str]) -> int:
     return 0
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM (``kill``) ends the session like Ctrl-C: --record saved, Rerun server stopped
+    (without this the ``rerun`` child process outlived the app and kept its ports)."""
+
+    def stop(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, stop)
+
+
 def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
     import rerun as rr
     import viser
@@ -262,6 +275,7 @@ def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
     if len(set(ports.values())) != len(ports):
         raise FFInitError(f"ports must differ, got {ports}")
     _check_ports(args.host, ports)
+    _stop_on_sigterm()
     book = RecordingBook()
     proc = None
     rec = new_stream(book.recording_id)
