@@ -202,6 +202,7 @@ class VizPanel:
         self._nodes: dict[str, Any] = {}
         self._overview: OverviewJob | None = None
         self._overview_drawn = 0.0
+        self._saved: set[Path] = set()  # files this session wrote (updated in place)
         self.worker = LatestWorker(
             self._handle,
             on_dropped=self._dropped,
@@ -558,10 +559,15 @@ class VizPanel:
         from layouts.blueprints import overview as overview_layout
 
         target = Path(path or self.save_path or default_save_path(self.runner.sequence))
-        if target.exists() and not self.force and path is None:
+        # A file this session saved itself is updated in place (so --record holds the whole
+        # session after Ctrl-C even when "Save recording" was pressed before); any other
+        # existing file is never overwritten without --force.
+        own = target.resolve() in self._saved
+        if target.exists() and not (self.force or own) and path is None:
             target = unused_path(target)
         try:
-            out = self.book.save(target, force=self.force, blueprint=overview_layout())
+            out = self.book.save(target, force=self.force or own, blueprint=overview_layout())
+            self._saved.add(out.resolve())
             self.h_saved.content = f"saved `{out}` ({len(self.book)} units)"
             return out
         except Exception as exc:  # noqa: BLE001 - shown, the app keeps running
