@@ -219,6 +219,8 @@ def run(args: argparse.Namespace) -> int:
     for label in seqs:
         source.sequence(label)  # a bad --seq is reported before any work
     out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise ConfigError("out", str(out), "an output folder, not an existing file")
     recorder = None
     if args.rrd:
         if args.jobs > 1:
