@@ -339,6 +339,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     try:
+        if args.points_stride < 1:
+            raise ConfigError("points-stride", args.points_stride, "a pixel stride of 1 or more")
         if args.record is not None and args.record.exists() and not args.force:
             raise FFInitError(f"--record {args.record} exists: choose another path or add --force")
         if args.all:
