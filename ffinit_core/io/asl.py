@@ -91,7 +91,7 @@ def _calibration(mav0: Path, camchain: Path | str | None) -> Calibration:
     if imu_yaml.is_file():  # the dataset's own IMU noise wins over a camchain comment
         from ffinit_core.io.calib import parse_noise
 
-        noise = parse_noise(*load_yaml(imu_yaml, "IMU sensor.yaml"))
+        noise = parse_noise(*load_yaml(imu_yaml, "IMU sensor.yaml"), imu_yaml)
         if noise is not None:
             calib.imu_noise = noise
             calib.source += f"; noise from {imu_yaml}"

@@ -85,11 +85,11 @@ def line_of(text: str, key: str) -> int | None:
 
 def _matrix(node: dict, key: str, path: Path, text: str) -> np.ndarray:
     value = node[key]
-    if isinstance(value, dict) and "data" in value:  # EuRoC: {cols, rows, data}
-        value = np.asarray(value["data"], dtype=np.float64).reshape(
-            int(value.get("rows", 4)), int(value.get("cols", 4))
-        )
     try:
+        if isinstance(value, dict) and "data" in value:  # EuRoC: {cols, rows, data}
+            value = np.asarray(value["data"], dtype=np.float64).reshape(
+                int(value.get("rows", 4)), int(value.get("cols", 4))
+            )
         T = np.asarray(value, dtype=np.float64).reshape(4, 4)
     except (ValueError, TypeError):
         raise DataError(path, line_of(text, key), f"{key} as a 4x4 matrix") from None
@@ -130,7 +130,12 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
     if "intrinsics" in node:
         intr = node["intrinsics"]
     elif "camera_matrix" in node:
-        Km = np.asarray(node["camera_matrix"], dtype=np.float64).reshape(3, 3)
+        try:
+            Km = np.asarray(node["camera_matrix"], dtype=np.float64).reshape(3, 3)
+        except (TypeError, ValueError):
+            raise DataError(
+                path, line_of(text, "camera_matrix"), "camera_matrix as a numeric 3x3 matrix"
+            ) from None
         intr = [Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2]]
     else:
         raise DataError(path, None, "intrinsics [fx, fy, cx, cy] or camera_matrix", "neither")
@@ -138,7 +143,12 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
     dist_key = "distortion_coefficients"
     for key in ("distortion_coefficients", "distortion_coeffs", "D"):
         if key in node:
-            dist = np.asarray(node[key], dtype=np.float64).reshape(-1)
+            try:
+                dist = np.asarray(node[key], dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise DataError(
+                    path, line_of(text, key), f"{key} as a list of numbers", repr(node[key])
+                ) from None
             dist_key = key
             break
     if dist is None:
@@ -179,17 +189,20 @@ def camera_to_imu(node: dict, path: Path, text: str) -> tuple[np.ndarray, str]:
     raise DataError(path, None, "a camera-IMU transform: T_BS, T_I_C, T_imu_cam or T_cam_imu")
 
 
-def parse_noise(data: dict, text: str) -> ImuNoise | None:
+def parse_noise(data: dict, text: str, path: Path | str | None = None) -> ImuNoise | None:
     """IMU noise densities from Kalibr/EuRoC keys, or from a comment naming them (TUM-VI
-    camchain), or None when the file has none."""
+    camchain), or None when the file has none. A value that is not a number raises
+    DataError naming ``path`` and the key's line."""
     vals: dict[str, float] = {}
     for key, field_name in _NOISE_KEYS.items():
-        if key in data:
-            vals[field_name] = float(data[key])
-        else:
-            m = re.search(rf"{key}\s*[:=]?\s*([-+0-9.eE]+)", text)
-            if m:
-                vals[field_name] = float(m.group(1))
+        m = None if key in data else re.search(rf"{key}\s*[:=]?\s*([-+0-9.eE]+)", text)
+        if key not in data and m is None:
+            continue
+        value = data[key] if key in data else m.group(1)
+        try:
+            vals[field_name] = float(value)
+        except (TypeError, ValueError):
+            raise DataError(path, line_of(text, key), f"{key} as a number", repr(value)) from None
     if len(vals) != 4:
         return None
     rate = data.get("rate_hz", data.get("update_rate"))
@@ -209,7 +222,7 @@ def read_camchain(path: Path | str, cam: str = "cam0") -> Calibration:
     node = data[cam]
     camera = parse_camera(node, path, text)
     T_I_C, how = camera_to_imu(node, path, text)
-    noise = parse_noise(data, text)
+    noise = parse_noise(data, text, path)
     noise_src = "noise from the file"
     if noise is None:
         noise, noise_src = TUMVI_IMU_NOISE, "TUM-VI default noise"
@@ -228,7 +241,7 @@ def read_sensor_yaml(path: Path | str, imu_yaml: Path | str | None = None) -> Ca
     T_I_C = T_B_C
     if imu_yaml is not None and Path(imu_yaml).is_file():
         idata, itext = load_yaml(imu_yaml, "IMU sensor.yaml")
-        noise = parse_noise(idata, itext)
+        noise = parse_noise(idata, itext, imu_yaml)
         if "T_BS" in idata:
             T_B_I = _matrix(idata, "T_BS", Path(imu_yaml), itext)
             T_I_C = invert_T(T_B_I) @ T_B_C
