@@ -36,8 +36,3 @@ def atomic_path(target: Path | str, suffix: str = ".tmp") -> Iterator[Path]:
 def write_text_atomic(target: Path | str, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text)
-
-
-def write_bytes_atomic(target: Path | str, data: bytes) -> None:
-    with atomic_path(target) as tmp:
-        tmp.write_bytes(data)
