@@ -52,7 +52,6 @@ CONTROL_FIELDS = (
     "model",
     "seed",
 )
-DEFAULT_MODELS = ("perfect", "vggt", "pi3")
 #: Every SCENE_STRIDE-th pixel of each point map goes into the viser scene (the browser may
 #: render in software; Rerun gets the denser cloud).
 SCENE_STRIDE = 16
@@ -61,13 +60,10 @@ MAX_JUMP_OPTIONS = 300
 
 
 def model_profiles() -> tuple[str, ...]:
-    """Emulator profile names (the emulator's own list when it exposes one)."""
-    try:
-        from ffinit_core.models.factory import EMULATOR_PROFILES
+    """Emulator profile names (the model dropdown)."""
+    from ffinit_core.models.factory import EMULATOR_PROFILES
 
-        return tuple(EMULATOR_PROFILES) or DEFAULT_MODELS
-    except ImportError:
-        return DEFAULT_MODELS
+    return tuple(EMULATOR_PROFILES)
 
 
 def provenance_note(synthetic: bool, model: str, cached: bool = False) -> str:
