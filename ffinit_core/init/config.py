@@ -140,6 +140,7 @@ class InitConfig:
         need(self.window_s > 0, "window_s", "a positive window length in seconds")
         need(self.keyframes >= 2, "keyframes", "at least 2 keyframes")
         need(self.K > 0, "K", "a positive number of samples per frame")
+        need(self.seed >= 0, "seed", "a non-negative integer")
         need(self.min_samples >= 1, "min_samples", "at least 1")
         need(self.conf_threshold >= 0, "conf_threshold", "a non-negative confidence")
         need(self.ransac_iterations >= 1, "ransac_iterations", "at least 1")
