@@ -26,13 +26,9 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
+from app.cli_common import OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.init.config import InitConfig
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (no usage block)
-        raise SystemExit(_fail(f"ffinit-viz: {message}"))
 
 
 def _fail(message: str) -> int:
@@ -72,7 +68,7 @@ def _config_arguments(parser: argparse.ArgumentParser) -> list[str]:
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
-    p = _Parser(prog="ffinit-viz", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="ffinit-viz", description=__doc__.split("\n")[0])
     p.add_argument(
         "--seq", default="room1", help="sample name (room1), real name under --data-root, or a path"
     )
