@@ -104,10 +104,13 @@ def test_perfect_model_on_room1_bias_truth_and_zero(room1):
     e_truth = _errors(room1, times, InitConfig.for_dataset("tumvi", bias="truth"), model)
     e_zero = _errors(room1, times, InitConfig.for_dataset("tumvi", bias="zero"), model)
     med_t, med_z = np.median(e_truth, axis=0), np.median(e_zero, axis=0)
-    # realistic TUM-VI IMU noise over 0.5 s: measured medians 0.057 deg, 0.005 m/s, 0.38 %
-    assert med_t[0] < 0.08 and med_t[1] < 0.01 and med_t[2] < 0.6
-    # the sample's biases (|b_g| ~ 0.024 rad/s: ~0.7 deg over the window) explain the rest:
-    # measured medians with zero bias 1.9 deg, 0.29 m/s, 30 %
+    # realistic TUM-VI IMU noise over 0.5 s: measured medians 0.056 deg, 0.0072 m/s, 0.59 %.
+    # That is the noise floor of these windows: the same IMU noise without any bias gives
+    # 0.054 deg / 0.0073 m/s / 0.60 %, the biases without noise (bias truth) 0.003 deg /
+    # 0.015 % (issue 3 asked for 0.05 deg / 0.2 %, below what this IMU noise allows).
+    assert med_t[0] < 0.07 and med_t[1] < 0.01 and med_t[2] < 0.8
+    # the sample's biases (|b_g| ~ 0.022 rad/s: ~0.6 deg over the window) explain the rest:
+    # measured medians with zero bias 2.28 deg, 0.42 m/s, 32 %
     assert med_z[0] > 10 * med_t[0] and med_z[2] > 10 * med_t[2]
 
 

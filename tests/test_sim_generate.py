@@ -190,6 +190,8 @@ def test_spline_fit_recovers_a_known_spline():
         ({"duration_s": 0.1}, "duration_s"),
         ({"colour": 1}, "spec"),
         ({"imu": {"noise": "yes"}}, "imu.noise"),
+        ({"imu": {"bias_scale": -0.5}}, "imu.bias_scale"),
+        ({"imu": {"bias_scale": "half"}}, "imu.bias_scale"),
         ({"seeds": {"imu": -1}}, "seeds.imu"),
         ({"trajectory": {"type": "replay"}}, "trajectory"),
         ({"trajectory": {"type": "orbit"}}, "trajectory.type"),

@@ -107,6 +107,18 @@ def test_noise_and_bias_statistics_follow_the_densities():
     assert np.all((ba0 >= BIAS_ACCEL_RANGE[0]) & (ba0 <= BIAS_ACCEL_RANGE[1]))
 
 
+def test_bias_scale_multiplies_the_same_initial_biases():
+    spl = handheld(1, 2.0, get_rig("tumvi").T_I_C[:3, :3])
+    t_ns = T0_NS + np.arange(0, 401, dtype=np.int64) * 5_000_000
+    full = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, True, False)
+    part = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, True, False, 0.9)
+    np.testing.assert_allclose(part.b_g, 0.9 * full.b_g, rtol=1e-12)
+    np.testing.assert_allclose(part.b_a, 0.9 * full.b_a, rtol=1e-12)
+    # the measurements carry exactly the scaled biases (no noise, no walk)
+    np.testing.assert_allclose(part.imu.gyro - full.imu.gyro, -0.1 * full.b_g, atol=1e-12)
+    np.testing.assert_allclose(part.imu.accel - full.imu.accel, -0.1 * full.b_a, atol=1e-12)
+
+
 def test_level_imu_at_rest_reads_plus_g_on_z():
     """A constant spline (at rest, level) gives gyro 0 and accel [0, 0, +9.81] (DESIGN §3)."""
     from ffinit_core.sim.spline import SE3Spline

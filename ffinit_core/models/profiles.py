@@ -80,7 +80,7 @@ PROFILES: dict[str, EmulatorProfile] = {
     # ray are invisible to the linear system; pose and focal errors drive its error, and
     # per-frame rotation errors above ~0.05 deg already push the FF reprojection residual
     # over its 0.55 px acceptance threshold. On room1 the sample's IMU biases (zero-bias
-    # linearization) alone give a perfect model 2.3 deg / 0.37 m/s / 31 %.
+    # linearization) alone give a perfect model 2.1 deg / 0.34 m/s / 28 %.
     "vggt": EmulatorProfile(
         name="vggt",
         intrinsics=False,

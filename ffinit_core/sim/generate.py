@@ -89,6 +89,7 @@ def generate(
         spec["imu"]["noise"],
         spec["imu"]["initial_bias"],
         spec["imu"]["bias_walk"],
+        spec["imu"]["bias_scale"],
     )
     R_G_I = spline.rotation(t_s)
     p_G_I = spline.position(t_s)

@@ -33,12 +33,13 @@ class SynthImu:
     b_a: np.ndarray
 
 
-def initial_biases(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis magnitudes drawn log-uniformly in the real ranges, with random signs."""
+def initial_biases(rng: np.random.Generator, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis magnitudes drawn log-uniformly in the real ranges (times scale), with random
+    signs. The draws do not depend on scale: scale 0.5 halves the same biases."""
 
     def draw(lo: float, hi: float) -> np.ndarray:
         mag = np.exp(rng.uniform(np.log(lo), np.log(hi), 3))
-        return mag * rng.choice([-1.0, 1.0], 3)
+        return scale * mag * rng.choice([-1.0, 1.0], 3)
 
     return draw(*BIAS_GYRO_RANGE), draw(*BIAS_ACCEL_RANGE)
 
@@ -52,15 +53,17 @@ def synthesize_imu(
     with_noise: bool = True,
     initial_bias: bool = True,
     bias_walk: bool = True,
+    bias_scale: float = 1.0,
 ) -> SynthImu:
-    """IMU samples at t_ns [M] (spline time t = (t_ns - t_origin_ns) / 1e9)."""
+    """IMU samples at t_ns [M] (spline time t = (t_ns - t_origin_ns) / 1e9); bias_scale
+    multiplies the initial biases (not the walk)."""
     t_s = (np.asarray(t_ns, dtype=np.int64) - t_origin_ns) / 1e9
     m = t_s.shape[0]
     dt = 1.0 / noise.rate_hz
     rng_bias = np.random.default_rng([seed, 1])
     rng_walk = np.random.default_rng([seed, 2])
     rng_white = np.random.default_rng([seed, 3])
-    bg0, ba0 = initial_biases(rng_bias) if initial_bias else (np.zeros(3), np.zeros(3))
+    bg0, ba0 = initial_biases(rng_bias, bias_scale) if initial_bias else (np.zeros(3), np.zeros(3))
     b_g = np.tile(bg0, (m, 1))
     b_a = np.tile(ba0, (m, 1))
     if bias_walk:

@@ -5,11 +5,12 @@ Spec (dict or YAML), every key optional::
     name: room1         rig: tumvi | euroc       scene: room | lowtex | repetitive | outdoor
     duration_s: 3.0
     trajectory: {type: handheld, seed: 0} | {type: replay, gt_file: PATH, start_s: 0.0}
-    imu: {noise: true, initial_bias: true, bias_walk: true}
+    imu: {noise: true, initial_bias: true, bias_walk: true, bias_scale: 1.0}
     seeds: {motion: 0, imu: 0, scene: 0}
 
 The normalized spec (``normalize_spec``) is what a sequence's spec.yaml holds; normalizing
-it again changes nothing.
+it again changes nothing. ``imu.bias_scale`` multiplies the size range of the initial biases
+(DESIGN §8's raw-sensor range at 1.0; sim/imu_synth.py).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ DEFAULT_SPEC: dict[str, Any] = {
     "scene": "room",
     "duration_s": 3.0,
     "trajectory": {"type": "handheld"},
-    "imu": {"noise": True, "initial_bias": True, "bias_walk": True},
+    "imu": {"noise": True, "initial_bias": True, "bias_walk": True, "bias_scale": 1.0},
     "seeds": {"motion": 0, "imu": 0, "scene": 0},
 }
 _TOP_KEYS = set(DEFAULT_SPEC)
@@ -81,6 +82,10 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     for key in ("noise", "initial_bias", "bias_walk"):
         if not isinstance(out["imu"][key], bool):
             raise ConfigError(f"imu.{key}", out["imu"][key], "true or false")
+    scale = out["imu"]["bias_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 <= scale <= 10:
+        raise ConfigError("imu.bias_scale", scale, "a number between 0 and 10")
+    out["imu"]["bias_scale"] = float(scale)
     for key, val in out["seeds"].items():
         if isinstance(val, bool) or not isinstance(val, int) or val < 0:
             raise ConfigError(f"seeds.{key}", val, "a non-negative integer")
