@@ -15,27 +15,9 @@ import json
 import sys
 from pathlib import Path
 
-from app.cli_common import OneLineParser
+from app.cli_common import PARAM_OPTIONS, OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.types import NS_PER_S
-
-#: --option -> InitConfig field for the parameters exposed directly on the command line.
-PARAM_OPTIONS: dict[str, tuple[str, type]] = {
-    "K": ("K", int),
-    "window": ("window_s", float),
-    "keyframes": ("keyframes", int),
-    "conf-threshold": ("conf_threshold", float),
-    "min-rotation": ("min_rotation_deg", float),
-    "min-samples": ("min_samples", int),
-    "ransac-iterations": ("ransac_iterations", int),
-    "ransac-samples": ("ransac_samples_per_frame", int),
-    "ransac-threshold": ("ransac_threshold", float),
-    "ransac-select": ("ransac_select", str),
-    "max-linear-residual": ("max_linear_residual", float),
-    "grid": ("grid_n", int),
-    "smoothness": ("smoothness_weight", float),
-    "robust-loss": ("robust_loss", str),
-}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,7 +26,7 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
-from app.cli_common import OneLineParser
+from app.cli_common import PARAM_OPTIONS, OneLineParser
 from ffinit_core.errors import ConfigError, FFInitError
 from ffinit_core.init.config import InitConfig
 
@@ -48,21 +48,25 @@ def _port(text: str) -> int:
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> list[str]:
-    """One option per InitConfig field (default None: the dataset profile decides)."""
+    """One option per InitConfig field (default None: the dataset profile decides), also
+    under ffinit-run's short name where it has one (--window for --window-s, --grid, ...)."""
     group = parser.add_argument_group("initializer parameters (starting values)")
+    short = {field: "--" + opt for opt, (field, _) in PARAM_OPTIONS.items()}
     names = []
     for f in dataclasses.fields(InitConfig):
         if f.name in ("model", "dataset"):
             continue
-        flag = "--" + f.name.replace("_", "-")
+        flags = ["--" + f.name.replace("_", "-")]
+        if short.get(f.name, flags[0]) != flags[0]:
+            flags.append(short[f.name])
         doc = f.metadata.get("doc", "")
         if isinstance(f.default, bool):
             group.add_argument(
-                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=doc
+                *flags, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=doc
             )
         else:
             kind = type(f.default) if f.default is not None else float
-            group.add_argument(flag, dest=f.name, type=kind, default=None, help=doc)
+            group.add_argument(*flags, dest=f.name, type=kind, default=None, help=doc)
         names.append(f.name)
     return names
 
@@ -88,7 +92,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, list[str]]:
     )
     p.add_argument("--cache", default=None, help="prediction cache folder")
     p.add_argument("--force", action="store_true", help="overwrite an existing --record file")
-    p.add_argument("--window", type=int, default=0, help="window index to start at")
+    p.add_argument(
+        "--start-window", type=int, default=0, help="index of the window shown first (0-based)"
+    )
     p.add_argument(
         "--points-stride",
         type=int,
@@ -295,7 +301,7 @@ def main_interactive(args: argparse.Namespace, names: list[str]) -> int:
             runner,
             sink=sink,
             book=book,
-            window_index=args.window,
+            window_index=args.start_window,
             rerun_viewer_url=viewer_url,
             save_path=args.record,
             force=args.force,

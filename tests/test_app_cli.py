@@ -41,6 +41,21 @@ def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name != "out.rrd"]  # no temp file left
 
 
+def test_run_short_names_set_the_config_and_start_window_is_separate(sim_dir, sim_seq, tmp_path):
+    # ffinit-run's --window (length L) and --grid mean the same in ffinit-viz; the window
+    # shown first is --start-window
+    seq_dir = sim_dir(rig="euroc", duration_s=1.0, seed=2)
+    out = tmp_path / "short.rrd"
+    argv = ["--seq", str(seq_dir), "--record", str(out), "--all", "--model", "perfect"]
+    assert main([*argv, "--window", "0.7", "--grid", "2", "--start-window", "1"]) == 0
+    seq = sim_seq(rig="euroc", duration_s=1.0, seed=2)
+    n = len(window_ends(seq, 0.7))
+    assert n == len(seq.frames) - 14  # a 0.7 s window needs 14 frames before it at 20 Hz
+    params = [json.loads(p[0]) for p in column(read_rrd(out)["diagnostics/params"], "params_json")]
+    assert len(params) == n
+    assert all(p["window_s"] == 0.7 and p["grid_n"] == 2 for p in params)
+
+
 def test_existing_record_is_refused_without_force(tmp_path, capsys):
     out = tmp_path / "old.rrd"
     out.write_bytes(b"keep me")
