@@ -5,6 +5,9 @@ the refinements are then timed alone on the recorded inputs, each repeated, and 
 prints median times, their ratios and the median errors of every method.
 
     python benchmarks/bench_refine.py --seq room1 --model perfect --windows 12.5 20 30
+
+Last measured (docs/refinement.md): FF + covariance ~13 ms CPU median on vggt, ~6.5 ms on
+perfect.
 """
 
 from __future__ import annotations

@@ -126,3 +126,22 @@ def test_acceptance_checks_name_the_failed_check_with_measured_and_threshold():
     f = check_refined(ref, cfg)
     assert f.reason == "nl.scale_spread" and abs(f.measured - np.std([1, 2, 3])) < 1e-12
     assert f.category == "nl"
+
+
+def test_dense_covariance_equals_gtsam_marginals_on_a_noise_free_window():
+    # newest_covariance computes the joint marginal densely (Cholesky of the information
+    # matrix, newest state last); it must be gtsam.Marginals' answer, reordered.
+    from ffinit_core.init import viba
+    from ffinit_core.init.covariance import _ORDER
+
+    for seed in (0, 2):
+        prob = make_problem(seed=seed)
+        ref = run_ff(prob)
+        n = ref.R_G_Ii.shape[0] - 1
+        keys = gtsam.KeyVector([viba.X(n), viba.V(n), viba.B(n)])
+        joint = gtsam.Marginals(ref.graph, ref.values).jointMarginalCovariance(keys).fullMatrix()
+        want = np.asarray(joint)[np.ix_(_ORDER, _ORDER)]
+        want = 0.5 * (want + want.T)
+        got = newest_covariance(ref, InitConfig()).matrix
+        assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max()
+        assert np.all(np.abs(np.diag(got) / np.diag(want) - 1) < 1e-9)

@@ -239,3 +239,39 @@ def test_more_excitation_gives_better_gravity_without_biases():
         errs.append(np.median(g))
     # measured: ~0.18° for a nearly quadratic 0.5 s motion, ~0.09° with a 1.4 Hz shake
     assert errs[1] < errs[0] and errs[1] < 0.15
+
+
+def test_frame_factors_share_one_evaluation_and_match_the_single_frame_one():
+    # refine_ff's frame factors share one vectorized evaluation of all frames (cached by
+    # the exact inputs); each must still equal its frame evaluated alone, also when called
+    # with values holding only its own keys.
+    from ffinit_core.init.refine_ff import Reprojection
+
+    prob = make_problem(seed=4)
+    s, cfg = prob.samples, InitConfig()
+    regions = compute_regions(s.points_C0, 3)
+    rep = Reprojection(s.points_C0, s.pixel, regions.index, s.frame, 9, prob.calib, prob.camera)
+    factors = rep.factors(s.conf, cfg)
+    values = gtsam.Values()
+    for i in range(prob.linear.R_G_Ii.shape[0]):
+        R = viba.orthonormal(prob.linear.R_G_Ii[i])
+        values.insert(viba.X(i), gtsam.Pose3(gtsam.Rot3(R), prob.linear.p_G_Ii[i] + 0.01 * i))
+    values.insert(viba.S, viba.inverse_softplus_scale(np.linspace(2.0, 3.0, 9)))
+    for j, (frame, factor) in enumerate(zip(rep.frames, factors, strict=True)):
+        sel = s.frame == frame
+        alone = FrameReprojection(
+            s.points_C0[sel], s.pixel[sel], regions.index[sel], 9, prob.calib, prob.camera
+        )
+        T0, Ti = values.atPose3(viba.X(0)), values.atPose3(viba.X(int(frame)))
+        r, J = alone.evaluate(T0, Ti, values.atVector(viba.S), jacobians=True)
+        own = gtsam.Values()
+        for k in (viba.X(0), viba.X(int(frame))):
+            own.insert(k, values.atPose3(k))
+        own.insert(viba.S, values.atVector(viba.S))
+        for vals in (values, own):
+            assert np.allclose(factor.unwhitenedError(vals), r.reshape(-1), rtol=0, atol=1e-9)
+            A, _ = factor.linearize(vals).jacobian()
+            B, _ = factors[j].linearize(vals).jacobian()
+            assert np.array_equal(A, B)
+        assert rep.rows[j].stop - rep.rows[j].start == sel.sum()
+        assert J[0].shape == (2 * sel.sum(), 6)

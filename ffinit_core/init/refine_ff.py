@@ -37,7 +37,189 @@ from ffinit_core.init.regions import neighbour_pairs
 from ffinit_core.types import Calibration
 
 
-class FrameReprojection:
+class Reprojection:
+    """The reprojection residuals of the samples of several frames and their Jacobians.
+
+    One vectorized evaluation serves all frames: gtsam still sees one CustomFactor per frame
+    (keys X(0), X(i), S; see factors()), but these factors share this object, and the first
+    of them called at some values computes every frame at once and keeps the result; the
+    others find their rows there when their own inputs (pose 0, pose i, s~) are the very
+    same bits. gtsam calls the factors of a graph one after the other at the same values
+    (linearize, error), so a window costs one numpy evaluation per call instead of one per
+    frame (numpy's per-call overhead dominates at ~100 samples per frame).
+
+    Rows are grouped by frame (frames in increasing order, samples of a frame in their
+    given order); ``rows[j]`` is the slice of frame ``frames[j]``.
+    """
+
+    def __init__(
+        self,
+        points_C0: np.ndarray,
+        pixel: np.ndarray,
+        region: np.ndarray,
+        frame: np.ndarray,
+        n_regions: int,
+        calib: Calibration,
+        camera: Any,
+    ):
+        frame = np.asarray(frame, dtype=np.int64).reshape(-1)
+        order = np.argsort(frame, kind="stable")
+        self.order = order
+        self.frames = np.unique(frame)
+        counts = np.bincount(np.searchsorted(self.frames, frame), minlength=self.frames.size)
+        ends = np.cumsum(counts)
+        self.rows = [slice(int(e - c), int(e)) for c, e in zip(counts, ends, strict=True)]
+        self.rows2 = [slice(2 * r.start, 2 * r.stop) for r in self.rows]
+        self.R_I_C = np.asarray(calib.R_I_C, float)
+        self.R_C_I = np.ascontiguousarray(self.R_I_C.T)
+        self.p_I_C = np.asarray(calib.p_I_C, float)
+        self.q = np.asarray(points_C0, float)[order] @ self.R_I_C.T  # R_I_C p̄, [M,3]
+        self.z = np.asarray(pixel, float)[order]
+        self.region = np.asarray(region, dtype=np.int64)[order]
+        self.n_regions = int(n_regions)
+        self.f = np.array([camera.fx, camera.fy], float)
+        self.c = np.array([camera.cx, camera.cy], float)
+        m = self.q.shape[0]
+        self._c_minus_z = self.c - self.z  # [M,2]
+        self._counts = counts
+        self._rows = np.arange(m)
+        self._cache: tuple | None = None
+        # sorted inputs and the rest of the constructor's arguments, for _single
+        self._inputs = (np.asarray(points_C0, float)[order], self.z, self.region, frame[order])
+        self._setup = (self.n_regions, calib, camera)
+        self._subsets: dict[int, Reprojection] = {}
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    def evaluate_all(
+        self, T0: np.ndarray, Ti: np.ndarray, s_tilde: np.ndarray, jacobians: bool = False
+    ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """Residuals [M,2] and, on request, Jacobians [2M,6] (pose 0), [2M,6] (own pose),
+        [2M,n²] (s~) of all rows, from 4x4 pose matrices T0 = T_G_I0 and Ti [F,4,4] (T_G_Ii of
+        every frame in ``frames``) and the vector s~."""
+        F = self.frames.size
+        Ti = np.asarray(Ti, float).reshape(F, 4, 4)
+        R0, p0 = T0[:3, :3], T0[:3, 3]
+        RiT = Ti[:, :3, :3].transpose(0, 2, 1)  # R_Ii_G
+        s, ds = viba.softplus_scale(s_tilde)
+        s_k = s[self.region]
+        # p_Ii = R_Ii_I0 p_I0 + d with d = Ri^T (p0 - pi); p_C = R_C_I (p_Ii - p_I_C) and
+        # p_I0 = s_k q + p_I_C give p_C = s_k M0 q + t (M0 = R_C_I R_Ii_I0).
+        R = RiT @ R0  # R_Ii_I0 [F,3,3]
+        d = np.einsum("fij,fj->fi", RiT, p0 - Ti[:, :3, 3])
+        M0 = self.R_C_I @ R
+        t = (R @ self.p_I_C + d - self.p_I_C) @ self.R_I_C  # R_C_I (...), [F,3]
+        qc = np.empty_like(self.q)  # M0 q of every row, with its own frame's M0
+        for j, rows in enumerate(self.rows):
+            np.matmul(self.q[rows], M0[j].T, out=qc[rows])
+        p_C = s_k[:, None] * qc + (t[0] if F == 1 else np.repeat(t, self._counts, axis=0))
+        inv_z = 1.0 / p_C[:, 2]
+        x = p_C[:, 0] * inv_z
+        y = p_C[:, 1] * inv_z
+        r = np.empty((x.shape[0], 2))
+        r[:, 0] = self.f[0] * x + self._c_minus_z[:, 0]
+        r[:, 1] = self.f[1] * y + self._c_minus_z[:, 1]
+        if not jacobians:
+            return r, None
+        m = r.shape[0]
+        # d pixel / d p_C = diag(f) / z [[1, 0, -x], [0, 1, -y]]; G = d pixel / d p_Ii
+        # = (d pixel / d p_C) R_C_I, [m,2,3].
+        fz0 = self.f[0] * inv_z
+        fz1 = self.f[1] * inv_z
+        M1 = self.R_C_I
+        G = np.empty((m, 2, 3))
+        G[:, 0, :] = fz0[:, None] * (M1[0] - x[:, None] * M1[2])
+        G[:, 1, :] = fz1[:, None] * (M1[1] - y[:, None] * M1[2])
+        # Tangents T Exp(xi): p_Ii moves by -(omega_i x p_Ii) - v_i, so with a [b]x = (a x b)^T
+        # for a row a: d/d omega_i = G x p_Ii, d/d v_i = -G. p_G moves by R0 (omega_0 x p_I0 +
+        # v_0), p_Ii by R_Ii_I0 (...): d/d v_0 = G R_Ii_I0 and, as R_Ii_I0 p_I0 = p_Ii - d
+        # and R [p]x = [R p]x R, d/d omega_0 = (G [d]x - G x p_Ii) R_Ii_I0.
+        p_Ii = (p_C @ M1) + self.p_I_C  # R_I_C p_C + p_I_C
+        P0, P1, P2 = p_Ii[:, None, 0], p_Ii[:, None, 1], p_Ii[:, None, 2]
+        G0, G1, G2 = G[:, :, 0], G[:, :, 1], G[:, :, 2]
+        C = np.empty((m, 2, 3))  # G x p_Ii
+        C[:, :, 0] = G1 * P2 - G2 * P1
+        C[:, :, 1] = G2 * P0 - G0 * P2
+        C[:, :, 2] = G0 * P1 - G1 * P0
+        Gf, Cf = G.reshape(2 * m, 3), C.reshape(2 * m, 3)
+        H0 = np.empty((2 * m, 6))
+        for j, rr in enumerate(self.rows2):
+            H0[rr, 0:3] = (Gf[rr] @ viba.skew(d[j]) - Cf[rr]) @ R[j]
+            np.matmul(Gf[rr], R[j], out=H0[rr, 3:6])
+        Hi = np.empty((2 * m, 6))
+        Hi[:, 0:3] = Cf
+        np.negative(Gf, out=Hi[:, 3:6])
+        # d p_C / d s~ = M0 q ds: d pixel / d s~ from the rows of d pixel / d p_C.
+        dsk = ds[self.region]
+        HS = np.zeros((m, 2, self.n_regions))
+        HS[self._rows, 0, self.region] = fz0 * (qc[:, 0] - x * qc[:, 2]) * dsk
+        HS[self._rows, 1, self.region] = fz1 * (qc[:, 1] - y * qc[:, 2]) * dsk
+        return r, [H0, Hi, HS.reshape(2 * m, self.n_regions)]
+
+    def _frame_result(
+        self, values: gtsam.Values, keys: list[int], j: int, jacobians: bool
+    ) -> tuple[np.ndarray, list[np.ndarray] | None] | None:
+        """Rows of frame slot j at values (pose keys[0] = X(0), keys[1 + f] = frame f, S)."""
+        T0 = values.atPose3(keys[0]).matrix()
+        Tj = values.atPose3(keys[1 + j]).matrix()
+        st = values.atVector(keys[-1])
+        tag = (T0.tobytes(), st.tobytes())
+        cached = self._cache  # one tuple, replaced as a whole
+        if (
+            cached is None
+            or cached[0] != tag
+            or cached[1][j] != Tj.tobytes()
+            or (jacobians and cached[3] is None)
+        ):
+            if not all(values.exists(k) for k in keys[1:-1]):
+                return None  # only this factor's keys: see _single
+            Ts = [Tj if f == j else values.atPose3(k).matrix() for f, k in enumerate(keys[1:-1])]
+            r, J = self.evaluate_all(T0, np.stack(Ts), st, jacobians)
+            cached = (tag, [T.tobytes() for T in Ts], r, J)
+            self._cache = cached
+        r, J = cached[2][self.rows[j]], cached[3]
+        if not jacobians:
+            return r, None
+        rr = self.rows2[j]
+        return r, [J[0][rr], J[1][rr], J[2][rr]]
+
+    def factors(self, conf: np.ndarray, config: InitConfig) -> list[gtsam.CustomFactor]:
+        """One CustomFactor per frame (keys X(0), X(i), S), information conf² / σ_px² per
+        row and the configured robust loss; conf [M] in the order the samples were given."""
+        conf = np.asarray(conf, float)[self.order]
+        keys = [viba.X(0)] + [viba.X(int(i)) for i in self.frames] + [viba.S]
+        out = []
+        for j, rows in enumerate(self.rows):
+            sigmas = np.repeat(config.sigma_px / np.maximum(conf[rows], 1e-9), 2)
+            noise = viba.robust_model(gtsam.noiseModel.Diagonal.Sigmas(sigmas), config)
+
+            def error(this, values, H, j=j) -> np.ndarray:
+                out = self._frame_result(values, keys, j, H is not None)
+                if out is None:
+                    return self._single(this, values, H, j)
+                r, J = out
+                if H is not None:
+                    H[0], H[1], H[2] = J
+                return r.reshape(-1)
+
+            out.append(gtsam.CustomFactor(noise, [keys[0], keys[1 + j], keys[-1]], error))
+        return out
+
+    def _single(self, this, values, H, j) -> np.ndarray:
+        """Frame slot j alone, for values holding only this factor's keys."""
+        if j not in self._subsets:
+            rows = self.rows[j]
+            self._subsets[j] = Reprojection(*(a[rows] for a in self._inputs), *self._setup)
+        k0, ki, ks = this.keys()
+        T0, Ti = values.atPose3(k0).matrix(), values.atPose3(ki).matrix()
+        r, J = self._subsets[j].evaluate_all(T0, Ti[None], values.atVector(ks), H is not None)
+        if H is not None:
+            H[0], H[1], H[2] = J
+        return r.reshape(-1)
+
+
+class FrameReprojection(Reprojection):
     """The reprojection residuals of all samples of one frame and their Jacobians.
 
     Kept as a plain object (not only a closure) so tests can evaluate it directly.
@@ -52,15 +234,8 @@ class FrameReprojection:
         calib: Calibration,
         camera: Any,
     ):
-        self.q = np.asarray(points_C0, float) @ calib.R_I_C.T  # R_I_C p̄, [M,3]
-        self.z = np.asarray(pixel, float)
-        self.region = np.asarray(region, dtype=np.int64)
-        self.n_regions = int(n_regions)
-        self.R_I_C = np.asarray(calib.R_I_C, float)
-        self.p_I_C = np.asarray(calib.p_I_C, float)
-        self.f = np.array([camera.fx, camera.fy], float)
-        self.c = np.array([camera.cx, camera.cy], float)
-        self._rows = np.arange(self.q.shape[0])
+        m = np.asarray(points_C0).shape[0]
+        super().__init__(points_C0, pixel, region, np.ones(m, np.int64), n_regions, calib, camera)
 
     def evaluate(
         self,
@@ -70,58 +245,9 @@ class FrameReprojection:
         jacobians: bool = False,
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
         """Residuals [M,2] (pixels) and, on request, Jacobians [2M,6], [2M,6], [2M,n²]."""
-        R0, p0 = T_G_I0.rotation().matrix(), T_G_I0.translation()
-        Ri, pi = T_G_Ii.rotation().matrix(), T_G_Ii.translation()
-        s, ds = viba.softplus_scale(s_tilde)
-        s_k = s[self.region]
-        p_I0 = s_k[:, None] * self.q + self.p_I_C
-        # p_Ii = Ri^T (R0 p_I0 + p0 - pi); p_C = R_C_I (p_Ii - p_I_C), row-vector form.
-        R_Ii_I0 = Ri.T @ R0
-        p_Ii = p_I0 @ R_Ii_I0.T + Ri.T @ (p0 - pi)
-        p_C = (p_Ii - self.p_I_C) @ self.R_I_C
-        inv_z = 1.0 / p_C[:, 2]
-        xy = p_C[:, :2] * inv_z[:, None]
-        r = self.f * xy + self.c - self.z
-        if not jacobians:
-            return r, None
-        m = r.shape[0]
-        M1 = self.R_I_C.T  # d p_C / d p_Ii
-        M0 = M1 @ R_Ii_I0  # d p_C / d p_I0
-        # D [m,3,13] = d p_C / d [omega_0, v_0, omega_i, v_i, s] (tangents: T Exp(xi)):
-        # p_G moves by R0 (omega_0 x p_I0 + v_0); p_Ii then by -(omega_i x p_Ii) - v_i.
-        D = np.empty((m, 3, 13))
-        D[:, :, 0:3] = -(M0 @ viba.skew(p_I0))
-        D[:, :, 3:6] = M0
-        D[:, :, 6:9] = M1 @ viba.skew(p_Ii)
-        D[:, :, 9:12] = -M1
-        D[:, :, 12] = (self.q @ M0.T) * ds[self.region][:, None]
-        Jp = np.zeros((m, 2, 3))  # d pixel / d p_C
-        Jp[:, 0, 0] = self.f[0] * inv_z
-        Jp[:, 1, 1] = self.f[1] * inv_z
-        Jp[:, :, 2] = -(self.f * xy) * inv_z[:, None]
-        J = Jp @ D  # one batched product for all blocks
-        JS = np.zeros((m, 2, self.n_regions))
-        JS[self._rows, :, self.region] = J[:, :, 12]
-        return r, [
-            J[:, :, 0:6].reshape(2 * m, 6),
-            J[:, :, 6:12].reshape(2 * m, 6),
-            JS.reshape(2 * m, -1),
-        ]
-
-    def factor(self, frame: int, conf: np.ndarray, config: InitConfig) -> gtsam.CustomFactor:
-        sigmas = np.repeat(config.sigma_px / np.maximum(np.asarray(conf, float), 1e-9), 2)
-        noise = viba.robust_model(gtsam.noiseModel.Diagonal.Sigmas(sigmas), config)
-
-        def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-            k0, ki, ks = this.keys()
-            r, J = self.evaluate(
-                values.atPose3(k0), values.atPose3(ki), values.atVector(ks), H is not None
-            )
-            if H is not None:
-                H[0], H[1], H[2] = J
-            return r.reshape(-1)
-
-        return gtsam.CustomFactor(noise, [viba.X(0), viba.X(frame), viba.S], error)
+        return self.evaluate_all(
+            T_G_I0.matrix(), T_G_Ii.matrix()[None], np.asarray(s_tilde, float), jacobians
+        )
 
 
 def smoothness_factor(n: int, weight: float) -> gtsam.CustomFactor | None:
@@ -213,18 +339,20 @@ def refine_ff(
     n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
     values.insert(viba.S, viba.inverse_softplus_scale(s_start))
     frames = np.asarray(samples.frame, dtype=np.int64)
-    per_frame: list[tuple[int, FrameReprojection]] = []
-    for i in range(1, n_kf):
-        sel = frames == i
-        if not np.any(sel):
-            continue
-        rep = FrameReprojection(
-            samples.points_C0[sel], samples.pixel[sel], regions.index[sel], n_regions, calib, camera
-        )
-        graph.add(rep.factor(i, samples.conf[sel], config))
-        per_frame.append((i, rep))
-    if not per_frame:
+    sel = (frames >= 1) & (frames < n_kf)
+    if not np.any(sel):
         return Failure("nl", "nl.no_samples", "no inlier samples outside keyframe 0", 0.0, 1.0)
+    rep = Reprojection(
+        samples.points_C0[sel],
+        samples.pixel[sel],
+        regions.index[sel],
+        frames[sel],
+        n_regions,
+        calib,
+        camera,
+    )
+    for factor in rep.factors(samples.conf[sel], config):
+        graph.add(factor)
     smooth = smoothness_factor(regions.n, config.smoothness_weight)
     if smooth is not None:
         graph.add(smooth)
@@ -240,13 +368,9 @@ def refine_ff(
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     vals = outcome.values
     s_tilde = vals.atVector(viba.S)
-    norms = [
-        np.linalg.norm(
-            rep.evaluate(vals.atPose3(viba.X(0)), vals.atPose3(viba.X(i)), s_tilde)[0], axis=1
-        )
-        for i, rep in per_frame
-    ]
-    mean_px = float(np.mean(np.concatenate(norms)))
+    poses = np.stack([vals.atPose3(viba.X(int(i))).matrix() for i in rep.frames])
+    r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
+    mean_px = float(np.mean(np.linalg.norm(r, axis=1)))
     scales = viba.softplus_scale(s_tilde)[0]
     if not (np.isfinite(mean_px) and np.all(np.isfinite(scales))):
         return Failure("nl", "nl.not_converged", "the refinement diverged (non-finite state)")

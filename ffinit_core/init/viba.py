@@ -179,7 +179,8 @@ def solve_lm(
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = optimizer.optimize()
     iterations = int(optimizer.iterations())
-    return LMOutcome(result, iterations, iterations < config.lm_max_iterations, graph.error(result))
+    # optimizer.error() is graph.error(result), kept by the optimizer: no re-evaluation
+    return LMOutcome(result, iterations, iterations < config.lm_max_iterations, optimizer.error())
 
 
 def refined_solution(
