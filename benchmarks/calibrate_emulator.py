@@ -2,9 +2,11 @@
 
 Runs the linear stage (method ff, the product's pipeline) of each profile over windows of the
 room1 sample (TUM-VI rig, 5 keyframes, 0.5 s) and prints mean errors next to the paper's
-TUM-VI numbers (Tab. ablation "Pts. 100", Tab. model ablation): VGGT 2.97 deg, 0.39 m/s,
-42 % scale; pi3 1.80 deg, 0.27 m/s. Only the emulator's error parameters are tuned
-(ffinit_core/models/profiles.py), never the solver.
+TUM-VI numbers (Tab. tumvi_ablation and Tab. pi3_ablation, rows "Pts. 100"): VGGT 2.97 deg,
+0.39 m/s, 42.48 % linear scale, 25.72 % refined scale, 94.7 % success; pi3 1.80 deg,
+0.27 m/s, 26.82 %, 20.68 %, 92.0 %. Only the emulator's error parameters are tuned
+(ffinit_core/models/profiles.py), never the solver. The refined scale and the success rate
+(FF, the default method) are printed as a check, not tuned.
 
     python benchmarks/calibrate_emulator.py [--seq room1] [--step 0.5] [--profiles vggt pi3]
         [--set vggt.pose_rot_deg=1.2 ...]
@@ -18,10 +20,10 @@ import time
 
 import numpy as np
 
-PAPER = {  # mean linear-stage errors on TUM-VI (gravity deg, velocity m/s, scale %)
-    "vggt": (2.97, 0.39, 42.48),
-    "pi3": (1.80, 0.27, None),
-    "perfect": (0.0, 0.0, 0.0),
+PAPER = {  # TUM-VI means: linear gravity deg, velocity m/s, scale %; FF scale %; success %
+    "vggt": (2.97, 0.39, 42.48, 25.72, 94.7),
+    "pi3": (1.80, 0.27, 26.82, 20.68, 92.0),
+    "perfect": (0.0, 0.0, 0.0, 0.0, None),
 }
 
 
@@ -34,7 +36,7 @@ def run_profile(
 
     cfg = InitConfig.for_dataset(seq.dataset, model=profile, seed=seed, bias=bias)
     model = Emulator(seq, profile, seed=seed, overrides=overrides)
-    rows, reasons = [], {}
+    rows, reasons, refined, successes = [], {}, [], 0
     t0 = time.perf_counter()
     for t in times_ns:
         res = initialize(seq, int(t), cfg, model=model)
@@ -48,6 +50,9 @@ def run_profile(
                     res.linear_info.get("inlier_ratio") or np.nan,
                 )
             )
+        if e.get("scale_pct_refined") is not None:
+            refined.append(e["scale_pct_refined"])
+        successes += bool(res.success)
         if not res.success:
             reasons[res.failure.reason] = reasons.get(res.failure.reason, 0) + 1
     arr = np.array(rows) if rows else np.full((1, 4), np.nan)
@@ -57,6 +62,8 @@ def run_profile(
         "mean": np.nanmean(arr, axis=0),
         "median": np.nanmedian(arr, axis=0),
         "reasons": reasons,
+        "refined_scale": float(np.mean(refined)) if refined else np.nan,
+        "success_pct": 100.0 * successes / max(len(times_ns), 1),
         "seconds": time.perf_counter() - t0,
     }
 
@@ -105,14 +112,15 @@ def main(argv: list[str] | None = None) -> int:
     header = (
         f"{'profile':8s} {'windows':>8s} | {'grav deg':>9s} {'paper':>6s} {'ratio':>6s} | "
         f"{'vel m/s':>8s} {'paper':>6s} {'ratio':>6s} | {'scale %':>8s} {'paper':>6s} "
-        f"{'ratio':>6s} | {'inliers':>7s} | median g/v/s"
+        f"{'ratio':>6s} | {'inliers':>7s} | {'FF scale %':>10s} {'paper':>6s} | "
+        f"{'success':>7s} {'paper':>6s} | median g/v/s"
     )
     print(header)
     print("-" * len(header))
     for prof in args.profiles:
         r = run_profile(seq, prof, times, sets.get(prof, {}), seed=args.seed, bias=args.bias)
         m, med = r["mean"], r["median"]
-        paper = PAPER.get(prof, (None, None, None))
+        paper = PAPER.get(prof, (None,) * 5)
         cells = []
         for k, spec in ((0, ".2f"), (1, ".3f"), (2, ".1f")):
             p = paper[k]
@@ -121,7 +129,9 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{prof:8s} {r['n_linear']:>3d}/{r['n']:<4d} | "
             + " | ".join(cells)
-            + f" | {100 * m[3]:6.1f}% | {med[0]:.2f}/{med[1]:.3f}/{med[2]:.1f}"
+            + f" | {100 * m[3]:6.1f}% | {_fmt(r['refined_scale'], '10.1f')} "
+            + f"{_fmt(paper[3], '6.1f')} | {r['success_pct']:6.1f}% {_fmt(paper[4], '6.1f')} | "
+            + f"{med[0]:.2f}/{med[1]:.3f}/{med[2]:.1f}"
         )
         if r["reasons"]:
             print(f"{'':8s} failures: {r['reasons']}  ({r['seconds']:.0f} s)")
