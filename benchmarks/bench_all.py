@@ -65,15 +65,27 @@ def bench_stages(seq: Any, times: list[int], model_name: str, cache: str | None)
         cfg = InitConfig.for_dataset(seq.dataset, method=method, model=model_name)
         model = make_model(cfg.model, seq, cfg.seed, cache)
         pipeline.initialize(seq, times[0], cfg, model=model)  # warm-up (imports, caches)
+        seq.frames._images.clear()  # the first pass decodes every keyframe image
         for t in times:
             cap = Capture()
             res = pipeline.initialize(seq, t, cfg, model=model, observers=(cap,))
             success[method] += int(res.success)
-            for k, v in (res.timing_ms or {}).items():
+            timing = res.timing_ms or {}
+            for k, v in timing.items():
                 stages[method][k].append(float(v))
+            stages[method]["attempt - prediction"].append(_without_model(timing))
             if method == "ff" and "linear_system" in cap.records and "samples" in cap.records:
                 systems.append((cap.records["linear_system"], cap.records["samples"], cfg))
+        for t in times:  # again: the images are decoded now (the debugger's slider, a sweep)
+            res = pipeline.initialize(seq, t, cfg, model=model)
+            stages[method]["attempt - prediction, warm"].append(_without_model(res.timing_ms))
     return {"stages": stages, "success": success, "systems": systems}
+
+
+def _without_model(timing: dict | None) -> float:
+    """The attempt's time without the model's prediction (DESIGN §10's "whole attempt")."""
+    timing = timing or {}
+    return float(timing.get("total", np.nan)) - float(timing.get("prediction", 0.0))
 
 
 def bench_ransac(systems: list, repeats: int = 3) -> tuple[float, float] | None:

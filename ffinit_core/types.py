@@ -66,6 +66,33 @@ class ImuData:
         return ImuData(self.t_ns[i0:i1], self.gyro[i0:i1], self.accel[i0:i1])
 
 
+_DECODE_POOL = None
+
+
+def _decode_pool():
+    """Threads that decode images (created on first use; as many as the CPU has, up to 4)."""
+    global _DECODE_POOL
+    if _DECODE_POOL is None:
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+
+        _DECODE_POOL = ThreadPoolExecutor(min(4, os.cpu_count() or 1), "ffinit-decode")
+    return _DECODE_POOL
+
+
+def _read_gray(path: Path) -> np.ndarray:
+    """One grayscale image, read-only; DataError naming the file when it cannot be read."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        from ffinit_core.errors import DataError
+
+        raise DataError(path, None, "a readable image file")
+    img.flags.writeable = False
+    return img
+
+
 @dataclass
 class CameraFrames:
     """Camera frames of cam0: timestamps and image files, loaded lazily.
@@ -87,24 +114,27 @@ class CameraFrames:
 
     def load_image(self, i: int) -> np.ndarray:
         """Grayscale uint8 image [H, W] of frame i (read-only: it may be shared)."""
-        import cv2
+        return self.load_images([i])[0]
 
-        path = self.image_paths[int(i)]
-        cached = self._images.get(path)  # keyed by file: a changed path is a new image
-        if cached is not None:
-            self._images.move_to_end(path, last=True)
-            return cached
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            from ffinit_core.errors import DataError
-
-            raise DataError(path, None, "a readable image file")
-        img.flags.writeable = False
-        if self.cache_size > 0:
-            self._images[path] = img
-            while len(self._images) > self.cache_size:
-                self._images.popitem(last=False)
-        return img
+    def load_images(self, indices) -> list[np.ndarray]:
+        """Images of several frames; the ones not cached are decoded on parallel threads
+        (OpenCV's PNG decoder releases the GIL: ~3 ms per 512x512 frame, five per window)."""
+        paths = [self.image_paths[int(i)] for i in indices]
+        missing = list(dict.fromkeys(p for p in paths if p not in self._images))
+        decoded = dict(zip(missing, _decode_pool().map(_read_gray, missing), strict=True))
+        out = []
+        for path in paths:  # cache updates stay on the calling thread
+            img = self._images.get(path)  # keyed by file: a changed path is a new image
+            if img is None:
+                img = decoded[path]
+                if self.cache_size > 0:
+                    self._images[path] = img
+            else:
+                self._images.move_to_end(path, last=True)
+            out.append(img)
+        while len(self._images) > self.cache_size:
+            self._images.popitem(last=False)
+        return out
 
     def load_depth(self, i: int) -> np.ndarray | None:
         """Depth [H, W] float32 in metres (0 where there is no depth), or None."""

@@ -21,3 +21,27 @@ def test_cached_images_equal_the_files_and_are_bounded(tmp_path):
         with pytest.raises(ValueError):
             img[0, 0] = 1  # shared between callers: must not be written in place
     assert list(frames._images) == [paths[3], paths[1], paths[4]]
+
+
+def test_batch_load_decodes_in_parallel_and_matches_single_loads(tmp_path):
+    from ffinit_core.errors import DataError
+
+    rng = np.random.default_rng(1)
+    paths = []
+    for k in range(6):
+        path = tmp_path / f"{k}.png"
+        cv2.imwrite(str(path), rng.integers(0, 255, (20, 24), dtype=np.uint8))
+        paths.append(path)
+    frames = CameraFrames(np.arange(6, dtype=np.int64), paths, cache_size=4)
+    batch = frames.load_images([5, 0, 2, 0, 3])  # a repeated frame is decoded once
+    for k, img in zip([5, 0, 2, 0, 3], batch, strict=True):
+        assert np.array_equal(img, cv2.imread(str(paths[k]), cv2.IMREAD_GRAYSCALE))
+        assert not img.flags.writeable
+    assert batch[1] is batch[3]
+    # least recently used first: the second use of frame 0 moved it after frame 2
+    assert list(frames._images) == [paths[5], paths[2], paths[0], paths[3]]
+    frames.load_images([1, 2])  # 2 is cached (moves to the end), 1 evicts the oldest (5)
+    assert list(frames._images) == [paths[0], paths[3], paths[1], paths[2]]
+    frames.image_paths[4] = tmp_path / "gone.png"
+    with pytest.raises(DataError, match="gone.png"):
+        frames.load_images([0, 4])

@@ -96,11 +96,10 @@ def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Fail
     grid = model_grid_for(sequence)
     raw = sequence.calib.camera
     out = np.empty((len(frame_index), grid.height, grid.width), np.uint8)
-    for k, i in enumerate(frame_index):
-        path = sequence.frames.image_paths[int(i)]
-        try:
-            img = sequence.frames.load_image(int(i))
-            out[k] = grid.remap(img, raw)
-        except (DataError, OSError) as exc:
-            return Failure("obs", "obs.missing_image", f"keyframe image {path}: {exc}")
+    try:
+        images = sequence.frames.load_images(frame_index)
+    except (DataError, OSError) as exc:
+        return Failure("obs", "obs.missing_image", f"keyframe image: {exc}")
+    for k, img in enumerate(images):
+        out[k] = grid.remap(img, raw)
     return out
