@@ -88,7 +88,7 @@ def test_perfect_model_all_three_methods_improve_on_the_linear_gravity(room1):
             g[name].append(angle_deg(sol.g_I0, truth.g_I0))
         scale_ff.append(abs(ff.scale / truth.scale - 1))
     med = {k: float(np.median(v)) for k, v in g.items()}
-    # measured: linear 1.85°, FF 0.145°, SC 0.20°, Dong-Si 0.30°; FF scale 0.4-0.9 %
+    # measured: linear 1.73°, FF 0.12°, SC 0.26°, Dong-Si 0.20°; FF scale 0.1-0.9 %
     assert all(f < lin for f, lin in zip(g["ff"], g["linear"], strict=True))
     assert med["ff"] < 0.3 and med["sc"] < 0.5 and med["dongsi"] < 0.5
     assert med["ff"] < 0.2 * med["linear"]
@@ -113,8 +113,8 @@ def test_vggt_profile_refinement_improves_gravity_over_linear_on_20_windows(room
         g_lin.append(angle_deg(cap["linear"].g_I0, result.truth.g_I0))
         g_ff.append(angle_deg(ff.g_I0, result.truth.g_I0))
     assert len(g_ff) >= 20
-    # measured on 22 windows with two versions of the vggt emulator: linear median 3.8° ->
-    # FF 1.9° (15 of 22 improved), and 2.8° -> 2.5° (16 of 22). The emulator's per-frame
-    # pose errors (1-2°) bound what any refinement of its points can reach.
+    # measured on 21 windows: linear median 2.54° -> FF 1.84° (15 of 21 improved; earlier
+    # emulator and sample versions: 3.8° -> 1.9°, 2.8° -> 2.5°). The emulator's per-frame
+    # pose and focal errors bound what any refinement of its points can reach.
     assert np.median(g_ff) < np.median(g_lin)
     assert np.mean(np.array(g_ff) < np.array(g_lin)) >= 0.6
