@@ -15,6 +15,7 @@ import pytest
 from ffinit_core.init.config import InitConfig
 from ffinit_core.init.pipeline import initialize, result_to_json
 from ffinit_core.init.records import CATEGORIES, STAGES, Failure, InitResult, Preintegration
+from ffinit_core.sim.generate import spec_imu
 from ffinit_core.types import NS_PER_S, ImuData
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,6 +113,21 @@ def test_perfect_model_on_room1_bias_truth_and_zero(room1):
     # the sample's biases (|b_g| ~ 0.022 rad/s: ~0.6 deg over the window) explain the rest:
     # measured medians with zero bias 2.28 deg, 0.42 m/s, 32 %
     assert med_z[0] > 10 * med_t[0] and med_z[2] > 10 * med_t[2]
+    # ... shown with the same sequence's IMU regenerated with its biases but no noise (the
+    # images are shared): zero bias gives the same growth (measured 2.28 deg, 0.41 m/s,
+    # 31.5 %), bias truth is exact (0.003 deg, 0.015 %), so the noise costs only ~0.05 deg
+    spec = copy.deepcopy(room1.spec)
+    spec["imu"]["noise"] = False
+    sim = spec_imu(spec, room1.root.parent)
+    assert np.array_equal(sim.imu.t_ns, room1.imu.t_ns)
+    np.testing.assert_allclose(sim.b_g, room1.gt.b_g, atol=1e-12)  # the same biases
+    biased = copy.copy(room1)
+    biased.imu = sim.imu
+    b_zero = _errors(biased, times, InitConfig.for_dataset("tumvi", bias="zero"), model)
+    b_truth = _errors(biased, times, InitConfig.for_dataset("tumvi", bias="truth"), model)
+    med_bz, med_bt = np.median(b_zero, axis=0), np.median(b_truth, axis=0)
+    np.testing.assert_allclose(med_bz, med_z, rtol=0.1)
+    assert med_bt[0] < 0.01 and med_bt[2] < 0.05
 
 
 def test_vggt_profile_errors_finite_and_larger_than_perfect(room1):

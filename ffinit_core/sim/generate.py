@@ -21,7 +21,7 @@ import yaml
 
 from ffinit_core.errors import ConfigError
 from ffinit_core.io.groundtruth import read_groundtruth_csv
-from ffinit_core.sim.imu_synth import synthesize_imu
+from ffinit_core.sim.imu_synth import SynthImu, synthesize_imu
 from ffinit_core.sim.render import Renderer
 from ffinit_core.sim.rigs import Rig, get_rig
 from ffinit_core.sim.scene import build_scene
@@ -30,7 +30,7 @@ from ffinit_core.sim.spline import SE3Spline
 from ffinit_core.sim.trajectory import handheld, replay
 from ffinit_core.sim.writer import camera_yaml, fmt_rows, imu_yaml, swap_into_place, write_frames
 
-__all__ = ["generate", "load_spec", "normalize_spec"]
+__all__ = ["generate", "load_spec", "normalize_spec", "spec_imu"]
 
 #: Time of the first sample of handheld sequences (ns): any fixed epoch works.
 HANDHELD_T0_NS = 1_700_000_000_000_000_000
@@ -55,6 +55,37 @@ def _trajectory(spec: dict[str, Any], rig: Rig, base_dir: Path | None) -> tuple[
     return spl, t0
 
 
+def _timeline(
+    spec: dict[str, Any], rig: Rig, base_dir: Path | str | None
+) -> tuple[SE3Spline, int, np.ndarray]:
+    """The motion spline, its t = 0 (ns) and the IMU sample times of the sequence."""
+    spline, t0_ns = _trajectory(spec, rig, Path(base_dir) if base_dir is not None else None)
+    n_imu = int(round(spec["duration_s"] * rig.imu_rate_hz)) + 1
+    return spline, t0_ns, t0_ns + np.arange(n_imu, dtype=np.int64) * IMU_DT_NS
+
+
+def _synthesize(
+    spec: dict[str, Any], rig: Rig, spline: SE3Spline, t0_ns: int, t_imu: np.ndarray
+) -> SynthImu:
+    imu = spec["imu"]
+    return synthesize_imu(
+        spline, t_imu, t0_ns, rig.imu_noise, spec["seeds"]["imu"],
+        imu["noise"], imu["initial_bias"], imu["bias_walk"], imu["bias_scale"],
+    )  # fmt: skip
+
+
+def spec_imu(spec: dict[str, Any], base_dir: Path | str | None = None) -> SynthImu:
+    """The IMU of a spec's sequence without rendering it (same samples as generate()).
+
+    With the imu flags changed it gives variants of a rendered sequence that share its
+    images: e.g. the same biases without noise, to tell apart what noise and biases cost.
+    """
+    spec = normalize_spec(spec)
+    rig = get_rig(spec["rig"])
+    spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
+    return _synthesize(spec, rig, spline, t0_ns, t_imu)
+
+
 def generate(
     spec: dict[str, Any],
     out_dir: Path | str,
@@ -76,21 +107,9 @@ def generate(
             "out", str(out_dir), "a new or empty folder, or an earlier ffinit-sim output"
         )
     rig = get_rig(spec["rig"])
-    spline, t0_ns = _trajectory(spec, rig, Path(base_dir) if base_dir is not None else None)
-    n_imu = int(round(spec["duration_s"] * rig.imu_rate_hz)) + 1
-    t_imu = t0_ns + np.arange(n_imu, dtype=np.int64) * IMU_DT_NS
+    spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
     t_s = (t_imu - t0_ns) / 1e9
-    sim = synthesize_imu(
-        spline,
-        t_imu,
-        t0_ns,
-        rig.imu_noise,
-        spec["seeds"]["imu"],
-        spec["imu"]["noise"],
-        spec["imu"]["initial_bias"],
-        spec["imu"]["bias_walk"],
-        spec["imu"]["bias_scale"],
-    )
+    sim = _synthesize(spec, rig, spline, t0_ns, t_imu)
     R_G_I = spline.rotation(t_s)
     p_G_I = spline.position(t_s)
     v_G_I = spline.velocity(t_s)
@@ -98,7 +117,7 @@ def generate(
     both = np.concatenate([p_G_I, p_G_C])
     scene = build_scene(spec["scene"], both.min(0), both.max(0), spec["seeds"]["scene"])
     renderer = Renderer(rig.camera, scene)
-    cam_idx = np.arange(0, n_imu, CAM_EVERY)
+    cam_idx = np.arange(0, t_imu.shape[0], CAM_EVERY)
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
