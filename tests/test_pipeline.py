@@ -128,6 +128,13 @@ def test_perfect_model_on_room1_bias_truth_and_zero(room1):
     med_bz, med_bt = np.median(b_zero, axis=0), np.median(b_truth, axis=0)
     np.testing.assert_allclose(med_bz, med_z, rtol=0.1)
     assert med_bt[0] < 0.01 and med_bt[2] < 0.05
+    # and the bias-truth error is the noise floor: the same noise samples without biases
+    # give the same medians (measured 0.054 deg / 0.0073 m/s / 0.60 %)
+    spec["imu"].update(noise=True, initial_bias=False, bias_walk=False)
+    noisy = copy.copy(room1)
+    noisy.imu = spec_imu(spec, room1.root.parent).imu
+    n_zero = _errors(noisy, times, InitConfig.for_dataset("tumvi", bias="zero"), model)
+    np.testing.assert_allclose(np.median(n_zero, axis=0), med_t, rtol=0.15)
 
 
 def test_vggt_profile_errors_finite_and_larger_than_perfect(room1):
