@@ -118,3 +118,37 @@ def test_vggt_profile_refinement_improves_gravity_over_linear_on_20_windows(room
     # pose and focal errors bound what any refinement of its points can reach.
     assert np.median(g_ff) < np.median(g_lin)
     assert np.mean(np.array(g_ff) < np.array(g_lin)) >= 0.6
+
+
+def test_ff_uses_the_imu_as_well_as_the_linear_solve_at_the_noise_floor(room1):
+    # room1's IMU regenerated with its noise but without biases (the images are shared): with
+    # the biases pinned at their (zero) truth, FF's refined gravity is as good as the linear
+    # solve's; with the default bias priors it pays for estimating b_a and b_g in 0.5 s.
+    # Measured on these 20 windows: linear 0.054 deg, FF pinned 0.052 deg, FF default 0.096 deg.
+    import copy
+
+    from ffinit_core.init.pipeline import initialize
+    from ffinit_core.models.emulator import Emulator
+    from ffinit_core.sim.generate import spec_imu
+
+    seq, _ = room1
+    spec = copy.deepcopy(seq.spec)
+    spec["imu"].update(initial_bias=False, bias_walk=False)
+    noisy = copy.copy(seq)
+    noisy.imu = spec_imu(spec, seq.root.parent).imu
+    model = Emulator(noisy, "perfect", cache_frames=128)
+    times = seq.t0_ns + (np.linspace(2.0, 29.0, 20) * 1e9).astype(np.int64)
+    pinned = InitConfig.for_dataset("tumvi", model="perfect").replace(
+        prior_bg_sigma=1e-4, prior_ba_sigma=1e-4
+    )
+    default = InitConfig.for_dataset("tumvi", model="perfect")
+    g_lin, g_pin, g_def = [], [], []
+    for t in times:
+        a = initialize(noisy, int(t), pinned, model=model)
+        b = initialize(noisy, int(t), default, model=model)
+        g_lin.append(a.errors["gravity_deg_linear"])
+        g_pin.append(a.errors["gravity_deg_refined"])
+        g_def.append(b.errors["gravity_deg_refined"])
+    med_lin, med_pin, med_def = np.median(g_lin), np.median(g_pin), np.median(g_def)
+    assert med_pin < 1.1 * med_lin
+    assert med_def > med_pin  # estimating the biases costs accuracy in 0.5 s
