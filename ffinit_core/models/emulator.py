@@ -73,23 +73,29 @@ class Emulator:
         return f"{self.name}:seed{self.seed}:{digest[:10]}"
 
     def predict(self, images: np.ndarray, camera, t_ns: np.ndarray) -> Prediction:
-        """Point maps [N,H,W,3] in C0 and confidences [N,H,W] for the keyframes at t_ns."""
+        """Point maps [N,H,W,3] in C0 and confidences [N,H,W] for the keyframes at t_ns.
+
+        The random draws are made on the calling thread in a fixed order; the per-frame
+        work (true depth of frames not cached, texture, the maps) runs on worker threads
+        (numpy and OpenCV release the GIL). Each element is computed by the same float32
+        operations whichever thread does it, so the prediction is bit-identical.
+        """
         t_ns = np.asarray(t_ns, dtype=np.int64)
         prof = self.profile
         rng = np.random.default_rng(self._seed_sequence(t_ns))
         H, W = camera.height, camera.width
         N = t_ns.shape[0]
-        truth = [self._true_frame(int(t), camera) for t in t_ns]
+        truth = self._true_frames(t_ns, camera)
         n_scene = sum(f.n_scene for f in truth)
         mean_depth = sum(f.depth_sum for f in truth) / n_scene if n_scene else 1.0
         max_depth = max((f.depth_max for f in truth), default=1.0) or 1.0
-        texture = self._texture(images, camera) if images is not None else None
 
         # window-wide draws first (fixed order keeps a profile's errors reproducible)
         rays = self._rays(camera)  # [H,W,3], z = 1
+        ray_u, ray_v = rays[0, :, 0], rays[:, 0, 1]  # a ray's x depends on its column only
         if not prof.intrinsics and prof.focal_err > 0:
-            f_scale = 1.0 / (1.0 + prof.focal_err * rng.standard_normal())
-            rays = rays * np.array([f_scale, f_scale, 1.0], dtype=np.float32)
+            f_scale = np.float32(1.0 / (1.0 + prof.focal_err * rng.standard_normal()))
+            ray_u, ray_v = ray_u * f_scale, ray_v * f_scale
         R_C0_Ci, p_C0_Ci = self._relative_poses(t_ns)
         if prof.pose_rot_deg > 0 or prof.pose_trans_rel > 0:
             dR = Rotation.from_rotvec(
@@ -99,54 +105,32 @@ class Emulator:
             dR[0], dp[0] = np.eye(3), 0.0  # C0 is the map's own frame
             R_C0_Ci = dR @ R_C0_Ci
             p_C0_Ci = p_C0_Ci + dp
-        fields = self._smooth_fields(rng, N, H, W) if prof.depth_smooth > 0 else None
+        coarse = self._smooth_coarse(rng, N) if prof.depth_smooth > 0 else None
         arbitrary = float(np.exp(prof.scale_log_std * rng.standard_normal()))
 
         pts = np.empty((N, H, W, 3), np.float32)
         conf = np.empty((N, H, W), np.float32)
-        dist_sum, n_valid = 0.0, 0
+        # Per-frame draws in frame order on this thread; each frame's work starts on a
+        # worker as soon as its draws are made.
+        pool = _worker_pool() if N > 1 else None
+        pending = []
         for i, f in enumerate(truth):
-            tex = texture[i] if texture is not None else np.ones((H, W), np.float32)
-            d = f.depth.copy()
-            if fields is not None:  # smooth relative error along each pixel's ray
-                d *= fields[i]
-            if prof.depth_noise > 0:  # fine noise, twice as strong on textureless cells
+            noise = sky_r = sky_c = None
+            if prof.depth_noise > 0:
                 noise = rng.standard_normal((H, W), dtype=np.float32)
-                noise *= np.float32(prof.depth_noise) * (2.0 - tex)
-                noise += 1.0
-                d *= noise
-            c = np.float32(prof.conf_gain * (1.0 - prof.conf_floor)) * tex
-            c += np.float32(1.0 + prof.conf_gain * prof.conf_floor)
-            if prof.mask_edges:
-                valid = f.valid_exact
-            else:
-                valid = f.valid
-                if f.n_edge:  # flying pixels: kept, with a lower confidence
-                    c[f.edge] = 1.0 + (c[f.edge] - 1.0) * prof.flying_conf
-                if f.n_sky:  # the model answers something finite, with low confidence
-                    sky_d = prof.sky_depth_factor * max_depth
-                    d[f.sky] = sky_d * (1.0 + 0.3 * rng.random(f.n_sky, dtype=np.float32))
-                    c[f.sky] = 1.0 + prof.sky_conf * rng.random(f.n_sky, dtype=np.float32)
-            np.copyto(d, 0.0, where=~valid)
-            np.copyto(c, 0.0, where=~valid)
-            conf[i] = c
-            # P_C0 = d (R_C0_Ci ray) + p_C0_Ci on valid cells, one plane per axis. Plain
-            # numpy elementwise float32: bit-identical on every run (cv2's SIMD paths may
-            # round the last bit differently with the buffer's alignment)
-            R = R_C0_Ci[i].astype(np.float32)
-            p = p_C0_Ci[i].astype(np.float32)
-            vf = valid.astype(np.float32)
-            sq = np.zeros((H, W), np.float32)
-            for k in range(3):
-                plane = rays[..., 0] * R[k, 0]
-                plane += rays[..., 1] * R[k, 1]
-                plane += R[k, 2]
-                plane *= d
-                plane += p[k] * vf
-                pts[i, ..., k] = plane
-                sq += plane * plane
-            dist_sum += float(np.sum(np.sqrt(sq), dtype=np.float64))  # invalid cells are 0
-            n_valid += int(np.count_nonzero(valid))
+            if not prof.mask_edges and f.n_sky:
+                sky_r = rng.random(f.n_sky, dtype=np.float32)
+                sky_c = rng.random(f.n_sky, dtype=np.float32)
+            img = images[i] if images is not None else None
+            c = coarse[i] if coarse is not None else None
+            args = (f, img, c, noise, sky_r, sky_c, R_C0_Ci[i], p_C0_Ci[i], max_depth)
+            call = (self._frame, args, ray_u, ray_v, pts[i], conf[i])
+            pending.append(pool.submit(*call) if pool is not None else call[0](*call[1:]))
+        dist_sum, n_valid = 0.0, 0
+        for job in pending:  # in frame order: the same float sum
+            frame_sum, frame_valid = job.result() if pool is not None else job
+            dist_sum += frame_sum
+            n_valid += frame_valid
 
         # arbitrary similarity (scale), then normalisation by the mean distance (as VGGT)
         mean_dist = (dist_sum / n_valid if n_valid else 1.0) * arbitrary
@@ -160,6 +144,54 @@ class Emulator:
         }
         return Prediction(pts, conf, self.name, meta)
 
+    def _frame(self, args, ray_u, ray_v, pts_i, conf_i) -> tuple[float, int]:
+        """One frame's map into pts_i [H,W,3] and conf_i [H,W] (any thread; no draws here).
+        Returns the sum of its cells' distances and its number of valid cells."""
+        f, img, coarse, noise, sky_r, sky_c, R_C0_Ci, p_C0_Ci, max_depth = args
+        prof = self.profile
+        H, W = conf_i.shape
+        tex = self._texture1(img) if img is not None else np.ones((H, W), np.float32)
+        d = f.depth.copy()
+        if coarse is not None:  # smooth relative error along each pixel's ray
+            field = cv2.resize(coarse + 1.0, (W, H), interpolation=cv2.INTER_CUBIC)
+            d *= field.astype(np.float32, copy=False)
+        if noise is not None:  # fine noise, twice as strong on textureless cells
+            noise *= np.float32(prof.depth_noise) * (2.0 - tex)
+            noise += 1.0
+            d *= noise
+        c = np.float32(prof.conf_gain * (1.0 - prof.conf_floor)) * tex
+        c += np.float32(1.0 + prof.conf_gain * prof.conf_floor)
+        if prof.mask_edges:
+            valid = f.valid_exact
+        else:
+            valid = f.valid
+            if f.n_edge:  # flying pixels: kept, with a lower confidence
+                c[f.edge] = 1.0 + (c[f.edge] - 1.0) * prof.flying_conf
+            if f.n_sky:  # the model answers something finite, with low confidence
+                sky_d = prof.sky_depth_factor * max_depth
+                d[f.sky] = sky_d * (1.0 + 0.3 * sky_r)
+                c[f.sky] = 1.0 + prof.sky_conf * sky_c
+        np.copyto(d, 0.0, where=~valid)
+        np.copyto(c, 0.0, where=~valid)
+        conf_i[...] = c
+        # P_C0 = d (R_C0_Ci ray) + p_C0_Ci on valid cells, one plane per axis. Plain
+        # numpy elementwise float32: bit-identical on every run (cv2's SIMD paths may
+        # round the last bit differently with the buffer's alignment)
+        R = R_C0_Ci.astype(np.float32)
+        p = p_C0_Ci.astype(np.float32)
+        vf = valid.astype(np.float32)
+        sq = np.zeros((H, W), np.float32)
+        for k in range(3):
+            # ray x R[k,0] + ray y R[k,1] per column / row, summed on the grid
+            plane = np.add((ray_u * R[k, 0])[None, :], (ray_v * R[k, 1])[:, None])
+            plane += R[k, 2]
+            plane *= d
+            plane += p[k] * vf
+            pts_i[..., k] = plane
+            sq += plane * plane
+        # invalid cells are 0
+        return float(np.sum(np.sqrt(sq), dtype=np.float64)), int(np.count_nonzero(valid))
+
     # --- helpers -------------------------------------------------------------------------
     def _seed_sequence(self, t_ns: np.ndarray) -> np.random.SeedSequence:
         prof_hash = int(hashlib.sha1(self.profile.name.encode()).hexdigest()[:8], 16)
@@ -172,13 +204,39 @@ class Emulator:
             raise DataError(self.sequence.root, None, f"a camera frame at t = {t_ns} ns")
         return i
 
+    def _true_frames(self, t_ns: np.ndarray, camera) -> list[_TrueFrame]:
+        """True depth on the grid of the frames at t_ns, cached per frame; the frames not
+        cached are read and resampled on worker threads, the cache updated here."""
+        indices = [self._frame_index(int(t)) for t in t_ns]
+        keys = [(i, camera.name, camera.width, camera.height, self.profile.edge_rel)
+                for i in indices]  # fmt: skip
+        missing = list(dict.fromkeys((k, i) for k, i in zip(keys, indices, strict=True)
+                                     if k not in self._frames))  # fmt: skip
+        if missing:
+            bil, inside = self._bilinear(camera), self._inside(camera)  # built here, once
+            made = _map_threads(lambda ki: self._make_true_frame(ki[1], bil, inside), missing)
+            computed = {k: f for (k, _), f in zip(missing, made, strict=True)}
+        else:
+            computed = {}
+        out = []
+        for key in keys:
+            frame = self._frames.get(key)
+            if frame is None:
+                frame = computed[key]
+                self._frames[key] = frame
+            else:
+                self._frames.move_to_end(key)
+            out.append(frame)
+        while len(self._frames) > self._cache_frames:
+            self._frames.popitem(last=False)
+        return out
+
     def _true_frame(self, t_ns: int, camera) -> _TrueFrame:
         """True depth on the grid with its edge / sky masks, cached per frame."""
-        i = self._frame_index(t_ns)
-        key = (i, camera.name, camera.width, camera.height, self.profile.edge_rel)
-        if key in self._frames:
-            self._frames.move_to_end(key)
-            return self._frames[key]
+        return self._true_frames(np.array([t_ns], np.int64), camera)[0]
+
+    def _make_true_frame(self, i: int, bil, inside: np.ndarray) -> _TrueFrame:
+        """Frame i's true depth resampled onto the grid (any thread: touches no cache)."""
         raw = self.sequence.calib.camera
         depth = self.sequence.frames.load_depth(i)
         if depth.shape != (raw.height, raw.width):
@@ -186,26 +244,27 @@ class Emulator:
                 self.sequence.frames.depth_paths[i], None, f"{raw.width}x{raw.height} depth"
             )
         hole = depth <= 0
-        invd = np.where(hole, 0.0, 1.0 / np.where(hole, 1.0, depth)).astype(np.float32)
+        invd = np.zeros_like(depth, dtype=np.float32)  # 1 / depth, 0 on holes
+        np.divide(1.0, depth, out=invd, where=~hole)
         # a raw pixel is on an edge when its 3x3 neighbourhood spans a relative step
         hi = cv2.dilate(invd, np.ones((3, 3), np.uint8))
         lo = cv2.erode(invd, np.ones((3, 3), np.uint8))
         raw_edge = ((hi - lo) > self.profile.edge_rel * hi) & ~hole
         # bilinear in inverse depth: exact for planes in a pinhole image, and across a depth
         # edge it gives the in-between values that real models show as flying pixels
-        bil = self._bilinear(camera)
-        invd_g = bil(invd)
-        edge_g = bil(raw_edge.astype(np.float32)) > 0
-        hole_g = bil(hole.astype(np.float32))
-        sky = hole_g > 0.5
-        edge_g |= (hole_g > 0) & ~sky  # cells that mix scene and sky
-        inside = self._inside(camera)
+        invd_g = bil.sample(invd)
+        edge_g = bil.touches(raw_edge)  # == bilinear(edge) > 0
+        hole_any = bil.touches(hole)  # == bilinear(hole) > 0
+        sky = np.zeros_like(hole_any)
+        if hole_any.any():  # bilinear(hole) > 0.5, evaluated where it is not 0
+            sky[hole_any] = bil.sample(hole.astype(np.float32), hole_any) > 0.5
+        edge_g |= hole_any & ~sky  # cells that mix scene and sky
         scene = (invd_g > 0) & ~sky & inside
         d = np.zeros_like(invd_g)
-        d[scene] = 1.0 / invd_g[scene]
+        np.divide(1.0, invd_g, out=d, where=scene)
         edge_g &= inside
         sky &= inside
-        out = _TrueFrame(
+        return _TrueFrame(
             depth=d,
             edge=edge_g,
             sky=sky,
@@ -217,36 +276,18 @@ class Emulator:
             n_edge=int(np.count_nonzero(edge_g)),
             n_sky=int(np.count_nonzero(sky)),
         )
-        self._frames[key] = out
-        if len(self._frames) > self._cache_frames:
-            self._frames.popitem(last=False)
-        return out
 
-    def _bilinear(self, camera):
+    def _bilinear(self, camera) -> _Bilinear:
         """Bilinear sampler raw image -> grid (numpy, bit-reproducible), cached per camera."""
-        key = ("bilinear", camera.name, camera.width, camera.height)
-        if key not in self._static:
-            raw = self.sequence.calib.camera
+        raw = self.sequence.calib.camera
+        key = (raw.key(), camera.name, camera.width, camera.height, camera.fx, camera.fy,
+               camera.cx, camera.cy)  # fmt: skip
+        if key not in _BILINEAR:  # shared by the emulators of a camera (tables only)
             map_x, map_y = camera.remap_maps(raw)
-            x = np.clip(map_x, 0, raw.width - 1.0)
-            y = np.clip(map_y, 0, raw.height - 1.0)
-            x0 = np.minimum(np.floor(x).astype(np.int64), raw.width - 2)
-            y0 = np.minimum(np.floor(y).astype(np.int64), raw.height - 2)
-            wx = (x - x0).astype(np.float32)
-            wy = (y - y0).astype(np.float32)
-            idx = y0 * raw.width + x0
-            w = [(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy]
-            offs = [0, 1, raw.width, raw.width + 1]
-
-            def sample(img: np.ndarray) -> np.ndarray:
-                flat = img.reshape(-1)
-                out = w[0] * flat[idx]
-                for wk, o in zip(w[1:], offs[1:], strict=True):
-                    out += wk * flat[idx + o]
-                return out
-
-            self._static[key] = sample
-        return self._static[key]
+            while len(_BILINEAR) >= 4:
+                _BILINEAR.pop(next(iter(_BILINEAR)), None)
+            _BILINEAR[key] = _Bilinear(map_x, map_y, raw.width, raw.height)
+        return _BILINEAR[key]
 
     def _inside(self, camera) -> np.ndarray:
         key = ("inside", camera.name, camera.width, camera.height)
@@ -286,23 +327,100 @@ class Emulator:
         """Texture in [0, 1] per cell: smoothed image gradient magnitude / grad_ref."""
         out = np.empty((images.shape[0], camera.height, camera.width), np.float32)
         for i, img in enumerate(images):
-            # integer Sobel and box filter: exact, so confidences are bit-reproducible
-            gx = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3).astype(np.float32)
-            gy = cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3).astype(np.float32)
-            mag = np.sqrt(gx * gx + gy * gy).astype(np.uint16)
-            mag = cv2.blur(mag, (5, 5)).astype(np.float32)
-            out[i] = np.minimum(mag * np.float32(1.0 / self.profile.grad_ref), 1.0)
+            out[i] = self._texture1(img)
+        return out
+
+    def _texture1(self, img: np.ndarray) -> np.ndarray:
+        """Texture of one grid image [H,W] uint8 (see _texture)."""
+        # integer Sobel and box filter: exact, so confidences are bit-reproducible
+        gx = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3).astype(np.float32)
+        gy = cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3).astype(np.float32)
+        mag = np.sqrt(gx * gx + gy * gy).astype(np.uint16)
+        mag = cv2.blur(mag, (5, 5)).astype(np.float32)
+        return np.minimum(mag * np.float32(1.0 / self.profile.grad_ref), 1.0)
+
+    def _smooth_coarse(self, rng: np.random.Generator, N: int) -> list[np.ndarray]:
+        """The coarse random grids of _smooth_fields (their draws, in the same order)."""
+        c = max(2, self.profile.smooth_cells)
+        a = self.profile.depth_smooth_shared
+        shared = rng.standard_normal((c, c)).astype(np.float32)
+        out = []
+        for _ in range(N):
+            own = rng.standard_normal((c, c)).astype(np.float32)
+            out.append(self.profile.depth_smooth * (np.sqrt(a) * shared + np.sqrt(1.0 - a) * own))
         return out
 
     def _smooth_fields(self, rng: np.random.Generator, N: int, H: int, W: int) -> np.ndarray:
         """1 + low-frequency relative depth error [N,H,W]: coarse random grid, cubic upsampled;
         a fraction depth_smooth_shared of it is common to all frames of the window."""
-        c = max(2, self.profile.smooth_cells)
-        a = self.profile.depth_smooth_shared
-        shared = rng.standard_normal((c, c)).astype(np.float32)
         out = np.empty((N, H, W), np.float32)
-        for i in range(N):
-            own = rng.standard_normal((c, c)).astype(np.float32)
-            coarse = self.profile.depth_smooth * (np.sqrt(a) * shared + np.sqrt(1.0 - a) * own)
+        for i, coarse in enumerate(self._smooth_coarse(rng, N)):
             out[i] = cv2.resize(coarse + 1.0, (W, H), interpolation=cv2.INTER_CUBIC)
         return out
+
+
+#: _Bilinear per (raw camera, grid), a few kept: they depend on the cameras only
+_BILINEAR: dict[tuple, _Bilinear] = {}
+
+
+class _Bilinear:
+    """Bilinear sampler of raw images at the grid's remap positions, in plain numpy float32
+    (bit-reproducible). Weights and the four neighbours' flat indices are computed once."""
+
+    def __init__(self, map_x: np.ndarray, map_y: np.ndarray, width: int, height: int):
+        x = np.clip(map_x, 0, width - 1.0)
+        y = np.clip(map_y, 0, height - 1.0)
+        x0 = np.minimum(np.floor(x).astype(np.int64), width - 2)
+        y0 = np.minimum(np.floor(y).astype(np.int64), height - 2)
+        wx = (x - x0).astype(np.float32)
+        wy = (y - y0).astype(np.float32)
+        idx = y0 * width + x0
+        self.weights = [(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy]
+        self.index = [idx + o for o in (0, 1, width, width + 1)]
+        self.positive = [w > 0 for w in self.weights]
+        # cells where a neighbour has weight 0 (integral map coordinates, the last row or
+        # column): touches() treats them one by one
+        self.partial = np.flatnonzero(~np.logical_and.reduce(self.positive)).astype(np.intp)
+
+    def sample(self, img: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
+        """img [h,w] float32 at every grid cell, or at the cells of the mask where (1-D)."""
+        flat = img.reshape(-1)
+        if where is None:
+            w, index = self.weights, self.index
+        else:
+            w = [wk[where] for wk in self.weights]
+            index = [ik[where] for ik in self.index]
+        out = w[0] * np.take(flat, index[0])
+        for wk, ik in zip(w[1:], index[1:], strict=True):
+            out += wk * np.take(flat, ik)
+        return out
+
+    def touches(self, mask: np.ndarray) -> np.ndarray:
+        """bool [H,W]: a neighbour with a non-zero weight is set in mask [h,w], i.e. exactly
+        sample(mask as 0 / 1) > 0 (a sum of non-negative terms is 0 only if all are)."""
+        # any of the 2x2 neighbours (x0, y0) .. (x0 + 1, y0 + 1), one gather per cell
+        quad = mask.copy()
+        quad[:, :-1] |= mask[:, 1:]
+        quad[:-1, :] |= quad[1:, :].copy()
+        out = np.take(quad.reshape(-1), self.index[0])
+        if self.partial.size:  # only the neighbours of positive weight count there
+            flat, cells = mask.reshape(-1), self.partial
+            hit = np.zeros(cells.size, bool)
+            for pk, ik in zip(self.positive, self.index, strict=True):
+                hit |= pk.reshape(-1)[cells] & flat[ik.reshape(-1)[cells]]
+            out.reshape(-1)[cells] = hit
+        return out
+
+
+def _worker_pool():
+    """The threads that decode keyframe images (types._decode_pool), shared."""
+    from ffinit_core.types import _decode_pool
+
+    return _decode_pool()
+
+
+def _map_threads(fn, items: list) -> list:
+    """[fn(item) for item in items] on the worker threads (the work releases the GIL)."""
+    if len(items) <= 1:
+        return [fn(item) for item in items]
+    return list(_worker_pool().map(fn, items))
