@@ -79,6 +79,13 @@ def bench_stages(seq: Any, times: list[int], model_name: str, cache: str | None)
         for t in times:  # again: the images are decoded now (the debugger's slider, a sweep)
             res = pipeline.initialize(seq, t, cfg, model=model)
             stages[method]["attempt - prediction, warm"].append(_without_model(res.timing_ms))
+        # The second pass above re-decodes when a pass needs more images than the cache
+        # holds (20 windows: ~80 keyframes > 64). Here each window runs right after itself,
+        # so its images are certainly cached: the attempt without decoding.
+        for t in times:
+            pipeline.initialize(seq, t, cfg, model=model)
+            res = pipeline.initialize(seq, t, cfg, model=model)
+            stages[method]["attempt - prediction, cached"].append(_without_model(res.timing_ms))
     return {"stages": stages, "success": success, "systems": systems}
 
 
