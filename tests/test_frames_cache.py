@@ -7,13 +7,17 @@ import pytest
 from ffinit_core.types import CameraFrames
 
 
+def _random_pngs(folder, n: int, shape: tuple[int, int], seed: int) -> list:
+    """n random grey PNGs 0.png ... in folder."""
+    rng = np.random.default_rng(seed)
+    paths = [folder / f"{k}.png" for k in range(n)]
+    for path in paths:
+        cv2.imwrite(str(path), rng.integers(0, 255, shape, dtype=np.uint8))
+    return paths
+
+
 def test_cached_images_equal_the_files_and_are_bounded(tmp_path):
-    rng = np.random.default_rng(0)
-    paths = []
-    for k in range(5):
-        path = tmp_path / f"{k}.png"
-        cv2.imwrite(str(path), rng.integers(0, 255, (12, 16), dtype=np.uint8))
-        paths.append(path)
+    paths = _random_pngs(tmp_path, 5, (12, 16), seed=0)
     frames = CameraFrames(np.arange(5, dtype=np.int64), paths, cache_size=3)
     for k in [0, 1, 2, 3, 4, 1, 4]:
         img = frames.load_image(k)
@@ -26,12 +30,7 @@ def test_cached_images_equal_the_files_and_are_bounded(tmp_path):
 def test_batch_load_decodes_in_parallel_and_matches_single_loads(tmp_path):
     from ffinit_core.errors import DataError
 
-    rng = np.random.default_rng(1)
-    paths = []
-    for k in range(6):
-        path = tmp_path / f"{k}.png"
-        cv2.imwrite(str(path), rng.integers(0, 255, (20, 24), dtype=np.uint8))
-        paths.append(path)
+    paths = _random_pngs(tmp_path, 6, (20, 24), seed=1)
     frames = CameraFrames(np.arange(6, dtype=np.int64), paths, cache_size=4)
     batch = frames.load_images([5, 0, 2, 0, 3])  # a repeated frame is decoded once
     for k, img in zip([5, 0, 2, 0, 3], batch, strict=True):
