@@ -119,35 +119,22 @@ class CameraFrames:
     def load_images(self, indices) -> list[np.ndarray]:
         """Images of several frames; the ones not cached are decoded on parallel threads
         (OpenCV's PNG decoder releases the GIL: ~3 ms per 512x512 frame, five per window)."""
-        return self.start_loading(indices)()
-
-    def start_loading(self, indices):
-        """Start decoding the images of several frames that are not cached (on the decode
-        threads) and return a function that waits for them and returns all the images, as
-        load_images does. Call it on this thread: it updates the cache (the threads never
-        touch it), and call it even when other work failed in between."""
         paths = [self.image_paths[int(i)] for i in indices]
         missing = list(dict.fromkeys(p for p in paths if p not in self._images))
-        pool = _decode_pool() if missing else None
-        futures = {p: pool.submit(_read_gray, p) for p in missing}
-
-        def finish() -> list[np.ndarray]:
-            decoded = {p: f.result() for p, f in futures.items()}  # first error raised
-            out = []
-            for path in paths:
-                img = self._images.get(path)  # keyed by file: a changed path is a new image
-                if img is None:
-                    img = decoded[path]
-                    if self.cache_size > 0:
-                        self._images[path] = img
-                else:
-                    self._images.move_to_end(path, last=True)
-                out.append(img)
-            while len(self._images) > self.cache_size:
-                self._images.popitem(last=False)
-            return out
-
-        return finish
+        decoded = dict(zip(missing, _decode_pool().map(_read_gray, missing), strict=True))
+        out = []
+        for path in paths:  # cache updates stay on the calling thread
+            img = self._images.get(path)  # keyed by file: a changed path is a new image
+            if img is None:
+                img = decoded[path]
+                if self.cache_size > 0:
+                    self._images[path] = img
+            else:
+                self._images.move_to_end(path, last=True)
+            out.append(img)
+        while len(self._images) > self.cache_size:
+            self._images.popitem(last=False)
+        return out
 
     def load_depth(self, i: int) -> np.ndarray | None:
         """Depth [H, W] float32 in metres (0 where there is no depth), or None."""

@@ -148,31 +148,22 @@ def _run(sequence, t_new_ns: int, config, model, att: _Attempt) -> None:
     res = att.result
     calib = sequence.calib
     # --- window ------------------------------------------------------------------------
-    win = att.check(att.timed("window", window.select_window, sequence, t_new_ns, config, False))
-    # the keyframe images decode on threads while the IMU is preintegrated here
-    finish_images = att.timed("window", window.start_keyframe_images, sequence, win.frame_index)
-    camera = model_grid_for(sequence)
-    # --- preintegration (timed with the window: both are data preparation) ---------------
-    preint, error = None, None
-    try:
-        b_g, b_a = _bias(sequence, win, config)
-        preint = att.timed(
-            "window",
-            imu_mod.preintegrate_window,
-            sequence.imu,
-            win.t_ns,
-            b_g,
-            b_a,
-            calib.imu_noise,
-            config.gravity,
-        )
-    except Exception as exc:  # noqa: BLE001 - raised below, after the window's own checks
-        error = exc
-    win.images = att.check(att.timed("window", finish_images))
+    win = att.check(att.timed("window", window.select_window, sequence, t_new_ns, config))
     res.window = win
     att.report("window", win)
-    if error is not None:
-        raise error
+    camera = model_grid_for(sequence)
+    # --- preintegration (timed with the window: both are data preparation) ---------------
+    b_g, b_a = _bias(sequence, win, config)
+    preint = att.timed(
+        "window",
+        imu_mod.preintegrate_window,
+        sequence.imu,
+        win.t_ns,
+        b_g,
+        b_a,
+        calib.imu_noise,
+        config.gravity,
+    )
     att.report("preintegration", preint)
     if config.method == "dongsi":
         _run_dongsi(sequence, config, att, win, preint, calib, camera)

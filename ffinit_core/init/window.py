@@ -91,27 +91,15 @@ def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> 
 
 def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Failure:
     """Keyframe images resampled onto the model grid, or obs.missing_image naming the file."""
-    return start_keyframe_images(sequence, frame_index)()
-
-
-def start_keyframe_images(sequence, frame_index: np.ndarray):
-    """Start decoding the keyframe images on the decode threads; returns the function (call
-    it on this thread) that waits and gives what load_keyframe_images gives. Other work,
-    e.g. the preintegration, can run in between."""
     from ffinit_core.camera import model_grid_for
 
     grid = model_grid_for(sequence)
     raw = sequence.calib.camera
-    finish_loading = sequence.frames.start_loading(frame_index)
-
-    def finish() -> np.ndarray | Failure:
-        try:
-            images = finish_loading()
-        except (DataError, OSError) as exc:
-            return Failure("obs", "obs.missing_image", f"keyframe image: {exc}")
-        out = np.empty((len(frame_index), grid.height, grid.width), np.uint8)
-        for k, img in enumerate(images):
-            out[k] = grid.remap(img, raw)
-        return out
-
-    return finish
+    out = np.empty((len(frame_index), grid.height, grid.width), np.uint8)
+    try:
+        images = sequence.frames.load_images(frame_index)
+    except (DataError, OSError) as exc:
+        return Failure("obs", "obs.missing_image", f"keyframe image: {exc}")
+    for k, img in enumerate(images):
+        out[k] = grid.remap(img, raw)
+    return out
