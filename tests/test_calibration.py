@@ -1,0 +1,42 @@
+"""The emulator profiles against the paper's TUM-VI linear-stage means (issue 3).
+
+Tab. tumvi_ablation and Tab. pi3_ablation, rows "Pts. 100": VGGT 2.97 deg, 0.39 m/s, 42.48 %;
+pi3 1.80 deg, 0.27 m/s, 26.82 %. On the room1 sample (59 windows every 0.5 s, 5 keyframes,
+0.5 s, zero-bias linearization) each profile's mean errors must land within +-30 % of them
+(docs/emulator.md, benchmarks/calibrate_emulator.py prints the full table).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ffinit_core.init.config import InitConfig
+from ffinit_core.init.pipeline import initialize
+from ffinit_core.io.catalog import load_sequence
+from ffinit_core.models.emulator import Emulator
+from ffinit_core.types import NS_PER_S
+
+PAPER = {"vggt": (2.97, 0.39, 42.48), "pi3": (1.80, 0.27, 26.82)}
+KEYS = ("gravity_deg_linear", "velocity_mps_linear", "scale_pct_linear")
+
+
+@pytest.fixture(scope="module")
+def room1():
+    return load_sequence("room1")
+
+
+@pytest.mark.parametrize("profile", ["vggt", "pi3"])
+def test_profile_means_within_30_percent_of_the_paper(room1, profile):
+    cfg = InitConfig.for_dataset(room1.dataset, model=profile)
+    model = Emulator(room1, profile, seed=cfg.seed, cache_frames=256)
+    times = np.arange(room1.t0_ns + NS_PER_S // 2, room1.frames.t_ns[-1], NS_PER_S // 2)
+    rows = []
+    for t in times:
+        e = initialize(room1, int(t), cfg, model=model).errors
+        if e.get(KEYS[0]) is not None:
+            rows.append([e[k] for k in KEYS])
+    assert len(times) >= 50 and len(rows) >= 50
+    ratio = np.mean(rows, axis=0) / np.array(PAPER[profile])
+    # measured: vggt 0.81 / 0.95 / 0.72, pi3 1.17 / 1.26 / 1.06
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
