@@ -45,6 +45,20 @@ def imu_params(noise: ImuNoise, gravity: float = GRAVITY) -> gtsam.Preintegratio
     return params
 
 
+def combined_params(
+    noise: ImuNoise, gravity: float = GRAVITY
+) -> gtsam.PreintegrationCombinedParams:
+    """CombinedImuFactor parameters (the tracker's): imu_params' densities plus the bias
+    random-walk densities squared, so the bias walk lives inside the IMU factor."""
+    params = gtsam.PreintegrationCombinedParams.MakeSharedU(gravity)
+    params.setGyroscopeCovariance(np.eye(3) * noise.gyro_noise**2)
+    params.setAccelerometerCovariance(np.eye(3) * noise.accel_noise**2)
+    params.setBiasOmegaCovariance(np.eye(3) * noise.gyro_walk**2)
+    params.setBiasAccCovariance(np.eye(3) * noise.accel_walk**2)
+    params.setIntegrationCovariance(np.eye(3) * 1e-8)
+    return params
+
+
 def _pieces(
     imu: ImuData, t0_ns: int, t1_ns: int, substeps: int = 1
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -93,10 +107,14 @@ def preintegrate(
     bias_accel: np.ndarray,
     params: gtsam.PreintegrationParams,
     substeps: int = SUBSTEPS,
-) -> gtsam.PreintegratedImuMeasurements:
-    """gtsam preintegration from t0 to t1 with the biases as linearization point."""
+) -> gtsam.PreintegratedImuMeasurements | gtsam.PreintegratedCombinedMeasurements:
+    """gtsam preintegration from t0 to t1 with the biases as linearization point
+    (``PreintegratedCombinedMeasurements`` when params are combined ones: the tracker's)."""
     bias = gtsam.imuBias.ConstantBias(np.asarray(bias_accel, float), np.asarray(bias_gyro, float))
-    pim = gtsam.PreintegratedImuMeasurements(params, bias)
+    if isinstance(params, gtsam.PreintegrationCombinedParams):
+        pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
+    else:
+        pim = gtsam.PreintegratedImuMeasurements(params, bias)
     knots, gyro, accel = _pieces(imu, t0_ns, t1_ns, substeps)
     dts = np.diff(knots) / NS_PER_S
     # gtsam rotates each piece's acceleration with the orientation at the piece's start.

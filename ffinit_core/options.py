@@ -435,6 +435,109 @@ class BaselineOptions(_Group):
 # ---------------------------------------------------------------------- end of issue 13 block
 
 
+# ---------------------------------------------------------------------- issue 12: tracking
+# The VIO that starts from an initializer's result (ffinit_core/track/, docs/tracking.md).
+# Defaults measured on room1 (docs/tracking.md); kept in one block so other groups merge
+# beside it. Its KLT reads the tracker group's Lucas-Kanade / FAST / RANSAC settings and
+# overrides the feature count and spacing with track_features / track_min_distance.
+@dataclass(frozen=True)
+class TrackOptions(_Group):
+    """The VIO tracking after an initialization and the paper's success criterion."""
+
+    GROUP = "track"
+    window_s: float = opt(
+        10.0, "tracked window from the init window's start (ffinit-run / ffinit-viz; the "
+        "evaluation tracks to its segment's end)", "s", name="track_window", lo=0.5, hi=600.0,
+    )  # fmt: skip
+    ate_bound_m: float = opt(
+        0.5, "track.ate: the paper's success needs Traj. ATE below this", "m",
+        name="track_ate_bound", lo=0.0, hi=100.0, lo_open=True, sweep=True,
+    )  # fmt: skip
+    keyframe_every: int = opt(
+        2, "every k-th camera frame is a smoother keyframe (20 Hz camera: 10 Hz)",
+        name="track_keyframe_every", lo=1, hi=20,
+    )  # fmt: skip
+    lag_s: float = opt(1.5, "fixed-lag smoother window", "s", name="track_lag", lo=0.1, hi=30.0)
+    max_features: int = opt(
+        150, "KLT features kept alive, replenished every frame", name="track_features",
+        lo=10, hi=2000,
+    )  # fmt: skip
+    min_distance_px: float = opt(
+        20.0, "minimum spacing between the KLT features (model grid)", "px",
+        name="track_min_distance", lo=1.0, hi=100.0,
+    )  # fmt: skip
+    sigma_px: float = opt(
+        1.0, "reprojection noise on the model grid", "px", name="track_sigma", lo=0.0,
+        hi=100.0, lo_open=True,
+    )  # fmt: skip
+    robust_loss: str = opt(
+        "cauchy", "robust kernel of the reprojection factors (cauchy, huber or none)",
+        name="track_robust_loss", choices=("cauchy", "huber", "none"),
+    )  # fmt: skip
+    robust_k: float = opt(
+        1.345, "robust kernel parameter, in sigmas", name="track_robust_k", lo=0.0, hi=100.0,
+        lo_open=True,
+    )  # fmt: skip
+    min_observations: int = opt(
+        3, "keyframe observations before a track becomes a landmark", name="track_min_obs",
+        lo=2, hi=50,
+    )  # fmt: skip
+    min_parallax_deg: float = opt(
+        2.0, "largest ray angle a new landmark needs", "deg", name="track_min_parallax",
+        lo=0.0, hi=90.0,
+    )  # fmt: skip
+    max_reproj_px: float = opt(
+        2.0, "a new landmark's largest reprojection error", "px", name="track_max_reproj",
+        lo=0.0, hi=100.0, lo_open=True,
+    )  # fmt: skip
+    gate_px: float = opt(
+        10.0, "an observation this far from its landmark's predicted projection ends the "
+        "association", "px", name="track_gate", lo=0.0, hi=1000.0, lo_open=True,
+    )  # fmt: skip
+    min_depth_m: float = opt(
+        0.1, "nearest landmark depth", "m", name="track_min_depth", lo=0.0, hi=100.0,
+        lo_open=True,
+    )  # fmt: skip
+    max_depth_m: float = opt(
+        40.0, "farthest landmark depth", "m", name="track_max_depth", lo=0.0, hi=1e4,
+        lo_open=True,
+    )  # fmt: skip
+    extra_iterations: int = opt(
+        1, "extra iSAM2 iterations per keyframe", name="track_extra_iterations", lo=0, hi=10
+    )
+    relinearize_threshold: float = opt(
+        0.01, "iSAM2 relinearization threshold", name="track_relinearize", lo=0.0, hi=10.0,
+        lo_open=True,
+    )  # fmt: skip
+    prior_inflation: float = opt(
+        1.0, "factor on the initializer's covariance used as the prior (1: trust it, as "
+        "OpenVINS)", name="track_prior_inflation", lo=0.0, hi=1e6, lo_open=True,
+    )  # fmt: skip
+    lost_min_tracks: int = opt(
+        15, "track.lost: fewer KLT tracks than this for track_lost_frames frames in a row",
+        name="track_lost_tracks", lo=0, hi=10000,
+    )  # fmt: skip
+    lost_frames: int = opt(
+        5, "track.lost: consecutive frames with too few tracks", name="track_lost_frames",
+        lo=1, hi=1000,
+    )  # fmt: skip
+    max_speed_mps: float = opt(
+        5.0, "track.diverged: speed above this", "m/s", name="track_max_speed", lo=0.0,
+        lo_open=True,
+    )  # fmt: skip
+    max_bg_radps: float = opt(
+        0.5, "track.diverged: |b_g| above this", "rad/s", name="track_max_bg", lo=0.0,
+        lo_open=True,
+    )  # fmt: skip
+    max_ba_mps2: float = opt(
+        2.0, "track.diverged: |b_a| above this", "m/s^2", name="track_max_ba", lo=0.0,
+        lo_open=True,
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------- end of issue 12 block
+
+
 #: InitConfig attribute -> group class, in pipeline order.
 GROUPS: dict[str, type] = {
     "window": WindowOptions,
@@ -446,6 +549,7 @@ GROUPS: dict[str, type] = {
     "accept": AcceptanceOptions,
     "tracker": TrackerOptions,  # issue 13
     "baselines": BaselineOptions,  # issue 13
+    "track": TrackOptions,  # issue 12
 }
 
 #: Dataset profiles: the defaults of DESIGN.md §5 that differ between TUM-VI and EuRoC.
@@ -501,6 +605,7 @@ class InitConfig(_Group):
     accept: AcceptanceOptions = field(default_factory=AcceptanceOptions)
     tracker: TrackerOptions = field(default_factory=TrackerOptions)  # issue 13
     baselines: BaselineOptions = field(default_factory=BaselineOptions)  # issue 13
+    track: TrackOptions = field(default_factory=TrackOptions)  # issue 12
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -715,6 +820,7 @@ __all__ = [
     "RansacOptions",
     "RefineOptions",
     "SamplingOptions",
+    "TrackOptions",
     "TrackerOptions",
     "WindowOptions",
     "canonical_name",

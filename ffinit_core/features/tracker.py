@@ -201,11 +201,14 @@ class FeatureTracker:
 
     camera: turns pixels into normalized coordinates (``unproject``, rays with z = 1) and
     gives the focal length of the RANSAC threshold (``intrinsics`` [fx, fy, cx, cy]).
+    history: keep every observation in ``database`` (False: only ``live()`` is kept, for a
+    consumer that runs over a whole sequence and keeps its own per-track state: the VIO).
     """
 
-    def __init__(self, options: TrackerOptions, camera: Any):
+    def __init__(self, options: TrackerOptions, camera: Any, history: bool = True):
         self.options = options
         self.camera = camera
+        self.history = bool(history)
         self.database = TrackDatabase()
         self._max_focal = float(np.max(np.asarray(camera.intrinsics, float)[:2]))
         self._prev: np.ndarray | None = None
@@ -231,6 +234,11 @@ class FeatureTracker:
             self._step(img, int(frame_index), int(t_ns))
         self._prev, self._prev_frame = img, (int(frame_index), int(t_ns))
 
+    def live(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ids [m] int64, pixels [m,2] float64) of the features in the last fed frame: the
+        ones tracked into it (or detected in it, when the tracker started there)."""
+        return self._live.ids.copy(), self._live.pixels.astype(np.float64)
+
     def _top_off(self, img: np.ndarray, frame_index: int, t_ns: int) -> None:
         keep, new = detect_grid(img, self._live.pixels, self.options, self._fast)
         new_ids = np.arange(self._next_id, self._next_id + len(new), dtype=np.int64)
@@ -239,7 +247,7 @@ class FeatureTracker:
             np.concatenate([self._live.pixels[keep], new]).astype(np.float32),
             np.concatenate([self._live.ids[keep], new_ids]),
         )
-        if len(new):  # the detection is an observation (module doc: the one deviation)
+        if len(new) and self.history:  # the detection is an observation (module doc)
             self.database.add(frame_index, t_ns, new_ids, new)
 
     def _step(self, img: np.ndarray, frame_index: int, t_ns: int) -> None:
@@ -250,7 +258,7 @@ class FeatureTracker:
         ok, p1 = track_step(self._prev, img, live.pixels, self.options, self.camera,
                             self._max_focal)  # fmt: skip
         self._live = _Live(p1[ok].astype(np.float32), live.ids[ok])
-        if np.any(ok):
+        if np.any(ok) and self.history:
             self.database.add(frame_index, t_ns, live.ids[ok], p1[ok])
 
 
