@@ -1,6 +1,7 @@
 """ffinit-eval: the paper's evaluation protocol with tables, figures, sweeps and poses.
 
     ffinit-eval --seq room1 --methods ff,sc,dongsi --model vggt --out results/room1
+    ffinit-eval --seq room1 --methods ff --out results/init-only --no-track
     ffinit-eval --seq room1 --methods ff --out results/K --sweep K=25,50,100,200
     ffinit-eval --seq room1 --methods ff,sc --out results/r1 --engine ray --ray-address auto
 
@@ -61,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-track",
+        action="store_true",
+        help="do not track the successes (SR_init only: the initialization-only protocol)",
+    )
     add_engine_arguments(p)
     add_option_arguments(p, exclude=("method",))
     return p
@@ -167,13 +173,16 @@ def _evaluate(
         progress=not args.no_progress,
         recorder=recorder,
         engine=engine,
+        track=not args.no_track,
     )
     notes = [
         f"Model: {source.model}; segment {args.segment:g} s; "
-        f"{len(run.segments)} segments, {len(run.attempts)} attempts."
+        f"{len(run.segments)} segments, {len(run.attempts)} attempts"
+        + ("." if args.no_track else "; each success tracked to its segment's end.")
     ]
-    write_tables(out, run.segments, run.attempts, methods, notes=notes)
-    write_figures(out, run.segments, run.attempts, methods)
+    bound = source.config(seqs[0], methods[0]).track.ate_bound_m
+    write_tables(out, run.segments, run.attempts, methods, notes=notes, ate_bound_m=bound)
+    write_figures(out, run.segments, run.attempts, methods, bound)
     return run.segments, run.attempts
 
 

@@ -48,7 +48,7 @@ from ffinit_core.models.cache import verify_cache
 ray = pytest.importorskip("ray", reason="ray is the [cluster] extra (tests/run.sh installs it)")
 
 METHODS = ["ff", "dongsi"]
-EVAL_ARGS = ["--seq", "room1", "--methods", ",".join(METHODS), "--no-progress"]
+EVAL_ARGS = ["--seq", "room1", "--methods", ",".join(METHODS), "--no-progress", "--no-track"]
 TIMING_COLUMNS = ("time_ms", "timing_ms", "mean_attempt_ms")
 PREDICT_ARGS = ["--seq", "room1", "--model", "emulator:vggt", "--limit", "6", "--quiet"]
 

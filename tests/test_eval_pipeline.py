@@ -1,7 +1,8 @@
 """The protocol on the real pipeline, on rendered synthetic sequences with known answers.
 
 - perfect predictions, noise-free IMU: the very first attempt of every segment succeeds, so
-  SR = 100 % and T_tot = L exactly (shown by running, not assumed);
+  SR = 100 % and T_tot = L exactly (shown by running, not assumed), and the VIO started from
+  that nearly exact state tracks the rest of each segment to within 2 cm (the paper's SR);
 - a static camera (replayed constant pose): no excitation, every attempt fails with
   obs.low_rotation and segments.csv says so.
 """
@@ -36,7 +37,7 @@ def perfect_run(sim_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("eval_perfect")
     src = PipelineSource(model="perfect")
     label = src.register(str(seq_dir))
-    run = run_protocol(out, [label], ["ff"], src, segment_s=1.5, progress=False)
+    run = run_protocol(out, [label], ["ff"], src, segment_s=1.5, progress=False, track=True)
     return out, run
 
 
@@ -76,6 +77,26 @@ def test_perfect_run_writes_tum_poses(perfect_run):
         np.linalg.norm(p_e[1:], axis=1), np.linalg.norm(p_g[1:], axis=1), rtol=5e-3
     )
     assert np.allclose(p_e[0], 0.0, atol=1e-6) and np.allclose(p_g[0], 0.0, atol=1e-6)
+
+
+def test_perfect_inits_track_to_the_segment_end(perfect_run):
+    """The paper's criterion (iii) on noise-free data: the tracker from a nearly exact init
+    stays within the issue's 2 cm (measured 0.07 / 0.10 cm over 1 s), and the written TUM
+    pair reproduces Traj. ATE without any further alignment (what evo_ape does without -a)."""
+    from ffinit_core.io.trajectory import read_tum
+
+    out, run = perfect_run
+    for seg in run.segments:
+        assert seg.success_tracked and seg.track == "ok"
+        assert seg.traj_ate_m < 0.02 and seg.win_ate_m < 1e-3
+    rows = read_attempts(out / "attempts.csv")
+    assert all(r.track_ms > 0 for r in rows)
+    folder = out / "trajectories" / run.segments[0].seq / "ff"
+    t_e, p_e, _ = read_tum(folder / "seg000_track_est.tum")
+    t_g, p_g, _ = read_tum(folder / "seg000_track_gt.tum")
+    assert np.array_equal(t_e, t_g) and len(t_e) == 4 + 20  # 4 window keyframes + 1 s at 20 Hz
+    rmse = float(np.sqrt(np.mean(np.sum((p_e - p_g) ** 2, axis=1))))
+    assert rmse == pytest.approx(run.segments[0].traj_ate_m, rel=1e-3, abs=1e-6)
 
 
 def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, capsys):
@@ -129,8 +150,9 @@ def test_sweep_writes_one_table_and_plot_per_parameter(sim_dir, tmp_path):
     assert main(argv) == 0
     table = (out / "sweep_grid.md").read_text().splitlines()
     rows = [ln.split("|") for ln in table if ln.startswith("| 1 ") or ln.startswith("| 3 ")]
-    assert [(r[1].strip(), r[3].strip(), r[4].strip()) for r in rows] == [
-        ("1", "100.0", "0.50"), ("3", "100.0", "0.50")
+    # grid, SR_init, SR (the paper's: tracked to each segment's end), T_tot mean
+    assert [tuple(r[i].strip() for i in (1, 3, 4, 5)) for r in rows] == [
+        ("1", "100.0", "100.0", "0.50"), ("3", "100.0", "100.0", "0.50")
     ]  # fmt: skip
     img = cv2.imread(str(out / "sweep_grid.png"))
     assert img is not None and img.std() > 5.0

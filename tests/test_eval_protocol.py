@@ -381,3 +381,114 @@ def test_two_sequences_give_a_success_rate_per_sequence(tmp_path):
     assert [(s.seq, s.method) for s in run.segments][:4] == [
         ("a", "ff"), ("a", "ff"), ("a", "ff"), ("a", "sc")
     ]  # fmt: skip
+
+
+# ----------------------------------------------------------------- tracking (issue 12)
+TRACK_CALLS = {"n": 0}
+
+
+class TrackedSource(ScriptedSource):
+    """ScriptedSource whose successes are tracked with scripted outcomes per (method,
+    segment): ff ok 0.02 m / track.ate 0.8 m / track.diverged; sc ok 0.1 m everywhere;
+    dongsi (segment 0 never initializes) the tracker raises / ok 0.3 m."""
+
+    SCRIPT = {
+        ("ff", 0): (0.02, None), ("ff", 1): (0.8, "track.ate"), ("ff", 2): (0.05, "track.diverged"),
+        ("sc", 0): (0.1, None), ("sc", 1): (0.1, None), ("sc", 2): (0.1, None),
+        ("dongsi", 1): "raise", ("dongsi", 2): (0.3, None),
+    }  # fmt: skip
+
+    def track_fn(self, seq: str, method: str):
+        from types import SimpleNamespace
+
+        def track(result: InitResult, t_end_ns: int):
+            TRACK_CALLS["n"] += 1
+            seg = int((result.t_new_ns - T0) // (10 * NS))
+            assert t_end_ns == T0 + min(10 * (seg + 1) * NS, 501 * FRAME_NS + 1) - 1
+            script = self.SCRIPT[(method, seg)]
+            if script == "raise":
+                raise ValueError("scripted tracker crash")
+            ate, reason = script
+            failure = None if reason is None else Failure("track", reason, f"{reason} here")
+            return SimpleNamespace(traj_ate_m=ate, traj_ate_deg=1.0, failure=failure)
+
+        return track
+
+
+def _run_tracked(out: Path, src, jobs: int = 1):
+    run = run_protocol(out, ["s"], METHODS, src, segment_s=10.0, jobs=jobs, progress=False,
+                       clock=frozen_clock, track=True, write_poses=False)  # fmt: skip
+    write_tables(out, run.segments, run.attempts, METHODS)
+    return run
+
+
+def test_tracked_success_rate_by_hand(tmp_path):
+    TRACK_CALLS["n"] = 0
+    run = _run_tracked(tmp_path, TrackedSource())
+    assert TRACK_CALLS["n"] == 8  # once per initialized segment: 3 + 3 + 2
+    rows = {m: summarize_method(m, run.segments, run.attempts) for m in METHODS}
+    assert rows["ff"].sr_pct == 100.0 and rows["ff"].sr_track_pct == pytest.approx(100 / 3)
+    assert rows["sc"].sr_track_pct == 100.0
+    assert rows["dongsi"].sr_pct == pytest.approx(200 / 3)
+    assert rows["dongsi"].sr_track_pct == pytest.approx(100 / 3)  # the crash is no success
+    # Traj. ATE: tracks that ran to the end (ok or over the bound), not the diverged one
+    assert rows["ff"].traj_ate_m == pytest.approx(0.41)
+    assert rows["dongsi"].traj_ate_m == pytest.approx(0.3)
+    assert rows["ff"].tracks == {"ok": 1, "track.ate": 1, "track.diverged": 1}
+    assert rows["dongsi"].tracks == {"ok": 1, "track.error": 1}
+    segs = read_segments(tmp_path / "segments.csv")
+    assert segs == run.segments
+    assert [s.success_tracked for s in segs if s.method == "ff"] == [True, False, False]
+    assert [s.success_tracked for s in segs if s.method == "dongsi"] == [False, False, True]
+    err = [a for a in run.attempts if a.track == "track.error"]
+    assert len(err) == 1 and "ValueError: scripted tracker crash" in err[0].track_message
+    assert read_attempts(tmp_path / "attempts.csv") == run.attempts
+    table = (tmp_path / "summary.md").read_text()
+    assert (
+        "| Ours (FF) | 3 | 100.0 | 33.3 |" in table and "| Ours (SC) | 3 | 100.0 | 100.0 |" in table
+    )
+    assert "## Tracking outcomes" in table
+    import cv2
+
+    paths = write_figures(tmp_path, run.segments, run.attempts, METHODS)
+    assert paths[-1].name == "traj_ate.png"  # only a tracked run has it
+    img = cv2.imread(str(paths[-1]))
+    assert img is not None and float(img.std()) > 5.0
+
+
+def test_tracked_run_resumes_without_retracking(tmp_path):
+    ref = tmp_path / "ref"
+    _run_tracked(ref, TrackedSource())
+    out = tmp_path / "interrupted"
+    CALLS["n"] = 0
+    with pytest.raises(KeyboardInterrupt):
+        _run_tracked(out, TrackedSource(interrupt_at=200))  # inside segment 1 (see above)
+    CALLS["n"], TRACK_CALLS["n"] = 0, 0
+    _run_tracked(out, TrackedSource())
+    assert TRACK_CALLS["n"] == 8 - 2  # segment 0's two tracks were kept in attempts.csv
+    for name in ("attempts.csv", "segments.csv", "summary.md"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+
+
+def test_tracked_and_untracked_runs_do_not_mix(tmp_path):
+    from ffinit_core.errors import ConfigError
+
+    _run(tmp_path, ScriptedSource())
+    with pytest.raises(ConfigError, match="other parameters"):
+        _run_tracked(tmp_path, TrackedSource())
+
+
+def test_attempts_written_before_the_tracking_columns_still_resume(tmp_path):
+    from ffinit_core.eval.protocol import AttemptRecord
+
+    run = _run(tmp_path, ScriptedSource())
+    legacy = AttemptRecord.legacy_columns()
+    with (tmp_path / "attempts.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with (tmp_path / "attempts.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=legacy, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    back = read_attempts(tmp_path / "attempts.csv")
+    assert len(back) == len(run.attempts) and all(r.track == "" for r in back)
+    assert [r.gravity_deg_linear for r in back] == [r.gravity_deg_linear for r in run.attempts]

@@ -8,12 +8,18 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ffinit_core.eval.protocol import FAIL_CATEGORIES, AttemptRecord, SegmentOutcome
+from ffinit_core.eval.protocol import (
+    FAIL_CATEGORIES,
+    TRACK_OK,
+    AttemptRecord,
+    SegmentOutcome,
+)
 from ffinit_core.io.atomic import atomic_path
 from ffinit_core.methods import label as method_label
 
@@ -167,20 +173,59 @@ def attempt_runtime(attempts: list[AttemptRecord], methods: list[str], path: Pat
     return _save(fig, path)
 
 
+def traj_ate(
+    segments: list[SegmentOutcome], methods: list[str], path: Path, bound_m: float = 0.5
+) -> Path:
+    """Traj. ATE of every initialized segment per method (log scale), a box over the tracks
+    that ran to the end, the success bound dashed; tracks stopped by track.diverged /
+    track.lost / track.error are counted above the axes (their ATE is not scored)."""
+    fig = Figure(figsize=(2.4 + 1.4 * len(methods), 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    ok = [s for s in segments if s.success]
+    any_data = False
+    for j, m in enumerate(methods):
+        mine = [s for s in ok if s.method == m]
+        ran = [s.traj_ate_m for s in mine
+               if s.traj_ate_m is not None and s.track in (TRACK_OK, "track.ate")]  # fmt: skip
+        stopped = sum(1 for s in mine if s.track not in (TRACK_OK, "track.ate", ""))
+        if ran:
+            any_data = True
+            ax.boxplot([ran], positions=[j + 1], widths=0.5, showfliers=False)
+            jitter = np.linspace(-0.12, 0.12, len(ran)) if len(ran) > 1 else [0.0]
+            ax.plot(j + 1 + np.asarray(jitter), ran, "o", color="#4c72b0", ms=4, alpha=0.8)
+        if stopped:
+            ax.annotate(f"{stopped} stopped", (j + 1, 1.0), xycoords=("data", "axes fraction"),
+                        ha="center", va="bottom", fontsize=8, color="#c44e52")  # fmt: skip
+    ax.axhline(bound_m, color="#c44e52", ls="--", lw=1, label=f"SR bound {bound_m:g} m")
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(1, len(methods) + 1), [_label(m) for m in methods])
+    ax.set_xlim(0.4, len(methods) + 0.6)
+    ax.set_ylabel("Traj. ATE (m)")
+    ax.set_title("Tracking from the initialization", pad=14)
+    ax.legend(fontsize=8)
+    if not any_data:
+        _empty(ax)
+    return _save(fig, path)
+
+
 def write_figures(
     out_dir: Path,
     segments: list[SegmentOutcome],
     attempts: list[AttemptRecord],
     methods: list[str],
+    bound_m: float = 0.5,
 ) -> list[Path]:
-    """The four protocol figures in out_dir/figures/."""
+    """The four protocol figures in out_dir/figures/, and Traj. ATE when the run tracked."""
     d = Path(out_dir) / "figures"
-    return [
+    out = [
         failure_sources(attempts, methods, d / "failure_sources.png"),
         t_tot_distribution(segments, methods, d / "t_tot.png"),
         error_boxplots(segments, methods, d / "errors.png"),
         attempt_runtime(attempts, methods, d / "runtime.png"),
     ]
+    if any(s.success_tracked is not None for s in segments):
+        out.append(traj_ate(segments, methods, d / "traj_ate.png", bound_m))
+    return out
 
 
 def sweep_plot(param: str, values: list[str], rows: dict, methods: list[str], path: Path) -> Path:
@@ -191,16 +236,24 @@ def sweep_plot(param: str, values: list[str], rows: dict, methods: list[str], pa
     fig = Figure(figsize=(11, 3.4), layout="constrained")
     axes = fig.subplots(1, 3)
     x = np.arange(len(values))
+    tracked = any(r.sr_track_pct is not None for r in rows.values())
     panels = (
-        ("SR (%)", lambda r: r.sr_pct),
+        ("SR (%), dashed: SR_init" if tracked else "SR_init (%)",
+         (lambda r: r.sr_track_pct) if tracked else (lambda r: r.sr_pct)),
         ("mean T_tot (s)", lambda r: r.T_tot_mean_s),
         ("gravity error refined (°)", lambda r: r.gravity_deg[1]),
-    )
-    for ax, (title, get) in zip(axes, panels, strict=True):
+    )  # fmt: skip
+
+    def line(ax: Any, m: str, get: Any, style: str, **kw: Any) -> Any:
+        y = [get(rows[(v, m)]) if (v, m) in rows else None for v in values]
+        y = np.array([np.nan if q is None else q for q in y], dtype=float)
+        return ax.plot(x, y, style, **kw)[0]
+
+    for k, (ax, (title, get)) in enumerate(zip(axes, panels, strict=True)):
         for m in methods:
-            y = [get(rows[(v, m)]) if (v, m) in rows else None for v in values]
-            y = np.array([np.nan if q is None else q for q in y], dtype=float)
-            ax.plot(x, y, "o-", label=_label(m))
+            h = line(ax, m, get, "o-", label=_label(m))
+            if k == 0 and tracked:
+                line(ax, m, lambda r: r.sr_pct, "--", color=h.get_color(), alpha=0.6)
         ax.set_xticks(x, values)
         ax.set_xlabel(param)
         ax.set_title(title)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ffinit_core.init.window import attempt_times
+from ffinit_core.track.evaluate import window_ate
 from ffinit_core.types import NS_PER_S
 
 #: Errors of an attempt, as InitResult.errors names them.
@@ -35,6 +36,12 @@ ERROR_KEYS = (
 )
 #: Failure categories counted per segment (records.CATEGORIES).
 FAIL_CATEGORIES = ("obs", "lin", "nl", "cov", "error")
+#: Tracking columns (issue 12) of a successful attempt: Win. ATE, Traj. ATE (m, deg), the
+#: track's outcome ("" not tracked, "ok", or track.diverged / track.lost / track.ate /
+#: track.error) and its message and time. Files written before them read back with blanks.
+TRACK_COLUMNS = ("win_ate_m", "traj_ate_m", "traj_ate_deg", "track", "track_message", "track_ms")
+#: The track outcome of a window the paper counts as initialized (criterion iii).
+TRACK_OK = "ok"
 
 Attempt = Callable[[int], Any]
 
@@ -102,10 +109,21 @@ class AttemptRecord:
     scale_pct_refined: float | None = None
     time_ms: float | None = None
     timing_ms: dict = field(default_factory=dict)
+    win_ate_m: float | None = None
+    traj_ate_m: float | None = None
+    traj_ate_deg: float | None = None
+    track: str = ""
+    track_message: str = ""
+    track_ms: float | None = None
 
     @classmethod
     def columns(cls) -> list[str]:
         return [f.name for f in fields(cls)]
+
+    @classmethod
+    def legacy_columns(cls) -> list[str]:
+        """The header of attempts.csv before the tracking columns (still read, for resume)."""
+        return [c for c in cls.columns() if c not in TRACK_COLUMNS]
 
     def to_row(self) -> dict[str, str]:
         """CSV cells: exact float repr, empty for None, timings rounded to 1 µs."""
@@ -117,7 +135,7 @@ class AttemptRecord:
                     {k: round(float(v), 3) for k, v in sorted(value.items())},
                     separators=(",", ":"),
                 )
-            elif name == "time_ms":
+            elif name in ("time_ms", "track_ms"):
                 row[name] = "" if value is None else f"{value:.3f}"
             else:
                 row[name] = _cell(value)
@@ -145,6 +163,12 @@ class AttemptRecord:
             **{k: f(k) for k in ERROR_KEYS},
             time_ms=f("time_ms"),
             timing_ms=json.loads(row["timing_ms"]) if row["timing_ms"] else {},
+            win_ate_m=_float(row.get("win_ate_m", "")),
+            traj_ate_m=_float(row.get("traj_ate_m", "")),
+            traj_ate_deg=_float(row.get("traj_ate_deg", "")),
+            track=row.get("track", ""),
+            track_message=row.get("track_message", ""),
+            track_ms=_float(row.get("track_ms", "")),
         )
 
 
@@ -197,6 +221,7 @@ def record_from_result(
     }  # 1 µs, as written in attempts.csv
     total = timing.get("total", round(wall_ms, 3))
     stages = {k: v for k, v in timing.items() if k != "total"}
+    win = window_ate(result) if success else None
     return AttemptRecord(
         seq=seq,
         method=method,
@@ -214,7 +239,23 @@ def record_from_result(
         **{k: _num(errors.get(k)) for k in ERROR_KEYS},
         time_ms=float(total),
         timing_ms=stages,
+        win_ate_m=None if win is None else _num(win[0]),
     )
+
+
+def add_track(rec: AttemptRecord, outcome: Any, ms: float) -> None:
+    """Fill a successful attempt's tracking columns from a TrackOutcome-like outcome
+    (traj_ate_m, traj_ate_deg, failure), or from the exception that stopped the tracking."""
+    if isinstance(outcome, BaseException):
+        rec.track = "track.error"
+        rec.track_message = _one_line(f"{type(outcome).__name__}: {outcome}")
+    else:
+        failure = getattr(outcome, "failure", None)
+        rec.track = TRACK_OK if failure is None else str(failure.reason)
+        rec.track_message = "" if failure is None else _one_line(failure.message)
+        rec.traj_ate_m = _num(getattr(outcome, "traj_ate_m", None))
+        rec.traj_ate_deg = _num(getattr(outcome, "traj_ate_deg", None))
+    rec.track_ms = round(float(ms), 3)
 
 
 def _one_line(text: Any) -> str:
@@ -349,6 +390,11 @@ class SegmentOutcome:
     fail_error: int = 0
     fail_reasons: str = ""
     mean_attempt_ms: float | None = None
+    win_ate_m: float | None = None
+    traj_ate_m: float | None = None
+    traj_ate_deg: float | None = None
+    track: str = ""
+    success_tracked: bool | None = None  # the paper's success; None: tracking was off
 
     @classmethod
     def columns(cls) -> list[str]:
@@ -368,11 +414,13 @@ class SegmentOutcome:
     def from_row(cls, row: dict[str, str]) -> SegmentOutcome:
         kw: dict[str, Any] = {}
         for f in fields(cls):
-            text = row[f.name]
-            if f.name in ("seq", "method", "sweep", "fail_reasons"):
+            text = row.get(f.name, "")  # files before the tracking columns: blanks
+            if f.name in ("seq", "method", "sweep", "fail_reasons", "track"):
                 kw[f.name] = text
             elif f.name == "success":
                 kw[f.name] = text == "1"
+            elif f.name == "success_tracked":
+                kw[f.name] = None if text == "" else text == "1"
             elif f.name in ("segment", "frames", "attempts") or f.name.startswith("fail_"):
                 kw[f.name] = int(text)
             else:
@@ -381,9 +429,17 @@ class SegmentOutcome:
 
 
 def summarize_segment(
-    records: Iterable[AttemptRecord], segment: Segment, *, t0_ns: int, window_s: float
+    records: Iterable[AttemptRecord],
+    segment: Segment,
+    *,
+    t0_ns: int,
+    window_s: float,
+    track: bool = False,
 ) -> SegmentOutcome:
-    """Close a segment: T_tot = t_new(success) - t_new(first attempt) + L; failure counts."""
+    """Close a segment: T_tot = t_new(success) - t_new(first attempt) + L; failure counts.
+
+    track: the run tracked its successes, so success_tracked (the paper's success: the
+    initialization succeeded and its track stayed under the ATE bound) is True or False."""
     recs = sorted(records, key=lambda r: r.attempt)
     if not recs:
         raise ValueError(f"segment {segment.index} has no attempts")
@@ -417,4 +473,9 @@ def summarize_segment(
         fail_error=counts.get("error", 0),
         fail_reasons=";".join(f"{k}:{v}" for k, v in sorted(reasons.items())),
         mean_attempt_ms=float(np.mean(times)) if times else None,
+        win_ate_m=None if success is None else success.win_ate_m,
+        traj_ate_m=None if success is None else success.traj_ate_m,
+        traj_ate_deg=None if success is None else success.traj_ate_deg,
+        track="" if success is None else success.track,
+        success_tracked=(success is not None and success.track == TRACK_OK) if track else None,
     )

@@ -1,9 +1,10 @@
 """Paper-style tables from the protocol's rows: summary.md, segments.csv, sweep tables.
 
-Per method: SR (%) = initialized segments / segments; T_tot mean and median over the
-initialized segments; errors of the successful attempts (mean of |error|), linear and
-refined; mean attempt time over every attempt. Pure functions of the rows, so a resumed run
-gives byte-identical tables.
+Per method: SR_init (%) = initialized segments / segments; SR (%), the paper's = segments
+initialized *and* tracked to their end under the ATE bound / segments (when the run tracked,
+DESIGN §7); T_tot mean and median over the initialized segments; Win. ATE and Traj. ATE;
+errors of the successful attempts (mean of |error|), linear and refined; mean attempt time
+over every attempt. Pure functions of the rows, so a resumed run gives byte-identical tables.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ffinit_core.eval.protocol import FAIL_CATEGORIES, AttemptRecord, SegmentOutcome
+from ffinit_core.eval.protocol import FAIL_CATEGORIES, TRACK_OK, AttemptRecord, SegmentOutcome
 from ffinit_core.io.atomic import write_text_atomic
 from ffinit_core.methods import label as method_label
 
@@ -27,11 +28,20 @@ CRITERION = (
     "requires the tracked VIO trajectory to stay under 0.5 m ATE over the segment, which "
     "this criterion omits."
 )
+CRITERION_TRACKED = (
+    "Success criteria: SR is the paper's (the initialization converged, its covariance was "
+    "recovered, and the VIO started from it tracked the rest of the segment with a Traj. ATE "
+    "below {bound}, neither diverging nor losing its tracks); SR_init counts the "
+    "initialization alone. Win. ATE: the init window's keyframes; Traj. ATE: the window's "
+    "keyframes and the tracked frames to the segment's end; position RMSE after a 4-DoF "
+    "(yaw + translation) alignment, no scale; means over the initialized segments (Traj. ATE: "
+    "those whose track ran to the end)."
+)
 
 
 @dataclass
 class MethodSummary:
-    """One row of the paper-style table."""
+    """One row of the paper-style table (sr_pct: SR_init, the initialization alone)."""
 
     method: str
     segments: int
@@ -45,6 +55,10 @@ class MethodSummary:
     scale_pct: tuple[float | None, float | None]
     attempt_ms: float | None
     failures: dict[str, int]
+    sr_track_pct: float | None = None  # the paper's SR (tracked); None: not tracked
+    win_ate_m: float | None = None
+    traj_ate_m: float | None = None
+    tracks: dict[str, int] | None = None  # track outcome -> initialized segments
 
 
 def _mean_abs(values: Iterable[float | None]) -> float | None:
@@ -83,7 +97,24 @@ def summarize_method(
         ),
         attempt_ms=float(np.mean(times)) if times else None,
         failures={c: fails.get(c, 0) for c in FAIL_CATEGORIES},
+        **_track_summary(segs, ok),
     )
+
+
+def _track_summary(segs: list[SegmentOutcome], ok: list[SegmentOutcome]) -> dict:
+    """SR (paper), Win. ATE, Traj. ATE over a method's segments (module doc, CRITERION_TRACKED)."""
+    win = [s.win_ate_m for s in ok if s.win_ate_m is not None]
+    out: dict = {"win_ate_m": float(np.mean(win)) if win else None}
+    tracked = [s for s in segs if s.success_tracked is not None]
+    if not segs or len(tracked) < len(segs):
+        return out
+    ran = [s.traj_ate_m for s in ok
+           if s.traj_ate_m is not None and s.track in (TRACK_OK, "track.ate")]  # fmt: skip
+    return out | {
+        "sr_track_pct": 100.0 * sum(s.success_tracked for s in segs) / len(segs),
+        "traj_ate_m": float(np.mean(ran)) if ran else None,
+        "tracks": dict(sorted(Counter(s.track for s in ok).items())),
+    }
 
 
 def _f(x: float | None, fmt: str) -> str:
@@ -95,21 +126,34 @@ def _pair(p: tuple[float | None, float | None], fmt: str) -> str:
 
 
 def method_table(rows: list[MethodSummary], first: str = "method") -> str:
-    """The paper-style markdown table, one row per method (or per swept value)."""
+    """The paper-style markdown table, one row per method (or per swept value): SR_init, SR
+    (the paper's, "–" when not tracked), T_tot, errors, Win. ATE, Traj. ATE, attempt time."""
     head = (
-        f"| {first} | segments | SR (%) | T_tot mean (s) | T_tot median (s) | "
+        f"| {first} | segments | SR_init (%) | SR (%) | T_tot mean (s) | T_tot median (s) | "
         "gravity lin / ref (°) | velocity lin / ref (m/s) | scale lin / ref (%) | "
-        "attempt (ms) |"
+        "Win. ATE (m) | Traj. ATE (m) | attempt (ms) |"
     )
-    lines = [head, "|" + "---|" * 9]
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
         label = method_label(r.method) if first == "method" else r.method
         lines.append(
-            f"| {label} | {r.segments} | {r.sr_pct:.1f} | {_f(r.T_tot_mean_s, '.2f')} | "
+            f"| {label} | {r.segments} | {r.sr_pct:.1f} | {_f(r.sr_track_pct, '.1f')} | "
+            f"{_f(r.T_tot_mean_s, '.2f')} | "
             f"{_f(r.T_tot_median_s, '.2f')} | {_pair(r.gravity_deg, '.2f')} | "
             f"{_pair(r.velocity_mps, '.3f')} | {_pair(r.scale_pct, '.1f')} | "
+            f"{_f(r.win_ate_m, '.3f')} | {_f(r.traj_ate_m, '.3f')} | "
             f"{_f(r.attempt_ms, '.1f')} |"
         )
+    return "\n".join(lines)
+
+
+def track_table(rows: list[MethodSummary]) -> str:
+    """Initialized segments per track outcome (ok, track.ate, track.diverged, ...)."""
+    kinds = sorted({k for r in rows for k in (r.tracks or {})})
+    lines = ["| method | " + " | ".join(kinds) + " |", "|" + "---|" * (len(kinds) + 1)]
+    for r in rows:
+        cells = " | ".join(str((r.tracks or {}).get(k, 0)) for k in kinds)
+        lines.append(f"| {method_label(r.method)} | {cells} |")
     return "\n".join(lines)
 
 
@@ -125,6 +169,12 @@ def failure_table(rows: list[MethodSummary], attempts: list[AttemptRecord]) -> s
     return "\n".join(lines)
 
 
+def criterion_text(rows: list[MethodSummary], bound: str) -> str:
+    """The success criterion the rows were scored with (tracked: the paper's, with bound)."""
+    tracked = any(r.sr_track_pct is not None for r in rows)
+    return CRITERION_TRACKED.format(bound=bound) if tracked else CRITERION
+
+
 def summary_markdown(
     segments: list[SegmentOutcome],
     attempts: list[AttemptRecord],
@@ -132,13 +182,15 @@ def summary_markdown(
     *,
     title: str = "ffinit-eval summary",
     notes: list[str] | None = None,
+    ate_bound_m: float = 0.5,
 ) -> str:
     rows = [summarize_method(m, segments, attempts) for m in methods]
     seqs = list(dict.fromkeys(s.seq for s in segments))
+    criterion = criterion_text(rows, f"{ate_bound_m:g} m")
     parts = [
         f"# {title}",
         "",
-        f"Sequences: {', '.join(seqs) or '–'}. {CRITERION}",
+        f"Sequences: {', '.join(seqs) or '–'}. {criterion}",
         "",
         "Errors are means of |error| over the initialized segments (the successful attempt of "
         "each); T_tot over the initialized segments; attempt time over every attempt.",
@@ -149,6 +201,8 @@ def summary_markdown(
         "",
         failure_table(rows, attempts),
     ]
+    if any(r.sr_track_pct is not None for r in rows):
+        parts += ["", "## Tracking outcomes (initialized segments)", "", track_table(rows)]
     if len(seqs) > 1:
         parts += ["", "## Success rate per sequence (%)", "", _per_seq_table(segments, methods)]
     if notes:
@@ -189,9 +243,9 @@ def write_tables(
     attempts: list[AttemptRecord],
     methods: list[str],
     notes: list[str] | None = None,
+    ate_bound_m: float = 0.5,
 ) -> None:
     """segments.csv and summary.md, each written atomically."""
     write_text_atomic(out_dir / "segments.csv", segments_csv(segments))
-    write_text_atomic(
-        out_dir / "summary.md", summary_markdown(segments, attempts, methods, notes=notes)
-    )
+    md = summary_markdown(segments, attempts, methods, notes=notes, ate_bound_m=ate_bound_m)
+    write_text_atomic(out_dir / "summary.md", md)

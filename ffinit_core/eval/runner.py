@@ -27,6 +27,7 @@ from ffinit_core.eval.protocol import (
     AttemptRecord,
     Segment,
     SegmentOutcome,
+    add_track,
     run_segment_methods,
     split_segments,
     summarize_segment,
@@ -48,6 +49,10 @@ class AttemptSource(Protocol):
     def attempt_fn(self, seq: str, method: str, observers: Sequence[Any] = ()) -> Attempt: ...
 
     def params(self) -> dict: ...
+
+    # optional (tracking, issue 12): track_fn(seq, method) -> f(InitResult, t_end_ns) giving
+    # a TrackOutcome-like object (traj_ate_m, traj_ate_deg, failure; track.evaluate). A
+    # source without it is not tracked.
 
 
 class Recorder(Protocol):
@@ -108,14 +113,38 @@ def canonical_order(units: list[Unit]) -> list[UnitKey]:
     return sorted(keys, key=lambda k: (seq_rank[k[0]], meth_rank[k[1]], k[3]))
 
 
+def track_success(
+    source: AttemptSource, unit: Unit, method: str, result: Any, rec: AttemptRecord,
+    traj_dir: Path | None, clock: Callable[[], float] | None = None,
+) -> None:  # fmt: skip
+    """Track a successful attempt to the end of its segment (once per segment and method) and
+    fill its row's tracking columns; the tracked and true trajectories go to traj_dir. An
+    exception in the tracker is the row's ``track.error``, never the run's end."""
+    import time
+
+    clock = clock or time.perf_counter
+    tic = clock()
+    try:
+        outcome = source.track_fn(unit.seq, method)(result, unit.segment.t_end_ns - 1)
+    except Exception as exc:  # noqa: BLE001 - recorded in the row, like an attempt's error
+        outcome = exc
+    add_track(rec, outcome, 1e3 * (clock() - tic))
+    if traj_dir is not None and not isinstance(outcome, BaseException):
+        from ffinit_core.eval.trajectories import write_track_poses
+
+        write_track_poses(outcome, traj_dir / unit.seq / method, unit.segment.index)
+
+
 def run_unit(
     source: AttemptSource,
     unit: Unit,
     traj_dir: Path | None,
     recorder: Recorder | None = None,
     clock: Callable[[], float] | None = None,
+    track: bool = False,
 ) -> list[AttemptRecord]:
-    """All attempts of one unit; the successful attempts' keyframe poses go to traj_dir."""
+    """All attempts of one unit; the successful attempts' keyframe poses go to traj_dir;
+    track: each success is tracked to the segment's end (``track_success``)."""
     attempts = {}
     for m in unit.methods:
         if recorder is None:
@@ -129,6 +158,8 @@ def run_unit(
             from ffinit_core.eval.trajectories import write_attempt_poses
 
             write_attempt_poses(result, traj_dir / unit.seq / method, unit.segment.index)
+        if track and hasattr(source, "track_fn"):
+            track_success(source, unit, method, result, rec, traj_dir, clock)
 
     by_method = run_segment_methods(
         attempts,
@@ -149,12 +180,13 @@ def run_unit_relayed(
     recorder: Recorder | None = None,
     clock: Callable[[], float] | None = None,
     poses: bool = True,
+    track: bool = False,
 ) -> tuple[list[AttemptRecord], dict[str, str]]:
     """run_unit with the pose files written to a scratch folder and handed back as
     {path relative to trajectories/: text}: the driver writes them (a worker on another node
     need not see the output folder)."""
     with tempfile.TemporaryDirectory(prefix="ffinit-unit-") as tmp:
-        recs = run_unit(source, unit, Path(tmp) if poses else None, recorder, clock)
+        recs = run_unit(source, unit, Path(tmp) if poses else None, recorder, clock, track)
         files = {
             p.relative_to(tmp).as_posix(): p.read_text()
             for p in sorted(Path(tmp).rglob("*"))
@@ -196,13 +228,16 @@ def run_protocol(
     on_unit: Callable[[Unit, list[AttemptRecord]], None] | None = None,
     clock: Callable[[], float] | None = None,
     engine: Engine | None = None,
+    track: bool = False,
 ) -> ProtocolRun:
     """Run (or resume) the protocol into out_dir/attempts.csv; return attempts and segments.
 
     Finished units found in attempts.csv are not recomputed. ``engine`` runs the units
     (default ``LocalEngine(jobs)``). A recorder only works in-process, so it forces
     ``LocalEngine(1)``. ``clock`` (picklable; default time.perf_counter) times attempts whose
-    result carries no ``timing_ms["total"]``.
+    result carries no ``timing_ms["total"]``. ``track``: track every segment's successful
+    attempt to the segment's end inside the unit (the paper's success, DESIGN §7; the source
+    must have ``track_fn``); run.json records it, so a tracked run never resumes untracked.
     """
     from tqdm import tqdm
 
@@ -212,7 +247,9 @@ def run_protocol(
         raise ConfigError("segment", segment_s, "a positive segment length in seconds")
     if jobs < 1:
         raise ConfigError("jobs", jobs, "at least 1 worker process")
-    _check_params(out_dir, {"segment_s": segment_s, "sweep": sweep, **source.params()})
+    track = bool(track) and hasattr(source, "track_fn")
+    params = {"segment_s": segment_s, "sweep": sweep, **source.params()}
+    _check_params(out_dir, params | ({"track": True} if track else {}))
     units = plan_units(source, seqs, methods, segment_s, sweep)
     order = canonical_order(units)
     log = AttemptLog(out_dir / "attempts.csv")
@@ -241,7 +278,8 @@ def run_protocol(
         bar.set_postfix_str(f"{unit.seq} seg {unit.segment.index}: {ok}/{len(unit.methods)} ok")
         bar.update(1)
 
-    work = partial(run_unit_relayed, source, recorder=recorder, clock=clock, poses=write_poses)
+    work = partial(run_unit_relayed, source, recorder=recorder, clock=clock, poses=write_poses,
+                   track=track)  # fmt: skip
     try:
         name = lambda u: f"{u.seq} segment {u.segment.index}"  # noqa: E731
         with closing(engine.map(work, todo, name=name)) as results:
@@ -257,7 +295,7 @@ def run_protocol(
     seg_of = {k: u for u in units for k in u.keys()}
     segments = [
         summarize_segment(by_key[k], seg_of[k].segment, t0_ns=seg_of[k].t0_ns,
-                          window_s=seg_of[k].window_s)
+                          window_s=seg_of[k].window_s, track=track)
         for k in order
         if k in by_key
     ]  # fmt: skip

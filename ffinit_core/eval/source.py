@@ -88,6 +88,26 @@ class PipelineSource:
 
         return attempt
 
+    def track_fn(self, label: str, method: str) -> Any:
+        """f(InitResult, t_end_ns) -> TrackOutcome: the VIO from the result to t_end_ns on the
+        sequence's own data, scored against its truth (``track.evaluate``); the sensor data
+        (decoded frames on the model grid) is opened once per process and sequence."""
+        from ffinit_core.track.evaluate import track_initialization
+        from ffinit_core.track.inputs import sensor_data
+        from ffinit_core.track.start import start_from_result
+
+        sequence = self.sequence(label)
+        cfg = self.config(label, method)
+        key = ("sensor", self.seqs.get(label, label), self.data_root, self.cache_dir)
+        if key not in _SESSIONS:
+            _SESSIONS[key] = sensor_data(sequence, gravity=cfg.gravity)
+        data = _SESSIONS[key]
+
+        def track(result: Any, t_end_ns: int) -> Any:
+            return track_initialization(sequence, start_from_result(result), t_end_ns, cfg, data)
+
+        return track
+
     def params(self) -> dict:
         """What must not change when a run is resumed (sequences may be added)."""
         return {

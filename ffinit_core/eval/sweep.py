@@ -13,8 +13,8 @@ from ffinit_core.errors import ConfigError
 from ffinit_core.eval.figures import sweep_plot
 from ffinit_core.eval.protocol import AttemptRecord, SegmentOutcome
 from ffinit_core.eval.report import (
-    CRITERION,
     MethodSummary,
+    criterion_text,
     method_table,
     summarize_method,
 )
@@ -56,7 +56,7 @@ def sweep_markdown(
 ) -> tuple[str, dict]:
     """One table per method with a row per swept value; returns the text and the rows."""
     rows: dict[tuple[str, str], MethodSummary] = {}
-    parts = [f"# Sweep over {param}", "", CRITERION, ""]
+    parts = [f"# Sweep over {param}", ""]
     for m in methods:
         table_rows = []
         for v in values:
@@ -66,6 +66,8 @@ def sweep_markdown(
             r_view = MethodSummary(**{**r.__dict__, "method": str(v)})
             table_rows.append(r_view)
         parts += [f"## {method_label(m)}", "", method_table(table_rows, first=param), ""]
+    bound = "each row's track_ate_bound" if param == "track_ate_bound" else "track_ate_bound"
+    parts[2:2] = [criterion_text(list(rows.values()), bound), ""]
     return "\n".join(parts), rows
 
 

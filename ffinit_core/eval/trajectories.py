@@ -53,3 +53,26 @@ def write_attempt_poses(result: Any, folder: Path, segment: int) -> list[Path]:
         write_tum(path, t_ns, p, Rotation.from_matrix(R).as_quat())
         written.append(path)
     return written
+
+
+def write_track_poses(outcome: Any, folder: Path, segment: int) -> list[Path]:
+    """The tracked trajectory of one segment (issue 12): ``seg007_track_est.tum``, already
+    4-DoF aligned onto the truth, and ``seg007_track_gt.tum``, the truth in the dataset's
+    frame, over the rows Traj. ATE is computed on (the init window's keyframes, then every
+    tracked frame). ``evo_ape tum seg007_track_gt.tum seg007_track_est.tum`` *without* ``-a``
+    reproduces traj_ate_m (evo's -a is a 6-DoF alignment, which would absorb a tilt)."""
+    from ffinit_core.track.metrics import apply_alignment
+
+    write_tum = _writer()
+    if write_tum is None:
+        return []
+    p, R = apply_alignment(outcome.R_align, outcome.t_align, outcome.p_est, outcome.R_est)
+    ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(R.reshape(len(R), -1)), axis=1)
+    t_ns = np.asarray(outcome.t_ns, dtype=np.int64)[ok]
+    written = []
+    for tag, pos, rot in (("est", p[ok], R[ok]),
+                          ("gt", outcome.p_true[ok], outcome.R_true[ok])):  # fmt: skip
+        path = Path(folder) / f"seg{segment:03d}_track_{tag}.tum"
+        write_tum(path, t_ns, pos, Rotation.from_matrix(rot).as_quat())
+        written.append(path)
+    return written

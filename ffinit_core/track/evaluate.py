@@ -1,7 +1,8 @@
 """Track one initialization and score it as the paper does (DESIGN.md §7).
 
-``track_initialization(sequence, start, t_end_ns, config)`` runs the VIO from the start
-(``start.start_from_result(InitResult)``) to t_end_ns and scores it against the sequence's
+``track_result(sequence, InitResult)`` (the one call for a UI) and
+``track_initialization(sequence, start, t_end_ns, config)`` run the VIO from the start
+(``start.start_from_result(InitResult)``) to t_end_ns and score it against the sequence's
 ground truth:
 
 - **Win. ATE**: the init window's keyframes, 4-DoF aligned on their own;
@@ -88,3 +89,26 @@ def track_initialization(
         traj_ate_deg=traj_deg if np.isfinite(traj_deg) else None,
         failure=failure, ms=ms,
     )  # fmt: skip
+
+
+def track_result(
+    sequence: Any,
+    result: Any,
+    config: InitConfig | None = None,
+    t_end_ns: int | None = None,
+    data: SensorData | None = None,
+) -> TrackOutcome:
+    """An InitResult tracked on its sequence and scored: the one call a UI needs.
+
+    t_end_ns: default the init window's start + track_window (10 s: the paper's window), cut
+    to the sequence's end. The outcome holds the per-frame poses (``p_est`` / ``R_est``, with
+    ``error_m`` against ``p_true``), Win. ATE, Traj. ATE and the failure (None: tracked).
+    Raises ConfigError when the result is not a successful initialization."""
+    from ffinit_core.track.start import start_from_result
+
+    config = config or InitConfig()
+    start = start_from_result(result)
+    if t_end_ns is None:
+        t_end_ns = int(start.t_ns[0]) + int(round(config.track.window_s * 1e9))
+    t_end_ns = min(int(t_end_ns), int(np.asarray(sequence.frames.t_ns)[-1]))
+    return track_initialization(sequence, start, t_end_ns, config, data)

@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 TIMES = (0.5, 1.0, 2.5, 3.7, 6.2, 8.9, 12.5, 15.05, 18.4, 22.65, 27.8)
 METHODS = ("ff", "sc", "dongsi")
 #: ffinit-eval runs: the default 10 s segments, and 2 s segments (attempts that fail too).
-EVALS = {"": [], "_seg2": ["--segment", "2"]}
+EVALS = {"": ["--no-track"], "_seg2": ["--segment", "2", "--no-track"]}
 TIMING_COLUMNS = ("time_ms", "timing_ms", "mean_attempt_ms")
 
 
