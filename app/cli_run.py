@@ -1,12 +1,14 @@
 """ffinit-run: one initialization attempt on a sequence, as a report or one JSON object.
 
     ffinit-run --seq room1 --t 12.5 [--method ff] [--model vggt] [--seed 0]
-               [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json]
+               [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json] [--track]
 
 A thin shell over one ``InitializerSession.attempt``; every option of the table is a flag
 (``--describe`` lists them). The launcher's error boundary: a known problem is one line on
 stderr and exit code 2; the attempt's own refusals (obs/lin/nl/cov) are results, printed
-with exit code 1.
+with exit code 1. ``--track`` also runs the VIO from a successful attempt over track_window
+(10 s from the window start; docs/tracking.md) and reports Traj. ATE and the track's failure;
+the exit code is then 0 only for the paper's success (initialized and tracked).
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t", type=float, help="seconds from the first camera frame")
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument(
+        "--track", action="store_true", help="track a success over track_window (Traj. ATE)"
+    )
     add_option_arguments(p)
     return p
 
@@ -60,7 +65,28 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
         session.model(cfg)  # a model that cannot be built is a one-line error here
     t_new_ns = seq.t0_ns + int(round(args.t * NS_PER_S))
     result = session.attempt(t_new_ns, cfg)
-    return result_to_json(result), result
+    out = result_to_json(result)
+    if getattr(args, "track", False):
+        out["track"] = track_json(seq, result, cfg) if result.failure is None else None
+    return out, result
+
+
+def track_json(seq: object, result: object, cfg: object) -> dict:
+    """The tracked outcome of a successful attempt as plain JSON (track.evaluate)."""
+    from ffinit_core.track.evaluate import track_result
+
+    o = track_result(seq, result, cfg)
+    f = o.failure
+    return {
+        "tracked": o.tracked,
+        "failure": None if f is None else f.to_dict(),
+        "win_ate_m": o.win_ate_m,
+        "traj_ate_m": o.traj_ate_m,
+        "traj_ate_deg": o.traj_ate_deg,
+        "frames": int(o.result.tracked.sum()),
+        "duration_s": o.result.duration_s,
+        "ms": o.ms,
+    }
 
 
 def report(out: dict) -> str:
@@ -96,6 +122,15 @@ def report(out: dict) -> str:
         v, s = err.get(f"velocity_mps_{stage}"), err.get(f"scale_pct_{stage}")
         s_txt = f"  scale {s:.2f} %" if s is not None else ""
         lines.append(f"errors {stage}: gravity {g:.3f} deg  velocity {v:.3f} m/s{s_txt}")
+    tr = out.get("track")
+    if tr is not None:
+        f = tr["failure"]
+        ate = "–" if tr["traj_ate_m"] is None else f"{tr['traj_ate_m']:.3f} m"
+        lines.append(
+            f"track: {tr['frames']} frames over {tr['duration_s']:.1f} s  Traj. ATE {ate}"
+            f"  Win. ATE {tr['win_ate_m']:.3f} m  "
+            + ("ok" if f is None else f"FAILED {f['reason']}: {f['message']}")
+        )
     t = out["timing_ms"]
     lines.append("timing ms: " + "  ".join(f"{k} {v:.1f}" for k, v in t.items() if v is not None))
     return "\n".join(lines)
@@ -106,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
         raise FFInitError("the following arguments are required: --seq, --t")
     out, _ = run_attempt(args)
     print(json.dumps(out) if args.json else report(out))
-    return 0 if out["success"] else 1
+    ok = out["success"] and (not args.track or out["track"]["tracked"])
+    return 0 if ok else 1
 
 
 def main(argv: list[str] | None = None) -> int:

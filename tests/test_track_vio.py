@@ -94,3 +94,41 @@ def test_an_absurd_velocity_is_track_diverged(clean, true_start, data):
     assert res.failure is not None and res.failure.reason == failures.DIVERGED
     out = evaluate.track_initialization(clean, bad, int(clean.frames.t_ns[-1]), data=data)
     assert not out.tracked and out.failure.reason == failures.DIVERGED
+
+
+def test_track_result_from_a_perfect_initialization(sim_dir, clean, data):
+    """The UI's entry point on a real InitResult: the perfect model on the same noise-free
+    render initializes nearly exactly (test_eval_pipeline), so the track from it must meet
+    the same 2 cm as the true start; the default end (window start + track_window = 10 s) is
+    cut to the sequence's end."""
+    from ffinit_core.errors import ConfigError
+    from ffinit_core.session import open_session
+    from ffinit_core.track.evaluate import track_result
+
+    session = open_session(str(sim_dir(duration_s=4.0, imu_noise=False, bias=False)))
+    cfg = session.config({"model": "perfect", "method": "ff"})
+    t_new = int(clean.frames.t_ns[clean.frames.nearest(int(clean.frames.t_ns[0]) + NS_PER_S)])
+    result = session.attempt(t_new, cfg)
+    assert result.failure is None
+    out = track_result(clean, result, cfg, data=data)
+    assert out.failure is None and out.traj_ate_m < 0.02
+    assert out.t_ns[-1] == clean.frames.t_ns[-1]  # tracked to the end of the 4 s
+    assert out.n_window == 5 and out.error_m.shape == out.t_ns.shape
+    result.covariance = None  # no covariance recovered: not a success the tracker can start
+    with pytest.raises(ConfigError):
+        track_result(clean, result, cfg, data=data)
+
+
+def test_ffinit_run_track_reports_the_tracked_outcome(sim_dir, capsys):
+    """``ffinit-run --track --json`` on the noise-free render with the perfect model: the
+    JSON carries the track (to the end of the 4 s, under the issue's 2 cm), exit code 0."""
+    import json
+
+    from app.cli_run import main
+
+    seq_dir = sim_dir(duration_s=4.0, imu_noise=False, bias=False)
+    argv = ["--seq", str(seq_dir), "--t", "1.0", "--model", "perfect", "--track", "--json"]
+    assert main(argv) == 0
+    tr = json.loads(capsys.readouterr().out)["track"]
+    assert tr["tracked"] and tr["failure"] is None and tr["traj_ate_m"] < 0.02
+    assert tr["duration_s"] > 2.9 and tr["frames"] >= 59
