@@ -157,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-protocol", action="store_true")
     args = p.parse_args(argv)
 
-    from ffinit_core.io.catalog import load_sequence
     from ffinit_core.options import InitConfig
+    from ffinit_core.session import load_sequence
 
     seq = load_sequence(args.seq)
     L = InitConfig.for_dataset(seq.dataset).window_s

@@ -37,9 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     from ffinit_core.camera import model_grid_for
     from ffinit_core.init import linear, ransac, sampling, window
     from ffinit_core.init.records import Failure
-    from ffinit_core.io.catalog import load_sequence
     from ffinit_core.models.emulator import Emulator
     from ffinit_core.options import InitConfig
+    from ffinit_core.session import load_sequence
     from ffinit_core.types import NS_PER_S
 
     seq = load_sequence(args.seq)

@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
 
-    from ffinit_core.io.catalog import load_sequence
+    from ffinit_core.session import load_sequence
     from ffinit_core.types import NS_PER_S
 
     seq = load_sequence(args.seq)
