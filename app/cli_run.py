@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from app.cli_common import OneLineParser, add_option_arguments, launch, option_overrides
 from app.result_json import result_to_json
 from ffinit_core.errors import ConfigError, FFInitError
@@ -44,12 +46,11 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
         seq, base=option_overrides(args), config_file=args.config, cache_dir=args.cache
     )
     cfg = session.config()
-    if not 0.0 <= args.t <= seq.duration_s:
-        raise ConfigError("t", args.t, f"a time in [0, {seq.duration_s:.2f}] s of {seq.name}")
     if cfg.window.window_s > seq.duration_s:
         raise ConfigError(
             "window", cfg.window.window_s, f"no longer than the sequence ({seq.duration_s:.2f} s)"
         )
+    check_time(args.t, session, cfg.window.window_s)
     if cfg.bias == "truth" and (seq.gt is None or seq.gt.biases(seq.t0_ns) is None):
         raise ConfigError("bias", "truth", f"ground-truth biases, which {seq.name} has not")
     if args.cache is None and cfg.model.removeprefix("emulator:") not in EMULATOR_PROFILES:
@@ -61,6 +62,26 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
     t_new_ns = seq.t0_ns + int(round(args.t * NS_PER_S))
     result = session.attempt(t_new_ns, cfg)
     return result_to_json(result), result
+
+
+def check_time(t_s: float, session: object, window_s: float) -> None:
+    """``--t`` must end a full window: from the first full window's frame to the last frame
+    (seconds from the first frame); ConfigError naming that range otherwise."""
+    seq = session.sequence
+    ends = session.attempt_times(window_s)
+    t0 = int(seq.frames.t_ns[0])
+    if len(ends) == 0:
+        raise ConfigError("window", window_s, f"a window shorter than {seq.name}")
+    lo = (int(ends[0]) - t0) / NS_PER_S
+    hi = (int(ends[-1]) - t0) / NS_PER_S
+    half_frame = 0.5 * float(np.median(np.diff(seq.frames.t_ns))) / NS_PER_S if len(ends) > 1 else 0
+    if not lo - half_frame <= t_s <= hi + half_frame:
+        raise ConfigError(
+            "t",
+            t_s,
+            f"a time in [{lo:.2f}, {hi:.2f}] s of {seq.name} (the first full {window_s:g} s "
+            "window .. the last frame)",
+        )
 
 
 def report(out: dict) -> str:

@@ -1,8 +1,11 @@
 """The ``ffinit-run --json`` contract: one attempt's result as a JSON object.
 
 Keys: seq, t_new, method, model, success, failure (category, reason, message, measured,
-threshold), linear, refined, truth, errors (ERROR_KEYS), timing_ms (TIMING_KEYS, null when a
-stage did not run). The evaluation's rows and the panel's status read the same fields.
+threshold), checks (every acceptance check in pipeline order: name, category, status pass /
+fail / not reached / skipped, passed, measured, threshold, margin = measured - threshold,
+direction of a pass, option holding the threshold, unit, note), linear, refined, truth,
+errors (ERROR_KEYS), timing_ms (TIMING_KEYS, null when a stage did not run). The
+evaluation's rows and the panel's status read the same fields.
 """
 
 from __future__ import annotations
@@ -78,6 +81,7 @@ def result_to_json(result: InitResult) -> dict:
         "model": result.model,
         "success": bool(result.success),
         "failure": result.failure.to_dict() if result.failure is not None else None,
+        "checks": [c.to_dict() for c in result.checks],
         "linear": lin,
         "refined": ref,
         "truth": truth,

@@ -387,11 +387,7 @@ class VizPanel:
 
     def draw_scene(self, geo: AttemptScene | None) -> None:
         """Replace the viser scene's nodes by the attempt's (none when ``geo`` is None)."""
-        drawn = (
-            {}
-            if geo is None
-            else draw_attempt(self.server.scene, geo, self.grid)
-        )
+        drawn = {} if geo is None else draw_attempt(self.server.scene, geo, self.grid)
         for name in [n for n in self._nodes if n not in drawn]:
             self._nodes.pop(name).remove()
         self._nodes.update(drawn)

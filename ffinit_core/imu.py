@@ -147,6 +147,15 @@ def preintegrate_window(
     return Preintegration(dt_s, R, alpha, beta, bg, ba, segments)
 
 
+def window_signal(
+    imu: ImuData, t0_ns: int, t1_ns: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(piece boundaries t_ns [K+1], gyro [K,3], accel [K,3]) over [t0, t1]: the IMU sample
+    intervals with the mean of their two ends, the pieces ``rotation_angle_deg`` integrates
+    (the excitation evidence of a window)."""
+    return _pieces(imu, t0_ns, t1_ns)
+
+
 def rotation_angle_deg(
     imu: ImuData, t0_ns: int, t1_ns: int, bias_gyro: np.ndarray | None = None
 ) -> float:

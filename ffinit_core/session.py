@@ -189,9 +189,11 @@ class InitializerSession:
         *,
         method: str | None = None,
         observers: Sequence[Any] = (),
+        cancel: Any = None,
     ) -> InitResult:
         """One attempt at the camera frame nearest t_new_ns; never raises for a bad attempt
-        (a model that cannot be built is an ``error`` failure of the attempts that need it)."""
+        (a model that cannot be built is an ``error`` failure of the attempts that need it).
+        cancel: a methods.base.CancelToken that stops the attempt when set."""
         config = config or self.config()
         if method is not None and method != config.method:
             config = config.replace(method=method)
@@ -200,7 +202,9 @@ class InitializerSession:
         memo = None if error is not None else model
         if memo is not None:
             memo.last = (False, 0.0)
-        kw = {"model_error": error} if error is not None else {}
+        kw: dict[str, Any] = {"model_error": error} if error is not None else {}
+        if cancel is not None:
+            kw["cancel"] = cancel
         result = self._initialize(
             self.sequence, int(t_new_ns), config, model=memo, observers=tuple(observers), **kw
         )

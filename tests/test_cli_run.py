@@ -17,6 +17,7 @@ TOP = {
     "model",
     "success",
     "failure",
+    "checks",
     "linear",
     "refined",
     "truth",
@@ -54,6 +55,14 @@ def test_json_contract_on_room1(capsys):
     assert out["model"] == "emulator:vggt"  # the default profile
     assert abs(out["t_new"] - 12.5) <= 0.025  # nearest camera frame at 20 Hz
     assert out["success"] is True and rc == 0 and out["failure"] is None
+    checks = out["checks"]
+    assert [c["name"] for c in checks][:4] == [
+        "obs.window_outside", "obs.too_few_frames", "obs.imu_gap", "obs.low_rotation"
+    ]  # fmt: skip
+    assert all(c["passed"] and c["status"] == "pass" for c in checks)
+    for c in checks:
+        assert c["margin"] == pytest.approx(c["measured"] - c["threshold"], abs=1e-12)
+    assert {c["name"]: c["option"] for c in checks}["nl.residual"] == "max_reproj_residual"
     lin = out["linear"]
     assert set(lin) == LINEAR
     assert len(lin["velocity_I0"]) == 3 and len(lin["singular_values"]) == 7
@@ -80,6 +89,10 @@ def test_failure_is_a_result_with_exit_code_1(capsys):
     assert rc == 1 and out["success"] is False
     assert out["failure"]["reason"] == "obs.low_rotation"
     assert out["failure"]["threshold"] == 300.0 and out["failure"]["measured"] < 300
+    status = {c["name"]: c["status"] for c in out["checks"]}
+    assert status["obs.low_rotation"] == "fail" and status["nl.residual"] == "not reached"
+    failed = [c for c in out["checks"] if c["status"] == "fail"]
+    assert failed[0]["margin"] == out["failure"]["measured"] - 300.0
 
 
 @pytest.mark.parametrize(
@@ -88,6 +101,7 @@ def test_failure_is_a_result_with_exit_code_1(capsys):
         (["--seq", "no_such_sequence", "--t", "1"], "no_such_sequence"),
         (["--seq", "room1", "--t", "99"], "t=99"),
         (["--seq", "room1", "--t", "-1"], "t=-1"),
+        (["--seq", "room1", "--t", "0.2"], "[0.50, 30.00]"),
         (["--seq", "room1", "--t", "5", "--K", "0"], "K=0"),
         (["--seq", "room1", "--t", "5", "--window", "100"], "window"),
         (["--seq", "room1", "--t", "5", "--model", "nope"], "model"),

@@ -87,5 +87,7 @@ def test_two_keyframes_cannot_separate_velocity_from_gravity():
     tracks = _tracks(prob)
     cfg = InitConfig().replace(klt_min_track_length=2)
     out = solve_dongsi(prob.window, prob.preint, tracks, cfg, prob.calib, prob.camera)
-    assert isinstance(out, Failure) and out.reason == "lin.rank_deficient"
-    assert out.measured is None or out.measured > cfg.accept.max_cond_block
+    # rank 3 of 6: the condition number of the [v, g] system is infinite (its own check,
+    # lin.ill_conditioned, measured against max_cond_block)
+    assert isinstance(out, Failure) and out.reason == "lin.ill_conditioned"
+    assert out.measured > cfg.accept.max_cond_block

@@ -19,11 +19,11 @@ import gtsam
 import numpy as np
 
 from ffinit_core.features.klt import Tracks
-from ffinit_core.init import viba
+from ffinit_core.init import checks, viba
 from ffinit_core.init.landmarks import (
     camera_pose_factors,
-    mean_reprojection_px,
     normalized,
+    reprojection_summary,
     solve_rejecting_tracks,
     triangulate,
     warm_start,
@@ -66,18 +66,19 @@ def solve_dongsi(
 ) -> tuple[LinearSolution, dict] | Failure:
     """Closed-form v_I0, g_I0 (and landmarks in I0) from KLT tracks and the preintegration."""
     n_tr = tracks.num_tracks
-    if n_tr < config.accept.min_tracks:
-        return Failure(
-            "obs", "obs.too_few_tracks", f"{n_tr} tracks < {config.accept.min_tracks}",
-            float(n_tr), float(config.accept.min_tracks),
-        )  # fmt: skip
+    min_tracks = config.accept.min_tracks
+    fail = checks.gate(
+        "obs.too_few_tracks", n_tr, min_tracks, lambda: f"{n_tr} tracks < {min_tracks}"
+    )
+    if fail is not None:
+        return fail
     par = float(np.median(parallax_deg(tracks, preint, calib, camera)))
-    if par < config.accept.min_parallax_deg:
-        return Failure(
-            "obs", "obs.low_parallax",
-            f"median feature parallax {par:.2f}° < {config.accept.min_parallax_deg}°",
-            par, float(config.accept.min_parallax_deg),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.low_parallax", par, config.accept.min_parallax_deg,
+        lambda: f"median feature parallax {par:.2f}° < {config.accept.min_parallax_deg}°",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     uv = normalized(tracks.pixels, camera)
     R_C_I = calib.R_I_C.T
     Nff = np.zeros((n_tr, 3, 3))
@@ -106,12 +107,13 @@ def solve_dongsi(
         rows.append((np.flatnonzero(v), H, Ax, b))
     ev = np.linalg.eigvalsh(Nff)
     ok = ev[:, 0] > MIN_FEATURE_RATIO * np.maximum(ev[:, 2], 1e-300)
-    if ok.sum() < config.accept.min_tracks:
-        return Failure(
-            "obs", "obs.too_few_tracks",
-            f"{int(ok.sum())} tracks with a triangulable feature < {config.accept.min_tracks}",
-            float(ok.sum()), float(config.accept.min_tracks),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_tracks", int(ok.sum()), min_tracks,
+        lambda: f"{int(ok.sum())} tracks with a triangulable feature < {min_tracks}",
+        note="triangulable",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     # Unusable features are removed from the [v, g] system with their own rows.
     for idx, _, Ax, b in rows:
         bad = ~ok[idx]
@@ -126,18 +128,21 @@ def solve_dongsi(
     eig = np.linalg.eigvalsh(N6)
     cond = float(np.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else float("inf")
     max_cond = config.accept.max_cond_block
-    if not np.isfinite(cond) or cond > max_cond:
-        return Failure(
-            "lin", "lin.rank_deficient",
-            f"condition number {cond:.3g} of the [v, g] system > {max_cond:.3g}",
-            cond if np.isfinite(cond) else None, float(max_cond),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.ill_conditioned", cond, max_cond,
+        lambda: f"condition number {cond:.3g} of the [v, g] system > {max_cond:.3g}",
+        note="[v, g] system",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     # The linear stage's constrained solver works on [s, v, g]: give it a decoupled dummy s.
     N7 = np.eye(7)
     N7[1:, 1:] = N6
     x = solve_constrained_batch(N7[None], np.r_[0.0, r6][None], config.gravity)[0]
     if not np.all(np.isfinite(x)):
-        return Failure("lin", "lin.rank_deficient", "the constrained [v, g] solve failed")
+        return checks.gate(
+            "lin.nonfinite", None, None, "the constrained [v, g] solve failed", passed=False
+        )
     xg = x[1:]
     p_f = np.full((n_tr, 3), np.nan)
     p_f[ok] = np.einsum("tij,tj->ti", Nff_inv, rf[ok] - Nfx[ok] @ xg)
@@ -171,16 +176,19 @@ def refine_dongsi(
     config: InitConfig,
     calib: Calibration,
     camera: Any,
+    on_iteration: viba.IterationHook | None = None,
 ) -> RefinedSolution | Failure:
-    """VI-BA over the keyframe states and the landmarks of the tracks (scale 1: metric)."""
+    """VI-BA over the keyframe states and the landmarks of the tracks (scale 1: metric);
+    on_iteration: the solver's cost per iteration (viba.solve_lm)."""
     L, ratio = triangulate(tracks.pixels, tracks.valid, linear.R_G_Ii, linear.p_G_Ii, calib, camera)
     keep = np.all(np.isfinite(L), axis=1) & (ratio > MIN_FEATURE_RATIO)
-    if keep.sum() < config.accept.min_tracks:
-        return Failure(
-            "obs", "obs.too_few_tracks",
-            f"{int(keep.sum())} triangulable tracks < {config.accept.min_tracks}",
-            float(keep.sum()), float(config.accept.min_tracks),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_tracks", int(keep.sum()), config.accept.min_tracks,
+        lambda: f"{int(keep.sum())} triangulable tracks < {config.accept.min_tracks}",
+        note="triangulated from the linear poses",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     pixels, valid, L = tracks.pixels[keep], tracks.valid[keep], L[keep]
 
     def build(sel: np.ndarray, previous: gtsam.Values | None):
@@ -198,11 +206,13 @@ def refine_dongsi(
 
     try:
         outcome, graph, n_kf, sel = solve_rejecting_tracks(
-            build, pixels, valid, calib, camera, config
+            build, pixels, valid, calib, camera, config, on_iteration
         )
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
-    mean_px = mean_reprojection_px(outcome.values, pixels[sel], valid[sel], calib, camera)
+    mean_px, per_frame, _ = reprojection_summary(
+        outcome.values, pixels[sel], valid[sel], calib, camera
+    )
     return viba.refined_solution(
-        "dongsi", outcome, n_kf, np.array([1.0]), mean_px, graph, config.gravity
+        "dongsi", outcome, n_kf, np.array([1.0]), mean_px, graph, config.gravity, per_frame
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.linear import mean_weighted_residual
 from ffinit_core.init.records import Failure, LinearSolution, LinearSystem
 
@@ -19,31 +20,32 @@ def check_linear(
     """Failure lin.residual / lin.gravity_norm / lin.nonfinite, or None when accepted."""
     x = np.concatenate([[solution.scale], solution.v_I0, solution.g_I0])
     if not np.all(np.isfinite(x)):
-        return Failure("lin", "lin.nonfinite", "linear solution is not finite")
+        return checks.gate(
+            "lin.nonfinite", None, None, "linear solution is not finite", passed=False
+        )
     res = mean_weighted_residual(system, x, mask)
-    if not res <= config.accept.max_linear_residual:
-        return Failure(
-            "lin",
-            "lin.residual",
-            f"mean weighted linear residual {res:.3g} > {config.accept.max_linear_residual:g}",
-            res,
-            float(config.accept.max_linear_residual),
-        )
+    max_res = config.accept.max_linear_residual
+    fail = checks.gate(
+        "lin.residual",
+        res,
+        max_res,
+        lambda: f"mean weighted linear residual {res:.3g} > {max_res:g}",
+    )
+    if fail is not None:
+        return fail
     dg = abs(float(np.linalg.norm(solution.g_I0)) - config.gravity)
-    if not dg <= config.accept.gravity_norm_tol:
-        return Failure(
-            "lin",
-            "lin.gravity_norm",
-            f"| |g| - {config.gravity:g} | = {dg:.3g} > {config.accept.gravity_norm_tol:g} m/s^2",
-            dg,
-            float(config.accept.gravity_norm_tol),
-        )
-    if solution.scale <= 0:
-        return Failure(
-            "lin",
-            "lin.negative_scale",
-            f"linear scale {solution.scale:.3g} <= 0 (point map behind the cameras?)",
-            float(solution.scale),
-            0.0,
-        )
-    return None
+    tol = config.accept.gravity_norm_tol
+    fail = checks.gate(
+        "lin.gravity_norm",
+        dg,
+        tol,
+        lambda: f"| |g| - {config.gravity:g} | = {dg:.3g} > {tol:g} m/s^2",
+    )
+    if fail is not None:
+        return fail
+    return checks.gate(
+        "lin.negative_scale",
+        solution.scale,
+        0.0,
+        lambda: f"linear scale {solution.scale:.3g} <= 0 (point map behind the cameras?)",
+    )

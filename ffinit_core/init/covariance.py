@@ -18,7 +18,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ffinit_core.init import viba
+from ffinit_core.init import checks, viba
 from ffinit_core.init.records import CovarianceResult, Failure, RefinedSolution
 from ffinit_core.options import InitConfig
 
@@ -53,26 +53,31 @@ def _dense_marginal(refined: RefinedSolution, keys: list[int]) -> np.ndarray | s
 def newest_covariance(refined: RefinedSolution, config: InitConfig) -> CovarianceResult | Failure:
     """15x15 covariance times config.refine.covariance_inflation, or cov.singular."""
     if refined.graph is None or refined.values is None:
-        return Failure("cov", "cov.singular", "the refined solution carries no factor graph")
+        return _singular("the refined solution carries no factor graph")
     n = int(refined.R_G_Ii.shape[0]) - 1
     keys = [viba.X(n), viba.V(n), viba.B(n)]
     try:
         joint = _dense_marginal(refined, keys)
     except (RuntimeError, IndexError, ValueError) as exc:  # gtsam: missing values, ...
-        return Failure("cov", "cov.singular", f"marginal covariance failed: {exc}")
+        return _singular(f"marginal covariance failed: {exc}")
     if isinstance(joint, str):
-        return Failure("cov", "cov.singular", f"marginal covariance failed: {joint}")
+        return _singular(f"marginal covariance failed: {joint}")
     cov = np.asarray(joint)[np.ix_(_ORDER, _ORDER)]
     cov = 0.5 * (cov + cov.T) * float(config.refine.covariance_inflation)
     if not np.all(np.isfinite(cov)):
-        return Failure("cov", "cov.singular", "marginal covariance is not finite")
+        return _singular("marginal covariance is not finite")
     smallest = float(np.linalg.eigvalsh(cov).min())
-    if smallest <= 0.0:
-        return Failure(
-            "cov",
-            "cov.singular",
-            f"marginal covariance is not positive definite (smallest eigenvalue {smallest:.3g})",
-            smallest,
-            0.0,
-        )
-    return CovarianceResult(cov)
+    fail = checks.gate(
+        "cov.singular",
+        smallest,
+        0.0,
+        lambda: (
+            f"marginal covariance is not positive definite (smallest eigenvalue {smallest:.3g})"
+        ),
+    )
+    return fail if fail is not None else CovarianceResult(cov)
+
+
+def _singular(message: str) -> Failure:
+    """cov.singular without a smallest eigenvalue (there is no covariance to measure)."""
+    return checks.gate("cov.singular", None, 0.0, message, passed=False)

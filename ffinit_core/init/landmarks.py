@@ -138,8 +138,10 @@ def solve_rejecting_tracks(
     calib: Calibration,
     camera: Any,
     config: InitConfig,
+    on_iteration: viba.IterationHook | None = None,
 ) -> tuple[viba.LMOutcome, gtsam.NonlinearFactorGraph, int, np.ndarray]:
-    """Solve, drop the tracks with an outlying observation, solve again warm-started.
+    """Solve, drop the tracks with an outlying observation, solve again warm-started
+    (on_iteration sees both solves: the second restarts at iteration 0).
 
     build(selected_tracks [T] bool, previous values | None) -> (graph, values, n_kf).
     Returns the final LM outcome, its graph, the keyframe count and the selected tracks.
@@ -148,15 +150,37 @@ def solve_rejecting_tracks(
     """
     sel = np.ones(pixels.shape[0], dtype=bool)
     graph, values, n_kf = build(sel, None)
-    outcome = viba.solve_lm(graph, values, config)
+    outcome = viba.solve_lm(graph, values, config, on_iteration)
     bad = outlier_tracks(
         observation_errors_px(outcome.values, pixels, valid, calib, camera), config
     )
     if np.any(bad) and (~bad).sum() >= config.accept.min_tracks:
         sel = ~bad
         graph, values, n_kf = build(sel, outcome.values)
-        outcome = viba.solve_lm(graph, values, config)
+        outcome = viba.solve_lm(graph, values, config, on_iteration)
     return outcome, graph, n_kf, sel
+
+
+def reprojection_summary(
+    values: gtsam.Values,
+    pixels: np.ndarray,
+    valid: np.ndarray,
+    calib: Calibration,
+    camera: Any,
+    region: np.ndarray | None = None,
+    n_regions: int = 0,
+) -> tuple[float, np.ndarray, np.ndarray | None]:
+    """(mean_reprojection_px, mean per keyframe [N], mean per region [n_regions] of the
+    tracks' regions [T] or None): which keyframe or region the residual comes from."""
+    err = observation_errors_px(values, pixels, valid, calib, camera)
+    mean = float(np.nanmean(err)) if np.any(valid) else float("nan")
+    frame = np.broadcast_to(np.arange(valid.shape[1])[None], valid.shape)
+    per_frame = viba.group_means(err[valid], frame[valid], valid.shape[1])
+    per_region = None
+    if region is not None:
+        owner = np.broadcast_to(np.asarray(region)[:, None], valid.shape)
+        per_region = viba.group_means(err[valid], owner[valid], n_regions)
+    return mean, per_frame, per_region
 
 
 def mean_reprojection_px(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.records import (
     Failure,
     LinearSolution,
@@ -96,38 +97,40 @@ def analyse_system(A: np.ndarray, b: np.ndarray, w: np.ndarray, rank_rtol: float
 def check_rank(
     system: LinearSystem, config, sample_mask: np.ndarray | None = None
 ) -> Failure | None:
-    """lin.rank_deficient when A has rank < 7 or its [s, v] block is badly conditioned.
+    """lin.rank_deficient when A has rank < 7, lin.ill_conditioned when its [s, v] block is
+    badly conditioned.
 
     With sample_mask (the RANSAC inliers) the rows of those samples are checked instead: an
     inlier set from a single keyframe besides keyframe 0 has rank 4 (paper supp., two
     images) even when A has rank 7.
     """
-    what = "linear system"
+    what, note = "linear system", ""
     if sample_mask is not None:
         rows = np.repeat(np.asarray(sample_mask, dtype=bool), 2)
         system = analyse_system(
             system.A[rows], system.b[rows], system.weights[rows], config.linear.rank_rtol
         )
-        what = "linear system of the RANSAC inliers"
-    if system.rank < N_STATE:
-        return Failure(
-            "lin",
-            "lin.rank_deficient",
+        what, note = "linear system of the RANSAC inliers", "RANSAC inliers"
+    fail = checks.gate(
+        "lin.rank_deficient",
+        system.rank,
+        N_STATE,
+        lambda: (
             f"{what} has rank {system.rank} < {N_STATE} "
-            f"(smallest singular value {system.singular_values[-1]:.3g})",
-            float(system.rank),
-            float(N_STATE),
-        )
-    if not np.isfinite(system.cond_block) or system.cond_block > config.accept.max_cond_block:
-        return Failure(
-            "lin",
-            "lin.rank_deficient",
-            f"[s, v] block condition number {system.cond_block:.3g} > "
-            f"{config.accept.max_cond_block:.3g} ({what})",
-            float(system.cond_block),
-            float(config.accept.max_cond_block),
-        )
-    return None
+            f"(smallest singular value {system.singular_values[-1]:.3g})"
+        ),
+        note=note,
+    )
+    if fail is not None:
+        return fail
+    max_cond = config.accept.max_cond_block
+    return checks.gate(
+        "lin.ill_conditioned",
+        system.cond_block,
+        max_cond,
+        lambda: f"[s, v] block condition number {system.cond_block:.3g} > {max_cond:.3g} ({what})",
+        note=note,
+    )
 
 
 # ----------------------------------------------------------------------------------------

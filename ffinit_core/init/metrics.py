@@ -12,9 +12,13 @@ import numpy as np
 from ffinit_core.init.records import Truth
 from ffinit_core.types import GRAVITY
 
+#: Samples per second of the true path over the window (Truth.path_G).
+PATH_RATE_HZ = 100.0
+
 
 def window_truth(sequence, window, prediction=None) -> Truth | None:
-    """Truth of the window from the sequence's ground truth, or None without one."""
+    """Truth of the window from the sequence's ground truth, or None without one; its path
+    (positions from the first keyframe to t_new at PATH_RATE_HZ) relative to I0."""
     gt = getattr(sequence, "gt", None)
     if gt is None or window is None or not gt.contains(window.t_ns):
         return None
@@ -26,6 +30,8 @@ def window_truth(sequence, window, prediction=None) -> Truth | None:
     scale = None
     if prediction is not None and prediction.meta.get("true_scale") is not None:
         scale = float(prediction.meta["true_scale"])
+    n_path = max(2, int(round((t[-1] - t[0]) * 1e-9 * PATH_RATE_HZ)) + 1)
+    path_t = np.linspace(t[0], t[-1], n_path).round().astype(np.int64)
     b_g = b_a = None
     biases = gt.biases(int(window.t_new_ns))
     if biases is not None:
@@ -38,6 +44,8 @@ def window_truth(sequence, window, prediction=None) -> Truth | None:
         p_G_Ii=p_G_I - p_G_I[0],
         b_g=b_g,
         b_a=b_a,
+        path_t_ns=path_t,
+        path_G=gt.position(path_t) - p_G_I[0],
     )
 
 

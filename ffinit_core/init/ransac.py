@@ -18,8 +18,11 @@ for tests and for the benchmark's speed ratio. Both return the same result.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.linear import (
     normal_equations,
     sample_depths,
@@ -131,19 +134,27 @@ def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config, s
     M = best_mask.shape[0]
     ratio = float(best_mask.sum()) / M if M else 0.0
     min_ratio = config.accept.ransac_min_inlier_ratio
-    if ratio < min_ratio:
-        return Failure(
-            "lin",
-            "lin.ransac_inliers",
-            f"RANSAC inlier ratio {100 * ratio:.1f} % < {100 * min_ratio:g} %",
-            ratio,
-            float(min_ratio),
-        )
+    fail = checks.gate(
+        "lin.ransac_inliers",
+        ratio,
+        min_ratio,
+        lambda: f"RANSAC inlier ratio {100 * ratio:.1f} % < {100 * min_ratio:g} %",
+    )
+    if fail is not None:
+        return fail
     return RansacResult(best_mask, ratio, iterations, float(best_score))
 
 
-def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
-    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation."""
+def run_ransac(
+    system: LinearSystem,
+    samples: Samples,
+    config,
+    progress: Callable[[int, float], None] | None = None,
+) -> RansacResult | Failure:
+    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation.
+
+    progress(hypotheses so far, inlier ratio of the best so far) after every chunk (the
+    evidence of the inlier check; it may raise to stop the search)."""
     A_w, b_w = _weighted(system)
     M = len(samples)
     Q = config.ransac.iterations
@@ -180,6 +191,8 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
         if best is None or cand[0] < best[0]:
             best = cand
         done = q0 + stop
+        if progress is not None:
+            progress(done, float(np.mean(best[1])) if M else 0.0)
         if over.size:
             break
     return _finish(best[1].copy(), best[2], done, config, system)

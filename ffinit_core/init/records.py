@@ -34,7 +34,23 @@ STAGES = (
     "result",  # InitResult (always last, also on failure)
 )
 
-CATEGORIES = ("obs", "lin", "nl", "cov", "error")
+CATEGORIES = ("obs", "lin", "nl", "cov", "error", "cancelled")
+#: What each category means, one line each (the app's legend; DESIGN §5).
+CATEGORY_DOC = {
+    "obs": "observability: the window's data cannot determine the state (too little rotation, "
+    "too few frames, samples or tracks, an IMU gap)",
+    "lin": "linear stage: the closed-form system is rank deficient or ill-conditioned, RANSAC "
+    "finds too few inliers, or its solution does not fit",
+    "nl": "refinement: the VI-BA did not converge, its reprojection residual is too large or "
+    "its regional scales disagree",
+    "cov": "covariance: the newest state's marginal covariance is singular or not positive "
+    "definite",
+    "error": "an exception inside a stage (a bug or bad data), not a refusal by a check",
+    "cancelled": "the attempt was stopped by the user (or replaced) before it finished",
+}
+#: Check statuses: evaluated and passed / failed, never evaluated because an earlier check or
+#: stage ended the attempt, or not evaluated on a successful attempt (e.g. RANSAC off).
+CHECK_STATUSES = ("pass", "fail", "not reached", "skipped")
 
 
 class Observer(Protocol):
@@ -64,6 +80,89 @@ class Failure:
         }
 
 
+@dataclass(frozen=True)
+class Check:
+    """One acceptance check of an attempt: ``name`` is the failure reason it guards (e.g.
+    ``obs.low_rotation``), measured against threshold with ``direction`` the passing relation
+    (measured >= threshold, ...), ``option`` the option-table name holding the threshold (None
+    when the threshold is fixed), ``status`` one of CHECK_STATUSES, ``note`` what was
+    measured when a check runs twice (e.g. "RANSAC inliers")."""
+
+    name: str
+    status: str
+    measured: float | None = None
+    threshold: float | None = None
+    direction: str = ""
+    option: str | None = None
+    unit: str = ""
+    note: str = ""
+
+    @property
+    def category(self) -> str:
+        return self.name.split(".", 1)[0]
+
+    @property
+    def margin(self) -> float | None:
+        """measured - threshold (None when either is missing); its sign says which side."""
+        if self.measured is None or self.threshold is None:
+            return None
+        return float(self.measured) - float(self.threshold)
+
+    @property
+    def slack(self) -> float | None:
+        """Distance to the threshold on the passing side, relative to |threshold| (negative:
+        failed; 0.05: passed by 5 %); None without numbers. A threshold of 0 gives +-inf."""
+        m = self.margin
+        if m is None or self.direction not in (">=", ">", "<=", "<"):
+            return None
+        signed = m if self.direction.startswith(">") else -m
+        scale = abs(float(self.threshold))
+        if scale == 0.0:
+            return float("inf") if signed > 0 else (float("-inf") if signed < 0 else 0.0)
+        return signed / scale
+
+    def to_dict(self) -> dict:
+        def num(v: float | None) -> float | None:
+            return None if v is None or not np.isfinite(v) else float(v)
+
+        return {
+            "name": self.name,
+            "category": self.category,
+            "status": self.status,
+            "passed": self.status == "pass",
+            "measured": num(self.measured),
+            "threshold": num(self.threshold),
+            "margin": num(self.margin),
+            "direction": self.direction,
+            "option": self.option,
+            "unit": self.unit,
+            "note": self.note,
+        }
+
+
+@dataclass
+class Excitation:
+    """The window's IMU signal: the evidence of the obs checks, also for a refused window.
+
+    t_start_ns / t_new_ns: the window; t_ns [K+1] piece boundaries (IMU sample times and the
+    window ends); gyro_norm [K] |w_m| rad/s and accel_norm [K] |a_m| m/s^2 of each piece;
+    rotation_deg [K+1]: the integrated rotation from t_start (its last value is the gate's
+    ``Window.rotation_deg``); accel_std: std of |a_m| over the window (m/s^2: how much the
+    specific force varies, i.e. the accelerometer excitation); frame_t_ns: the camera
+    frames of the window; keyframe_t_ns: the keyframes (empty when refused before).
+    """
+
+    t_start_ns: int
+    t_new_ns: int
+    t_ns: np.ndarray
+    gyro_norm: np.ndarray
+    accel_norm: np.ndarray
+    rotation_deg: np.ndarray
+    accel_std: float
+    frame_t_ns: np.ndarray
+    keyframe_t_ns: np.ndarray
+
+
 @dataclass
 class Window:
     """The attempt's window [t_start, t_new] and its N keyframes (always first and last).
@@ -79,6 +178,8 @@ class Window:
     t_ns: np.ndarray
     rotation_deg: float
     images: np.ndarray | None = None
+    max_imu_gap_s: float | None = None  # largest IMU gap inside the window (the gap gate)
+    n_frames: int | None = None  # camera frames in the window (the frame-count gate)
 
 
 @dataclass
@@ -202,6 +303,10 @@ class RefinedSolution:
     mean_residual_px: float
     graph: Any = None
     values: Any = None
+    # Evidence of the nl checks (optional): mean reprojection residual (px) of each keyframe
+    # [N] and of each region [n*n] at the solution (NaN where nothing is observed).
+    residual_px_frame: np.ndarray | None = None
+    residual_px_region: np.ndarray | None = None
 
     @property
     def scale(self) -> float:
@@ -233,6 +338,9 @@ class Truth:
     p_G_Ii: np.ndarray
     b_g: np.ndarray | None = None
     b_a: np.ndarray | None = None
+    # The true IMU positions over the whole window (relative to I0, axes of G) at path_t_ns.
+    path_t_ns: np.ndarray | None = None
+    path_G: np.ndarray | None = None
 
 
 @dataclass
@@ -241,6 +349,10 @@ class InitResult:
 
     errors: gravity_deg_{linear,refined}, velocity_mps_{linear,refined},
     scale_pct_{linear,refined} (None where not available). timing_ms: per stage and total.
+    checks: every acceptance check in pipeline order (evaluated, failed, not reached).
+    excitation: the window's IMU signal (also when the window was refused).
+    traces: per-iteration evidence {"ransac": [(hypotheses, best inlier ratio)],
+    "refine": [(iteration, cost)]} (a re-solve restarts the iteration count).
     """
 
     seq: str
@@ -259,3 +371,10 @@ class InitResult:
     errors: dict = field(default_factory=dict)
     timing_ms: dict = field(default_factory=dict)
     params: dict = field(default_factory=dict)
+    checks: list[Check] = field(default_factory=list)
+    excitation: Excitation | None = None
+    traces: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
+
+    def failed_check(self) -> Check | None:
+        """The check that ended the attempt (None on success or for an exception)."""
+        return next((c for c in self.checks if c.status == "fail"), None)

@@ -8,38 +8,41 @@ from __future__ import annotations
 
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.records import Failure, RefinedSolution
 from ffinit_core.options import InitConfig
 
 
 def check_refined(refined: RefinedSolution, config: InitConfig) -> Failure | None:
     """nl.not_converged, nl.residual or nl.scale_spread; None when the solution passes."""
-    if not refined.converged:
-        return Failure(
-            "nl",
-            "nl.not_converged",
+    limit = config.refine.lm_max_iterations
+    fail = checks.gate(
+        "nl.not_converged",
+        refined.iterations,
+        limit,
+        lambda: (
             f"Levenberg-Marquardt did not converge in {refined.iterations} iterations "
-            f"(limit {config.refine.lm_max_iterations})",
-            float(refined.iterations),
-            float(config.refine.lm_max_iterations),
-        )
+            f"(limit {limit})"
+        ),
+        passed=bool(refined.converged),
+    )
+    if fail is not None:
+        return fail
     residual = float(refined.mean_residual_px)
     max_px = config.accept.max_reproj_residual_px
-    if not np.isfinite(residual) or residual > max_px:
-        return Failure(
-            "nl",
-            "nl.residual",
-            f"mean reprojection residual {residual:.3f} px > {max_px} px",
-            residual,
-            float(max_px),
-        )
+    fail = checks.gate(
+        "nl.residual",
+        residual,
+        max_px,
+        lambda: f"mean reprojection residual {residual:.3f} px > {max_px} px",
+    )
+    if fail is not None:
+        return fail
     spread = float(np.std(refined.scales))
-    if not np.isfinite(spread) or spread > config.accept.max_scale_std:
-        return Failure(
-            "nl",
-            "nl.scale_spread",
-            f"std of the regional scales {spread:.3f} > {config.accept.max_scale_std}",
-            spread,
-            float(config.accept.max_scale_std),
-        )
-    return None
+    max_std = config.accept.max_scale_std
+    return checks.gate(
+        "nl.scale_spread",
+        spread,
+        max_std,
+        lambda: f"std of the regional scales {spread:.3f} > {max_std}",
+    )

@@ -321,10 +321,12 @@ def refine_ff(
     config: InitConfig,
     calib: Calibration,
     camera: Any,
+    on_iteration: viba.IterationHook | None = None,
 ) -> RefinedSolution | Failure:
     """FF VI-BA from the linear solution; Failure only when the solver cannot run.
 
     The nl.* acceptance checks (convergence, residual, scale spread) are in refine_checks.
+    on_iteration: the solver's cost per iteration (viba.solve_lm).
     """
     n_regions = regions.n * regions.n
     s_start = initial_scales(linear, n_regions, config)
@@ -365,15 +367,22 @@ def refine_ff(
     if weak is not None:
         graph.add(weak)
     try:
-        outcome = viba.solve_lm(graph, values, config)
+        outcome = viba.solve_lm(graph, values, config, on_iteration)
     except RuntimeError as exc:  # gtsam: indeterminant system, cheirality, ...
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     vals = outcome.values
     s_tilde = vals.atVector(viba.S)
     poses = np.stack([vals.atPose3(viba.X(int(i))).matrix() for i in rep.frames])
     r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
-    mean_px = float(np.mean(np.linalg.norm(r, axis=1)))
+    norms = np.linalg.norm(r, axis=1)  # rows in rep's order: by frame, then given order
+    mean_px = float(np.mean(norms))
     scales = viba.softplus_scale(s_tilde)[0]
     if not (np.isfinite(mean_px) and np.all(np.isfinite(scales))):
         return Failure("nl", "nl.not_converged", "the refinement diverged (non-finite state)")
-    return viba.refined_solution("ff", outcome, n_kf, scales, mean_px, graph, config.gravity)
+    per_frame = viba.group_means(
+        norms, np.repeat(rep.frames, [r.stop - r.start for r in rep.rows]), n_kf
+    )
+    per_region = viba.group_means(norms, rep.region, n_regions)
+    return viba.refined_solution(
+        "ff", outcome, n_kf, scales, mean_px, graph, config.gravity, per_frame, per_region
+    )

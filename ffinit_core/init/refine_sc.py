@@ -18,10 +18,10 @@ import gtsam
 import numpy as np
 
 from ffinit_core.features.klt import Tracks
-from ffinit_core.init import viba
+from ffinit_core.init import checks, viba
 from ffinit_core.init.landmarks import (
     camera_pose_factors,
-    mean_reprojection_px,
+    reprojection_summary,
     solve_rejecting_tracks,
     triangulate,
     warm_start,
@@ -129,19 +129,21 @@ def refine_sc(
     config: InitConfig,
     calib: Calibration,
     camera: Any,
+    on_iteration: viba.IterationHook | None = None,
 ) -> RefinedSolution | Failure:
     """SC VI-BA from the linear solution. ``samples`` are not used (the visual term is the
-    tracks'); they stay in the signature so all refinements are called alike."""
+    tracks'); they stay in the signature so all refinements are called alike.
+    on_iteration: the solver's cost per iteration (viba.solve_lm)."""
     p_bar, conf = interpolate_point_map(
         prediction.points_C0[0], prediction.conf[0], tracks.pixels[:, 0]
     )
     keep = conf > 0
-    if keep.sum() < config.accept.min_tracks:
-        return Failure(
-            "obs", "obs.too_few_tracks",
-            f"{int(keep.sum())} tracks on valid point-map cells < {config.accept.min_tracks}",
-            float(keep.sum()), float(config.accept.min_tracks),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_tracks", int(keep.sum()), config.accept.min_tracks,
+        lambda: f"{int(keep.sum())} tracks on valid point-map cells < {config.accept.min_tracks}",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     pixels, valid, p_bar, conf = tracks.pixels[keep], tracks.valid[keep], p_bar[keep], conf[keep]
     n_regions = regions.n * regions.n
     region = assign_regions(regions, p_bar)
@@ -189,10 +191,14 @@ def refine_sc(
 
     try:
         outcome, graph, n_kf, sel = solve_rejecting_tracks(
-            build, pixels, valid, calib, camera, config
+            build, pixels, valid, calib, camera, config, on_iteration
         )
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     scales = viba.softplus_scale(outcome.values.atVector(viba.S))[0]
-    mean_px = mean_reprojection_px(outcome.values, pixels[sel], valid[sel], calib, camera)
-    return viba.refined_solution("sc", outcome, n_kf, scales, mean_px, graph, config.gravity)
+    mean_px, per_frame, per_region = reprojection_summary(
+        outcome.values, pixels[sel], valid[sel], calib, camera, region[sel], n_regions
+    )
+    return viba.refined_solution(
+        "sc", outcome, n_kf, scales, mean_px, graph, config.gravity, per_frame, per_region
+    )

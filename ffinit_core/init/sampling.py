@@ -13,6 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.records import Failure, Samples
 
 
@@ -87,15 +88,17 @@ def sample_points(prediction, camera, config) -> Samples | Failure:
     finite = np.all(np.isfinite(p), axis=1)  # real models may put NaN under a positive conf
     f, r, cc, p = f[finite], r[finite], cc[finite], p[finite]
     cf = conf[f - 1, r, cc].astype(float)
-    if f.shape[0] < config.accept.min_samples:
-        return Failure(
-            "obs",
-            "obs.too_few_samples",
-            f"only {f.shape[0]} samples with confidence >= {config.sampling.conf_threshold:g} "
-            f"< {config.accept.min_samples}",
-            float(f.shape[0]),
-            float(config.accept.min_samples),
-        )
+    fail = checks.gate(
+        "obs.too_few_samples",
+        f.shape[0],
+        config.accept.min_samples,
+        lambda: (
+            f"only {f.shape[0]} samples with confidence >= "
+            f"{config.sampling.conf_threshold:g} < {config.accept.min_samples}"
+        ),
+    )
+    if fail is not None:
+        return fail
     pixel = np.column_stack([cc, r]).astype(float)
     rays = np.asarray(camera.unproject(pixel), dtype=float)
     uv = rays[:, :2] / rays[:, 2:3]

@@ -13,6 +13,7 @@ R' = R Exp(omega) and p' = p + R v. The custom factors' analytic Jacobians use t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gtsam
@@ -167,12 +168,22 @@ class LMOutcome:
     error: float
 
 
+#: on_iteration(iteration, cost): called with the start cost (iteration 0) and after every
+#: iteration of a solver; it may raise (methods.base.Cancelled) to stop the solve.
+IterationHook = Callable[[int, float], None]
+
+
 def solve_lm(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, config: InitConfig
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    config: InitConfig,
+    on_iteration: IterationHook | None = None,
 ) -> LMOutcome:
     """Levenberg-Marquardt to a relative cost decrease of config.refine.lm_rel_tol.
 
     Converged means gtsam stopped on its tolerances before config.refine.lm_max_iterations.
+    on_iteration gets the cost per iteration (gtsam's iterationHook); an exception it raises
+    ends the solve and propagates.
     """
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(config.refine.lm_rel_tol)
@@ -182,6 +193,14 @@ def solve_lm(
     # orders of magnitude in curvature (measured: fewer rejected steps, 7-11 ms instead of
     # 6-18 ms on the room1 sample windows).
     params.setDiagonalDamping(True)
+    if on_iteration is not None:
+
+        def hook(iteration: int, before: float, after: float) -> None:
+            if iteration == 1:
+                on_iteration(0, float(before))
+            on_iteration(int(iteration), float(after))
+
+        params.iterationHook = hook
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = optimizer.optimize()
     iterations = int(optimizer.iterations())
@@ -189,6 +208,16 @@ def solve_lm(
     return LMOutcome(
         result, iterations, iterations < config.refine.lm_max_iterations, optimizer.error()
     )
+
+
+def group_means(values: np.ndarray, groups: np.ndarray, n: int) -> np.ndarray:
+    """Mean of ``values`` [M] per group 0..n-1 given ``groups`` [M]; NaN for an empty group
+    (the per-keyframe and per-region residuals of a refinement)."""
+    groups = np.asarray(groups, dtype=np.int64)
+    total = np.bincount(groups, weights=np.asarray(values, float), minlength=n)[:n]
+    count = np.bincount(groups, minlength=n)[:n]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def refined_solution(
@@ -199,6 +228,8 @@ def refined_solution(
     mean_residual_px: float,
     graph: gtsam.NonlinearFactorGraph,
     gravity: float,
+    residual_px_frame: np.ndarray | None = None,
+    residual_px_region: np.ndarray | None = None,
 ) -> RefinedSolution:
     """RefinedSolution from the optimized values; v_I0, g_I0 in the refined I0 frame."""
     vals = outcome.values
@@ -221,4 +252,6 @@ def refined_solution(
         mean_residual_px=float(mean_residual_px),
         graph=graph,
         values=vals,
+        residual_px_frame=residual_px_frame,
+        residual_px_region=residual_px_region,
     )

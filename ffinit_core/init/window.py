@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ffinit_core.errors import DataError
-from ffinit_core.init.records import Failure, Window
+from ffinit_core.init import checks
+from ffinit_core.init.records import Excitation, Failure, Window
 from ffinit_core.types import NS_PER_S
 
 #: Camera timestamps within this of the window start still belong to the window (clock jitter).
@@ -43,69 +44,129 @@ def keyframe_positions(n_frames: int, n_keyframes: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_frames - 1, n_keyframes)).astype(int))
 
 
+def window_span(frames, t_new_ns: int, window_s: float) -> tuple[int, int]:
+    """(t_start_ns, t_new_ns) of the window ending at the camera frame nearest t_new_ns."""
+    t_new = int(frames.t_ns[frames.nearest(int(t_new_ns))])
+    return t_new - int(round(window_s * NS_PER_S)), t_new
+
+
 def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> Window | Failure:
     """Window ending at the camera frame nearest t_new_ns, or the obs.* failure refusing it.
 
     With load_images the keyframe images are loaded and resampled onto the model grid
     (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images.
     """
+    win = keyframe_window(sequence, t_new_ns, config)
+    if isinstance(win, Failure):
+        return win
+    fail = accept_window(sequence, win, config, load_images)
+    return win if fail is None else fail
+
+
+def accept_window(sequence, window: Window, config, load_images: bool = True) -> Failure | None:
+    """The IMU gates of the window, then (load_images) its keyframe images into
+    window.images; the first refusal, or None."""
+    fail = check_excitation(window, config)
+    if fail is not None or not load_images:
+        return fail
+    images = load_keyframe_images(sequence, window.frame_index)
+    if isinstance(images, Failure):
+        return checks.gate("obs.missing_image", None, None, images.message, passed=False)
+    window.images = images
+    return None
+
+
+def keyframe_window(sequence, t_new_ns: int, config) -> Window | Failure:
+    """The window's frames, keyframes and IMU measures (gap, rotation), refused only when the
+    sequence cannot fill it (no frames, it starts before the first frame, too few frames)."""
     from ffinit_core import imu as imu_mod
 
     frames = sequence.frames
     if len(frames) == 0:
         return Failure("obs", "obs.no_frames", "the sequence has no camera frames")
-    j_new = frames.nearest(int(t_new_ns))
-    t_new = int(frames.t_ns[j_new])
-    L_ns = int(round(config.window.window_s * NS_PER_S))
-    t_start = t_new - L_ns
-    if t_start < int(frames.t_ns[0]) - START_TOLERANCE_NS:
-        before = (frames.t_ns[0] - t_start) / NS_PER_S
-        return Failure(
-            "obs",
-            "obs.window_outside",
-            f"window of {config.window.window_s:g} s starts {before:.3f} s before the first frame",
-            float((t_new - frames.t_ns[0]) / NS_PER_S),
-            float(config.window.window_s),
-        )
+    t_start, t_new = window_span(frames, t_new_ns, config.window.window_s)
+    # decided in integer ns, as attempt_times does; reported in seconds
+    since_first_ns = t_new - int(frames.t_ns[0])
+    need_ns = (t_new - t_start) - START_TOLERANCE_NS
+    fail = checks.gate(
+        "obs.window_outside",
+        since_first_ns / NS_PER_S,
+        need_ns / NS_PER_S,
+        lambda: (
+            f"window of {config.window.window_s:g} s starts "
+            f"{(int(frames.t_ns[0]) - t_start) / NS_PER_S:.3f} s before the first frame"
+        ),
+        passed=since_first_ns >= need_ns,
+    )
+    if fail is not None:
+        return fail
     in_win = np.flatnonzero((frames.t_ns >= t_start - START_TOLERANCE_NS) & (frames.t_ns <= t_new))
-    if in_win.size < config.window.keyframes:
-        return Failure(
-            "obs",
-            "obs.too_few_frames",
-            f"{in_win.size} camera frames in the window < {config.window.keyframes} keyframes",
-            float(in_win.size),
-            float(config.window.keyframes),
-        )
+    fail = checks.gate(
+        "obs.too_few_frames",
+        in_win.size,
+        config.window.keyframes,
+        lambda: f"{in_win.size} camera frames in the window < {config.window.keyframes} keyframes",
+    )
+    if fail is not None:
+        return fail
     frame_index = in_win[keyframe_positions(in_win.size, config.window.keyframes)]
     t_kf = frames.t_ns[frame_index].astype(np.int64)
     t0 = int(t_kf[0])
-
     gap = imu_mod.max_gap_s(sequence.imu, t0, t_new)
-    if not gap <= config.accept.max_imu_gap_s:
-        what = "the IMU does not cover the window" if not np.isfinite(gap) else "IMU gap"
-        return Failure(
-            "obs",
-            "obs.imu_gap",
-            f"{what}: largest gap {gap:.3f} s > {config.accept.max_imu_gap_s:g} s",
-            float(gap),
-            float(config.accept.max_imu_gap_s),
-        )
-    rotation = imu_mod.rotation_angle_deg(sequence.imu, t0, t_new)
-    window = Window(t_new, t_start, frame_index, t_kf, float(rotation))
-    if not rotation >= config.accept.min_rotation_deg:
-        return Failure(
-            "obs",
-            "obs.low_rotation",
-            f"rotation over the window {rotation:.1f} deg < {config.accept.min_rotation_deg:g} deg",
-            float(rotation),
-            float(config.accept.min_rotation_deg),
-        )
-    if load_images:
-        images = load_keyframe_images(sequence, frame_index)
-        if isinstance(images, Failure):
-            return images
-        window.images = images
-    return window
+    rotation = imu_mod.rotation_angle_deg(sequence.imu, t0, t_new) if np.isfinite(gap) else 0.0
+    return Window(
+        t_new, t_start, frame_index, t_kf, float(rotation), None, float(gap), int(in_win.size)
+    )
+
+
+def check_excitation(window: Window, config) -> Failure | None:
+    """The IMU gates of a window: obs.imu_gap, then obs.low_rotation (DESIGN §5)."""
+    gap, limit = window.max_imu_gap_s, config.accept.max_imu_gap_s
+    fail = checks.gate(
+        "obs.imu_gap",
+        gap,
+        limit,
+        lambda: (
+            f"{'IMU gap' if np.isfinite(gap) else 'the IMU does not cover the window'}: "
+            f"largest gap {gap:.3f} s > {limit:g} s"
+        ),
+    )
+    if fail is not None:
+        return fail
+    rotation, gate_deg = window.rotation_deg, config.accept.min_rotation_deg
+    return checks.gate(
+        "obs.low_rotation",
+        rotation,
+        gate_deg,
+        lambda: f"rotation over the window {rotation:.1f} deg < {gate_deg:g} deg",
+    )
+
+
+def excitation(sequence, t_start_ns: int, t_new_ns: int, window: Window | None) -> Excitation:
+    """The IMU signal of the window [t_start, t_new] (records.Excitation): what the obs gates
+    measured, integrated the way ``imu.rotation_angle_deg`` does (from the first keyframe
+    when ``window`` is known, else from t_start), so the curve ends at the gate's value."""
+    from ffinit_core import imu as imu_mod
+
+    frames = sequence.frames
+    t0 = int(window.t_ns[0]) if window is not None else int(t_start_ns)
+    t_ns, gyro, accel = imu_mod.window_signal(sequence.imu, t0, int(t_new_ns))
+    dts = np.diff(t_ns) / NS_PER_S
+    gyro_norm = np.linalg.norm(gyro, axis=1)
+    accel_norm = np.linalg.norm(accel, axis=1)
+    rotation = np.concatenate([[0.0], np.degrees(np.cumsum(gyro_norm * dts))])
+    in_win = (frames.t_ns >= t_start_ns - START_TOLERANCE_NS) & (frames.t_ns <= t_new_ns)
+    return Excitation(
+        int(t_start_ns),
+        int(t_new_ns),
+        t_ns,
+        gyro_norm,
+        accel_norm,
+        rotation,
+        float(np.std(accel_norm)) if accel_norm.size else float("nan"),
+        np.asarray(frames.t_ns[in_win], np.int64),
+        np.asarray(window.t_ns if window is not None else [], np.int64),
+    )
 
 
 def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Failure:

@@ -6,13 +6,20 @@ in one module of this package and listed once in ``methods/__init__.py``. ``run`
 the calibration, the model-grid camera, the options) and the ways to reach the rest: the
 model's prediction and the KLT tracks (computed on first use, timed and reported), stage
 reporting (``report``), timing (``timed``) and refusal (``check``: a ``Failure`` stops the
-attempt). A method fills ``ctx.result`` (linear, refined, covariance, linear_info) as it goes.
+attempt and is recorded as its failed check). A method fills ``ctx.result`` (linear, refined,
+covariance, linear_info) as it goes, and declares its acceptance checks in pipeline order
+(``Method.checks``, names of ``init.checks.CHECKS``) so the checks it never reached are shown.
+
+Cancellation is cooperative: ``ctx.cancel`` (a ``CancelToken`` another thread may set) is
+looked at before every timed stage and, through ``ctx.iteration_hook``, inside the RANSAC and
+refinement loops; a set token ends the attempt with the category ``cancelled``.
 OpenVINS's ``InertialInitializer`` choosing a strategy is the model.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ffinit_core.features.klt import Tracks, track_klt
-from ffinit_core.init import metrics
+from ffinit_core.init import checks, metrics
 from ffinit_core.init.records import Failure, InitResult, Window
 from ffinit_core.models.base import Prediction
 from ffinit_core.options import InitConfig
@@ -47,13 +54,49 @@ class Stop(Exception):
         self.failure = failure
 
 
+class CancelToken:
+    """Asks a running attempt to stop (set from any thread: the panel's Cancel button, a
+    restarted overview) and shows where it is: ``stage`` is the timed stage it last entered
+    (the UI's "running · stage" indicator). Checked between stages and in the loops."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self.reason = "cancelled"
+        self.stage = ""
+
+    def cancel(self, reason: str = "cancelled by the user") -> None:
+        self.reason = reason
+        self._event.set()
+
+    @property
+    def cancelled(self) -> bool:
+        return self._event.is_set()
+
+
+class Cancelled(Stop):
+    """The attempt stopped because its token was set: Failure("cancelled", "cancelled", ...)
+    naming the stage it was in and how long it had run."""
+
+    def __init__(self, token: CancelToken, stage: str, elapsed_ms: float):
+        super().__init__(
+            Failure(
+                "cancelled",
+                "cancelled",
+                f"{token.reason} during {stage or 'the start'} after {elapsed_ms:.0f} ms",
+            )
+        )
+
+
 @dataclass(frozen=True)
 class Method:
     """A registered initialization method.
 
     name: what users type (``--method``, ``--methods``); label: how tables name it;
     run(ctx): the method's stages after the window and the preintegration;
-    uses_prediction / uses_tracks: which inputs it reads (the UI and the docs say so).
+    uses_prediction / uses_tracks: which inputs it reads (the UI and the docs say so);
+    checks: its acceptance checks in pipeline order after the window's (names of
+    ``init.checks.CHECKS``; a method may leave it empty: its failing check is still
+    recorded, only the "not reached" ones are not listed).
     """
 
     name: str
@@ -62,6 +105,7 @@ class Method:
     uses_prediction: bool
     uses_tracks: bool
     doc: str = ""
+    checks: tuple[str, ...] = ()
 
 
 @dataclass
@@ -78,6 +122,8 @@ class AttemptContext:
     observers: Sequence[Any] = ()
     model: Any = None  # a PointMapModel, or None: made from config.model on first use
     t_stage: dict[str, float] = field(default_factory=dict)
+    cancel: CancelToken | None = None
+    started: float = field(default_factory=time.perf_counter)
     _prediction: Prediction | None = None
     _tracks: Tracks | None = None
 
@@ -85,20 +131,45 @@ class AttemptContext:
     def report(self, stage: str, record: Any) -> None:
         notify(self.observers, stage, record)
 
-    def timed(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
-        """fn(*args), its wall time added to timing_ms[key]."""
+    def checkpoint(self, stage: str) -> None:
+        """Enter ``stage``: stop here (Cancelled) when the token is set."""
+        token = self.cancel
+        if token is None:
+            return
+        token.stage = stage
+        if token.cancelled:
+            raise Cancelled(token, stage, 1e3 * (time.perf_counter() - self.started))
+
+    def timed(self, key: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """fn(*args, **kwargs) after a cancellation checkpoint, its wall time added to
+        timing_ms[key]."""
+        self.checkpoint(key)
         t0 = time.perf_counter()
         try:
-            return fn(*args)
+            return fn(*args, **kwargs)
         finally:
             self.t_stage[key] = self.t_stage.get(key, 0.0) + 1e3 * (time.perf_counter() - t0)
 
     @staticmethod
     def check(value: Any) -> Any:
-        """value, unless it is a Failure: then the attempt stops with it."""
+        """value, unless it is a Failure: then the attempt stops with it (recorded as the
+        attempt's failed check when the stage did not record it through ``checks.gate``)."""
         if isinstance(value, Failure):
+            checks.record_failure(value)
             raise Stop(value)
         return value
+
+    def iteration_hook(self, trace: str) -> Callable[[int, float], None]:
+        """A callback for a stage's loop: appends (iteration, value) to result.traces[trace]
+        (RANSAC: hypotheses and best inlier ratio; refinement: iteration and cost) and stops
+        the attempt there when cancelled."""
+        rows = self.result.traces.setdefault(trace, [])
+
+        def hook(iteration: int, value: float) -> None:
+            rows.append((int(iteration), float(value)))
+            self.checkpoint(trace)
+
+        return hook
 
     # ------------------------------------------------------------------ inputs on demand
     def prediction(self) -> Prediction:

@@ -7,6 +7,7 @@ linear stage and the KLT time as "sampling" (the observation stage of the timing
 from __future__ import annotations
 
 from ffinit_core.baselines.dongsi import refine_dongsi, solve_dongsi
+from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import finish_refined
 
@@ -26,11 +27,13 @@ def run(ctx: AttemptContext) -> None:
         "dongsi": info,
     }
     ctx.report("linear_solution", sol)
-    refined = ctx.check(ctx.timed("refine", refine_dongsi, *common, sol, *rest))
+    hook = ctx.iteration_hook("refine")
+    refined = ctx.check(ctx.timed("refine", refine_dongsi, *common, sol, *rest, on_iteration=hook))
     finish_refined(ctx, refined)
 
 
 METHOD = Method(
     "dongsi", "Dong-Si", run, uses_prediction=False, uses_tracks=True,
     doc="Dong-Si closed form on KLT tracks + feature VI-BA (OpenVINS default); no model",
+    checks=("obs.too_few_tracks", "obs.low_parallax", "lin.ill_conditioned", *REFINED_CHECKS),
 )  # fmt: skip

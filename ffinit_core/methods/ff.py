@@ -4,6 +4,7 @@ maps, no feature tracks."""
 
 from __future__ import annotations
 
+from ffinit_core.init.checks import LINEAR_CHECKS, REFINED_CHECKS
 from ffinit_core.init.refine_ff import refine_ff
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import feature_free_linear, finish_refined, regional_scales
@@ -13,11 +14,13 @@ def run(ctx: AttemptContext) -> None:
     inliers, sol = feature_free_linear(ctx)
     regions = regional_scales(ctx, inliers)
     args = (ctx.window, ctx.preint, inliers, sol, regions, ctx.config, ctx.calib, ctx.camera)
-    refined = ctx.check(ctx.timed("refine", refine_ff, *args))
+    hook = ctx.iteration_hook("refine")
+    refined = ctx.check(ctx.timed("refine", refine_ff, *args, on_iteration=hook))
     finish_refined(ctx, refined)
 
 
 METHOD = Method(
     "ff", "Ours (FF)", run, uses_prediction=True, uses_tracks=False,
     doc="feature-free linear system + feature-free VI-BA (scales and IMU states only)",
+    checks=LINEAR_CHECKS + REFINED_CHECKS,
 )  # fmt: skip

@@ -4,6 +4,7 @@ of the point map. Needs the point maps and the tracks."""
 
 from __future__ import annotations
 
+from ffinit_core.init.checks import LINEAR_CHECKS, REFINED_CHECKS
 from ffinit_core.init.refine_sc import refine_sc
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import feature_free_linear, finish_refined, regional_scales
@@ -16,11 +17,13 @@ def run(ctx: AttemptContext) -> None:
     regions = regional_scales(ctx, inliers)
     args = (ctx.window, ctx.preint, inliers, sol, regions, tracks, ctx.prediction(),
             ctx.config, ctx.calib, ctx.camera)  # fmt: skip
-    refined = ctx.check(ctx.timed("refine", refine_sc, *args))
+    hook = ctx.iteration_hook("refine")
+    refined = ctx.check(ctx.timed("refine", refine_sc, *args, on_iteration=hook))
     finish_refined(ctx, refined)
 
 
 METHOD = Method(
     "sc", "Ours (SC)", run, uses_prediction=True, uses_tracks=True,
     doc="feature-free linear system + scale-constrained VI-BA on KLT landmarks",
+    checks=LINEAR_CHECKS + ("obs.too_few_tracks",) + REFINED_CHECKS,
 )  # fmt: skip

@@ -36,7 +36,10 @@ def feature_free_linear(ctx: AttemptContext) -> tuple[Samples, LinearSolution]:
     ctx.check(linear.check_rank(system, cfg))
     mask = None
     if cfg.ransac.enabled:
-        rr = ctx.check(ctx.timed("ransac", ransac.run_ransac, system, samples, cfg))
+        progress = ctx.iteration_hook("ransac")
+        rr = ctx.check(
+            ctx.timed("ransac", ransac.run_ransac, system, samples, cfg, progress=progress)
+        )
         mask = rr.inlier_mask
         res.linear_info["inlier_ratio"] = rr.inlier_ratio
         res.linear_info["ransac_iterations"] = rr.iterations
