@@ -94,9 +94,12 @@ class RrdRecorder:
         return (self._sink(seq),)
 
     def wrap(self, seq: str, method: str, attempt: Any) -> Any:
+        from app.overview import config_id
+
         sink = self._sink(seq)
         params = {"seq": seq, "method": method, "model": self.source.model,
                   **self.source.overrides}  # fmt: skip
+        cid = config_id(params)  # each method's overview apart from the others'
 
         def recorded(t_new_ns: int) -> Any:
             sink.begin_attempt(self.count, t_new_ns, params)
@@ -114,6 +117,7 @@ class RrdRecorder:
                 "success" if failure is None else failure.category,
                 "" if failure is None else failure.reason,
                 (getattr(result, "errors", None) or {}).get("gravity_deg_refined"),
+                cid,
             )
             return result
 

@@ -74,6 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=True,
         help="run the sequence overview in the background",
     )
+    p.add_argument(
+        "--viewer-marker",
+        action="store_true",
+        help="log the attempt number as a small image (measuring how far the viewer trails)",
+    )
     add_option_arguments(p)
     return p
 
@@ -120,6 +125,11 @@ def rerun_binary() -> str:
     return str(Path(rerun_cli.__file__).parent / "rerun")
 
 
+#: What the viewer's server keeps for a viewer that connects later (a page reload): the
+#: newest attempts, sent newest first, so a reload shows the current attempt at once.
+SERVER_MEMORY_LIMIT = "256MiB"
+
+
 def start_rerun_server(host: str, grpc_port: int, web_port: int) -> subprocess.Popen:
     """The wheel's ``rerun`` serving the web viewer and gRPC, both bound to ``host``."""
     cmd = [
@@ -132,7 +142,8 @@ def start_rerun_server(host: str, grpc_port: int, web_port: int) -> subprocess.P
         "--web-viewer-port",
         str(web_port),
         "--server-memory-limit",
-        "1GiB",
+        SERVER_MEMORY_LIMIT,
+        "--newest-first",
     ]
     env = {**os.environ, "RERUN_ANALYTICS": "0"}
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
@@ -182,7 +193,7 @@ def _session(args: argparse.Namespace, sink: Any):
 
 def main_record_all(args: argparse.Namespace) -> int:
     """Every window of the sequence, no browser, into one .rrd (renamed once closed)."""
-    from app.overview import counts, entry_of
+    from app.overview import config_id, counts, entry_of
     from app.recording import new_stream
     from app.rerun_sink import RerunSink
     from app.worker import run_request
@@ -197,12 +208,15 @@ def main_record_all(args: argparse.Namespace) -> int:
             sink = RerunSink(rec, points_stride=args.points_stride)
             session = _session(args, sink)
             n = len(session.attempt_times())
+            options = session.config().to_dict()
+            cid = config_id(options)
+            sink.log_overview_config(cid, options)
             entries = []
             for i in range(n):
                 out = run_request(session, i, {}, sink=sink, attempt=i)
-                entry = entry_of(i, out.t_new_ns, out.result)
+                entry = entry_of(i, out.t_new_ns, out.result, cid)
                 sink.log_overview_entry(
-                    out.t_new_ns, entry.outcome, entry.reason, entry.gravity_deg
+                    out.t_new_ns, entry.outcome, entry.reason, entry.gravity_deg, cid
                 )
                 entries.append(entry)
         finally:  # closed before the temporary file is renamed or removed (else it reappears)
@@ -249,10 +263,10 @@ def main_interactive(args: argparse.Namespace) -> int:
     if not args.no_rerun:
         proc = start_rerun_server(args.host, args.rerun_port, args.rerun_web_port)
         grpc_url, viewer_url = rerun_urls(args.host, args.rerun_port, args.rerun_web_port)
-        rec.set_sinks(rr.GrpcSink(grpc_url), default_blueprint=overview())
+        rec.set_sinks(rr.GrpcSink(grpc_url), default_blueprint=overview(marker=args.viewer_marker))
     # Without the viewer the stream has no sink and would buffer every attempt: book only.
     live = rec if proc is not None else None
-    sink = RerunSink(live, book=book, points_stride=args.points_stride)
+    sink = RerunSink(live, book=book, points_stride=args.points_stride, marker=args.viewer_marker)
     server = panel = None
     try:
         session = _session(args, sink)

@@ -3,7 +3,9 @@
 The sink logs only these paths, the layouts (layouts/blueprints.py) take their view origins
 and contents from them, and docs/app.md's entity table names exactly them (tested). A path
 is a template: ``{i}`` is a keyframe index, ``{stage}`` a pipeline stage (timing), ``{method}``
-an initialization method; the placeholders in ``CHOICES`` take one of a fixed set of values.
+an initialization method, ``{check}`` a check's name (its failure reason), ``{plot}`` an evidence
+plot, ``{config}`` a configuration id (overview); the placeholders in ``CHOICES`` take one of a
+fixed set of values.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ POSE_SOURCES = ("estimate", "truth")
 ERROR_METRICS = ("gravity_deg", "velocity_mps", "scale_pct")
 ESTIMATE_STAGES = ("linear", "refined")
 COMPARE_METRICS = (*ERROR_METRICS, "total_ms")
+EVIDENCE_CATEGORIES = ("obs", "lin", "nl", "cov")
 
 #: Placeholder -> its values; any other placeholder is free (see ``FREE``).
 CHOICES: dict[str, tuple[str, ...]] = {
@@ -23,9 +26,17 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "metric": ERROR_METRICS,
     "estimate": ESTIMATE_STAGES,
     "compare_metric": COMPARE_METRICS,
+    "category": EVIDENCE_CATEGORIES,
 }
 #: Free placeholder -> the regular expression its values match.
-FREE = {"i": r"\d+", "stage": r"[a-z][a-z0-9_]*", "method": r"[a-z][a-z0-9_]*"}
+FREE = {
+    "i": r"\d+",
+    "stage": r"[a-z][a-z0-9_]*",
+    "method": r"[a-z][a-z0-9_]*",
+    "plot": r"[a-z][a-z0-9_]*",
+    "check": r"[a-z]+\.[a-z0-9_]+",
+    "config": r"[0-9a-f]{8}",
+}
 
 # ---------------------------------------------------------------- 3D scene (frame W)
 WORLD = "world"
@@ -34,14 +45,21 @@ POINTS_SAMPLED = "world/points/sampled"
 POINTS_REGIONS = "world/points/regions"
 SCALE_GRID = "world/scale_grid"
 GRAVITY = "world/gravity/{gravity}"
-KEYFRAME = "world/keyframes/{pose}/kf{i}"
+TRUTH_PATH = "world/truth_path"
 COMPARE_GRAVITY = "world/compare/{method}"
-# ---------------------------------------------------------------- keyframe images
-CAMERA = "camera"
-IMAGE = "camera/kf{i}/image"
-SAMPLES_2D = "camera/kf{i}/samples"
-TRACKS = "camera/kf{i}/tracks"
+# ---------------------------------------------------------------- keyframes (Rerun's SfM layout)
+# The camera entity holds the pose (Transform3D) and the static Pinhole; the keyframe image
+# and the 2D samples and tracks are its children, so they overlay the image in its 2D view
+# and sit on the frustum in 3D.
+KEYFRAME = "world/keyframes/{pose}/kf{i}"
+IMAGE = "world/keyframes/estimate/kf{i}/image"
+SAMPLES_2D = "world/keyframes/estimate/kf{i}/image/samples"
+TRACKS = "world/keyframes/estimate/kf{i}/image/tracks"
 # ---------------------------------------------------------------- diagnostics
+ATTEMPT = "diagnostics/attempt"
+CHECKS = "diagnostics/checks"
+MARGIN = "diagnostics/margins/{check}"
+EVIDENCE = "diagnostics/evidence/{category}/{plot}"
 FAILURE = "diagnostics/failure"
 ERROR = "diagnostics/errors/{metric}/{estimate}"
 TIMING = "diagnostics/timing_ms/{stage}"
@@ -51,10 +69,12 @@ PARAMS = "diagnostics/params"
 PARAMS_TEXT = "diagnostics/params_text"
 REQUESTS = "diagnostics/requests"
 COMPARE_METRIC = "diagnostics/compare/{method}/{compare_metric}"
+MARKER = "diagnostics/marker"
 # ---------------------------------------------------------------- sequence overview
-OVERVIEW_OUTCOME = "overview/outcome"
-OVERVIEW_GRAVITY = "overview/gravity_deg"
-OVERVIEW_SUCCESS = "overview/success"
+OVERVIEW_PARAMS = "overview/{config}/params"
+OVERVIEW_OUTCOME = "overview/{config}/outcome"
+OVERVIEW_GRAVITY = "overview/{config}/gravity_deg"
+OVERVIEW_SUCCESS = "overview/{config}/success"
 
 #: The table (docs/app.md, "Entity paths").
 ENTITY_PATHS = (
@@ -64,12 +84,16 @@ ENTITY_PATHS = (
     POINTS_REGIONS,
     SCALE_GRID,
     GRAVITY,
+    TRUTH_PATH,
     KEYFRAME,
-    COMPARE_GRAVITY,
-    CAMERA,
     IMAGE,
     SAMPLES_2D,
     TRACKS,
+    COMPARE_GRAVITY,
+    ATTEMPT,
+    CHECKS,
+    MARGIN,
+    EVIDENCE,
     FAILURE,
     ERROR,
     TIMING,
@@ -79,6 +103,8 @@ ENTITY_PATHS = (
     PARAMS_TEXT,
     REQUESTS,
     COMPARE_METRIC,
+    MARKER,
+    OVERVIEW_PARAMS,
     OVERVIEW_OUTCOME,
     OVERVIEW_GRAVITY,
     OVERVIEW_SUCCESS,
@@ -92,8 +118,10 @@ GRAVITY_ROOT = "world/gravity"
 KEYFRAMES_ROOT = "world/keyframes"
 ERRORS_ROOT = "diagnostics/errors"
 TIMING_ROOT = "diagnostics/timing_ms"
+MARGINS_ROOT = "diagnostics/margins"
+EVIDENCE_ROOT = "diagnostics/evidence"
 OVERVIEW_ROOT = "overview"
-CAMERA_KF = "camera/kf{i}"
+CAMERA_KF = "world/keyframes/estimate/kf{i}"
 
 _PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
@@ -126,8 +154,8 @@ _REGEXES = tuple((t, _regex(t)) for t in ENTITY_PATHS)
 
 
 def template_of(path: str) -> str | None:
-    """The table template a concrete path instantiates (``camera/kf3/image`` -> ``IMAGE``),
-    or None when the path is not in the table."""
+    """The table template a concrete path instantiates (``world/keyframes/estimate/kf3/image``
+    -> ``IMAGE``), or None when the path is not in the table."""
     path = path.lstrip("/")
     for template, rx in _REGEXES:
         if rx.match(path):

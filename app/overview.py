@@ -8,7 +8,9 @@ user's requests (they always go first); ``run_overview`` runs it to the end.
 
 from __future__ import annotations
 
+import hashlib
 import html
+import json
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ffinit_core.init.records import InitResult
+from ffinit_core.methods.base import CancelToken
 
 OUTCOMES = ("success", "obs", "lin", "nl", "cov", "error")
 OUTCOME_COLORS = {
@@ -26,25 +29,36 @@ OUTCOME_COLORS = {
     "nl": "#d62728",
     "cov": "#9467bd",
     "error": "#000000",
+    "cancelled": "#607d8b",
 }
 
 
 @dataclass(frozen=True)
 class OverviewEntry:
-    """One window: its index, newest frame time, outcome, reason and gravity error (deg)."""
+    """One window: its index, newest frame time, outcome, reason, gravity error (deg) and the
+    id of the configuration it ran with (``config_id``)."""
 
     window_index: int
     t_new_ns: int
     outcome: str
     reason: str
     gravity_deg: float | None
+    config_id: str = ""
+
+
+def config_id(options: dict[str, Any]) -> str:
+    """8 hex digits naming a configuration (every option by its table name): overview runs
+    of different options never share a Rerun entity, so a saved recording keeps them apart."""
+    text = json.dumps({k: options[k] for k in sorted(options)}, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
 def outcome_of(result: InitResult) -> str:
     """success, or the failure category."""
     if result.success or result.failure is None:
         return "success"
-    return result.failure.category if result.failure.category in OUTCOMES else "error"
+    category = result.failure.category
+    return category if category in OUTCOMES or category == "cancelled" else "error"
 
 
 def gravity_error(result: InitResult) -> float | None:
@@ -57,10 +71,12 @@ def gravity_error(result: InitResult) -> float | None:
     return None
 
 
-def entry_of(window_index: int, t_new_ns: int, result: InitResult) -> OverviewEntry:
+def entry_of(
+    window_index: int, t_new_ns: int, result: InitResult, config: str = ""
+) -> OverviewEntry:
     reason = "ok" if result.failure is None else result.failure.reason
     return OverviewEntry(
-        window_index, int(t_new_ns), outcome_of(result), reason, gravity_error(result)
+        window_index, int(t_new_ns), outcome_of(result), reason, gravity_error(result), config
     )
 
 
@@ -75,7 +91,11 @@ class OverviewJob:
     """The overview of one configuration; ``step()`` runs the next window.
 
     session: the ffinit_core.session.InitializerSession the panel runs on;
-    sink: optional RerunSink receiving each entry on ``sensor_time``.
+    sink: optional RerunSink receiving each entry on ``sensor_time`` under ``config_id``.
+    ``cancel()`` ends the job and stops its running step at the step's next checkpoint (a
+    parameter change must not wait for a slow window of the old configuration);
+    ``interrupt()`` stops the running step only (a user's request goes first), and the
+    window is run again by the next step.
     """
 
     session: Any
@@ -84,10 +104,21 @@ class OverviewJob:
     entries: list[OverviewEntry] = field(default_factory=list)
     cancelled: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    _step: CancelToken = field(default_factory=CancelToken)
 
     def __post_init__(self) -> None:
         self.config = self.session.config(self.params)
         self.ends = self.session.attempt_times(self.config.window.window_s)
+        self.config_id = config_id(self.config.to_dict())
+        if self.sink is not None and hasattr(self.sink, "log_overview_config"):
+            self.sink.log_overview_config(self.config_id, self.config.to_dict())
+
+    def cancel(self) -> None:
+        self.cancelled = True
+        self._step.cancel("the overview was restarted")
+
+    def interrupt(self) -> None:
+        self._step.cancel("a request came first")
 
     @property
     def total(self) -> int:
@@ -103,14 +134,21 @@ class OverviewJob:
             return False
         k = len(self.entries)
         t_new = int(self.ends[k])
-        result = self.session.attempt(t_new, self.config)
-        entry = entry_of(k, t_new, result)
+        self._step = token = CancelToken()
+        if self.cancelled:  # cancelled between the check above and the new token
+            return False
+        result = self.session.attempt(t_new, self.config, cancel=token)
+        if token.cancelled:  # interrupted or cancelled: nothing to keep from this window
+            return not self.cancelled
+        entry = entry_of(k, t_new, result, self.config_id)
         with self._lock:
             if self.cancelled:
                 return False
             self.entries.append(entry)
         if self.sink is not None:
-            self.sink.log_overview_entry(t_new, entry.outcome, entry.reason, entry.gravity_deg)
+            self.sink.log_overview_entry(
+                t_new, entry.outcome, entry.reason, entry.gravity_deg, self.config_id
+            )
         return not self.done
 
     def snapshot(self) -> list[OverviewEntry]:

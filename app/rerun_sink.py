@@ -3,11 +3,20 @@
 The paths are an API (``app.entities``, docs/app.md): layouts, tests and users' scripts rely
 on them. The 3D content is the attempt's ``AttemptScene`` (app/scene.py), built here once
 when the result arrives and kept (``scene_for``) so the viser panel draws the same object.
+The checks, their evidence (app/evidence.py) and a title saying which attempt, window and
+time the views show are logged with every attempt.
 
 Two timelines: ``attempt`` (sequence, one per attempt of the session) and ``sensor_time``
 (duration since the sequence's first camera frame, of the attempt's newest frame). Every
 log call is a ``LogOp`` sent to the live stream at once and committed to the
 ``RecordingBook`` (app/recording.py) with its attempt as one unit.
+
+Static data is logged once: view coordinates and the annotation context on ``world``, and
+each keyframe's Pinhole (its intrinsics; the frustum size is logged per attempt). Nothing of
+an earlier attempt stays visible, and no ``Clear`` is used (a Clear over a Pinhole's entity
+breaks Rerun's transform tree: "does not form the root of a 2D subspace"): every entity the
+previous attempt logged and this one did not is logged empty (``Archetype.cleared()``), and
+a keyframe without a pose this time keeps its entity with a frustum too small to see.
 """
 
 from __future__ import annotations
@@ -19,6 +28,8 @@ import numpy as np
 import rerun as rr
 
 from app import entities as E
+from app.check_table import checks_markdown
+from app.evidence import evidence_plots, fmt, layout, legend_markdown
 from app.recording import LogOp, RecordingBook, StreamTarget
 from app.scene import (
     BLUE,
@@ -32,10 +43,16 @@ from app.scene import (
     compare_gravity,
     palette,
 )
+from app.viewer_marker import marker_image
 from ffinit_core.init.records import Failure, InitResult, LinearSystem, RansacResult, Window
 
 CLASS_INLIER, CLASS_OUTLIER = 0, 1
 FRUSTUM_DEPTH_M = 0.15
+#: The frustum of a keyframe without a pose in this attempt (kept, not cleared: see above).
+HIDDEN_DEPTH_M = 1e-4
+#: Scale labels are drawn for grids up to this n; beyond, they show on hover (n = 5 gives 25
+#: labels over one plane, which overlap) and the panel lists the scales.
+MAX_LABELLED_GRID = 3
 
 
 class RerunSink:
@@ -44,6 +61,7 @@ class RerunSink:
     sequence gives the calibration (R_I_C, p_I_C) and t0; grid the model-grid camera
     (``.K``, ``.width``, ``.height``) for the frusta; both optional (tests, unknown data).
     points_stride: every n-th point-map pixel goes to ``world/points/all``.
+    marker: log the attempt number as an image (app/viewer_marker.py) after every attempt.
     """
 
     def __init__(
@@ -55,6 +73,7 @@ class RerunSink:
         book: RecordingBook | None = None,
         points_stride: int = 8,
         jpeg_quality: int = 85,
+        marker: bool = False,
     ):
         self.target = StreamTarget(rec) if rec is not None else None
         self.sequence = sequence
@@ -62,32 +81,45 @@ class RerunSink:
         self.book = book
         self.points_stride = points_stride
         self.jpeg_quality = jpeg_quality
+        self.marker = marker
         self._ops: list[LogOp] = []
         self._times: tuple = ()
         self._records: dict[str, Any] = {}  # this attempt's, until its scene is built
         self._scene: tuple[int, AttemptScene] | None = None
+        self._head = ""  # "attempt k · window w · t = x s"
+        self._logged: dict[str, set[type]] = {}  # entities the previous attempt logged
+        self._now: dict[str, set[type]] = {}  # ... and this one
+        self._pinholes: set[str] = set()  # keyframe entities with their static Pinhole
+        self._keyframes: dict[str, int] = {"estimate": 0, "truth": 0}  # entities created
         self.attempt = -1
         self.request_count = 0
         self._log_static()
 
     # ----------------------------------------------------------------- plumbing
-    def _emit(self, path: str, archetype: Any, static: bool = False, commit: bool = False) -> None:
+    def _emit(
+        self, path: str, archetype: Any, static: bool = False, commit: bool = False,
+        track: bool = True,
+    ) -> None:  # fmt: skip
+        """Log one op: live now, into the book with the attempt (or at once: ``commit``);
+        ``track``: remember that this attempt logged the entity (end_attempt empties the
+        entities an attempt no longer logs)."""
         op = LogOp(path, archetype, static, () if static else self._times)
         if self.target is not None:
             self.target.apply(op)
         if commit:
             if self.book is not None:
                 self.book.commit([op])
-        else:
-            self._ops.append(op)
+            return
+        self._ops.append(op)
+        if track:
+            self._now.setdefault(path, set()).add(type(archetype))
 
     def _log_static(self) -> None:
-        self._emit(E.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, commit=True)
         classes = rr.AnnotationContext(
             [(CLASS_INLIER, "inlier", GREEN), (CLASS_OUTLIER, "outlier", RED)]
         )
-        for path in (E.POINTS_SAMPLED, E.CAMERA):
-            self._emit(path, classes, static=True, commit=True)
+        self._emit(E.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, commit=True)
+        self._emit(E.WORLD, classes, static=True, commit=True)
 
     def sensor_time_s(self, t_ns: int) -> float:
         t0 = self.sequence.t0_ns if self.sequence is not None else 0
@@ -114,25 +146,35 @@ class RerunSink:
         self._ops = []
         self._records = {}
         self._scene = None
+        self._now = {}
         self._times = (
             ("attempt", "sequence", self.attempt),
             ("sensor_time", "duration", self.sensor_time_s(t_new_ns)),
         )
-        for root in (E.WORLD, E.CAMERA):  # nothing of the previous attempt stays visible
-            self._emit(root, rr.Clear(recursive=True))
+        window = params.get("window_index")
+        where = f" · window {window}" if window is not None else ""
+        self._head = f"attempt {self.attempt}{where} · t = {self.sensor_time_s(t_new_ns):.2f} s"
         text = json.dumps(_jsonable(params), sort_keys=True)
         self._emit(
             E.PARAMS,
             rr.AnyValues(attempt_index=self.attempt, t_new_ns=int(t_new_ns), params_json=text),
         )
-        lines = [f"# attempt {self.attempt}", "", "| parameter | value |", "|---|---|"]
+        lines = [f"# {self._head}", "", "| parameter | value |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in sorted(_jsonable(params).items())]
         self._emit(E.PARAMS_TEXT, rr.TextDocument("\n".join(lines), media_type="text/markdown"))
 
     def end_attempt(self) -> None:
-        """Commit the attempt's ops to the book as one unit."""
+        """Empty what the previous attempt logged and this one did not, log the marker, and
+        commit the attempt's ops to the book as one unit."""
+        for path in sorted(set(self._logged) - set(self._now)):
+            for kind in self._logged[path]:
+                if hasattr(kind, "cleared"):
+                    self._emit(path, kind.cleared(), track=False)
+        if self.marker:
+            self._emit(E.MARKER, rr.Image(marker_image(self.attempt)), track=False)
         if self.book is not None:
             self.book.commit(self._ops)
+        self._logged, self._now = self._now, {}
         self._ops = []
         self._records = {}
 
@@ -198,12 +240,62 @@ class RerunSink:
         scene = attempt_scene(result, self._records, self.R_I_C, self.p_I_C, self.points_stride)
         self._records = {}  # the scene holds what is drawn; the point maps can go
         self._scene = (self.attempt, scene)
+        self._log_title(result)
         self.log_scene(scene)
         self._log_errors(result.errors)
         for stage, ms in (result.timing_ms or {}).items():
             if ms is not None:
                 self._emit(E.TIMING.format(stage=stage), rr.Scalars(float(ms)))
+        self._log_checks(result)
+        self._log_evidence(result)
         self._log_failure(result.failure)
+
+    def _log_title(self, result: InitResult) -> None:
+        """``diagnostics/attempt``: which attempt, window and time every view shows."""
+        f = result.failure
+        verdict = "SUCCESS" if f is None else f"FAILED · {f.category} · {f.reason}"
+        text = f"## {self._head}\n\n{result.method} · {result.model} · **{verdict}**"
+        self._emit(E.ATTEMPT, rr.TextDocument(text, media_type="text/markdown"))
+
+    def _log_checks(self, result: InitResult) -> None:
+        """The checks table (markdown + machine-readable JSON) and each check's room."""
+        doc = f"### checks · {self._head}\n\n{checks_markdown(result.checks)}\n\n"
+        doc += legend_markdown()
+        data = json.dumps([c.to_dict() for c in result.checks])
+        self._emit(E.CHECKS, rr.TextDocument(doc, media_type="text/markdown"))
+        self._emit(E.CHECKS, rr.AnyValues(attempt_index=self.attempt, checks_json=data))
+        seen = set()
+        for c in result.checks:
+            slack = c.slack
+            if c.name in seen or slack is None or not np.isfinite(slack):
+                continue
+            seen.add(c.name)
+            self._emit(E.MARGIN.format(check=c.name), rr.Scalars(100.0 * float(slack)))
+
+    def _log_evidence(self, result: InitResult) -> None:
+        """Every evidence plot as 2D line strips and labels in its pixel box."""
+        for plot in evidence_plots(result):
+            geo = layout(plot, f"{self._head} · ")
+            category, name = plot.key.split("/", 1)
+            path = E.EVIDENCE.format(category=category, plot=name)
+            self._emit(
+                path,
+                rr.LineStrips2D(
+                    [pts for pts, _, _ in geo.strips],
+                    colors=[rgb for _, rgb, _ in geo.strips],
+                    radii=[0.5 * w for _, _, w in geo.strips],
+                ),
+            )
+            self._emit(
+                path,
+                rr.Points2D(
+                    [(x + 3.0 * len(t), y - 3.0) for x, y, t, _ in geo.texts],
+                    labels=[t for _, _, t, _ in geo.texts],
+                    colors=[rgb for _, _, _, rgb in geo.texts],
+                    radii=0.01,
+                    show_labels=True,
+                ),
+            )
 
     def log_scene(self, scene: AttemptScene) -> None:
         """The attempt's 3D scene and its 2D samples (under the current attempt's times)."""
@@ -233,6 +325,7 @@ class RerunSink:
             colors = palette(max(scene.n_keyframes, 1))[scene.points_all_frame]
             self._emit(E.POINTS_ALL, rr.Points3D(scene.points_all, colors=colors, radii=0.005))
         if scene.grid_strips is not None:
+            n = int(round(len(scene.grid_strips) ** 0.5))
             self._emit(
                 E.SCALE_GRID,
                 rr.LineStrips3D(
@@ -240,39 +333,58 @@ class RerunSink:
                     labels=scene.grid_labels,
                     colors=GREY,
                     radii=0.004,
-                    show_labels=True,
+                    show_labels=n <= MAX_LABELLED_GRID,
                 ),
             )
         for name, vec in scene.gravity.items():
-            v = np.zeros((0, 3)) if vec is None else vec[None]
+            if vec is None:
+                continue  # not estimated: the entity is emptied at the end of the attempt
             self._emit(
                 E.GRAVITY.format(gravity=name),
                 rr.Arrows3D(
-                    origins=np.zeros_like(v),
-                    vectors=v,
+                    origins=np.zeros((1, 3)),
+                    vectors=vec[None],
                     colors=GRAVITY_COLORS[name],
-                    labels=[name] * len(v),
+                    labels=[name],
                     radii=0.01,
                 ),
             )
-        for which, (R_W_C, p_W_C) in scene.cameras.items():
-            self._log_frusta(which, R_W_C, p_W_C, BLUE if which == "estimate" else GREEN, scene)
-
-    def _log_frusta(self, which: str, R_W_C, p_W_C, color, scene: AttemptScene) -> None:
-        K, width, height = self._grid_camera(scene)
-        for i in range(R_W_C.shape[0]):
-            path = E.KEYFRAME.format(pose=which, i=i)
-            self._emit(path, rr.Transform3D(translation=p_W_C[i], mat3x3=R_W_C[i]))
+        if scene.truth_path is not None and len(scene.truth_path) > 1:
             self._emit(
-                path,
-                rr.Pinhole(
+                E.TRUTH_PATH,
+                rr.LineStrips3D([scene.truth_path], colors=GREEN, radii=0.004, labels=["truth"]),
+            )
+        for which in E.POSE_SOURCES:
+            color = BLUE if which == "estimate" else GREEN
+            self._log_frusta(which, scene.cameras.get(which), color, scene)
+
+    def _log_frusta(self, which: str, cameras, color, scene: AttemptScene) -> None:
+        """Every keyframe entity of ``which`` created so far: its pose and frustum, or (no
+        pose this attempt) the identity and a frustum too small to see."""
+        n_now = 0 if cameras is None else len(cameras[1])
+        n = max(self._keyframes[which], n_now)
+        self._keyframes[which] = n
+        K, width, height = self._grid_camera(scene)
+        for i in range(n):
+            path = E.KEYFRAME.format(pose=which, i=i)
+            if path not in self._pinholes:
+                self._pinholes.add(path)
+                pinhole = rr.Pinhole(
                     image_from_camera=K,
                     resolution=[width, height],
-                    image_plane_distance=FRUSTUM_DEPTH_M,
-                    color=color,
                     camera_xyz=rr.ViewCoordinates.RDF,
-                ),
-            )
+                    color=color,
+                )
+                self._emit(path, pinhole, static=True, commit=True)
+            if i < n_now:
+                R_W_C, p_W_C = cameras
+                pose = rr.Transform3D(translation=p_W_C[i], mat3x3=R_W_C[i])
+                depth = FRUSTUM_DEPTH_M
+            else:
+                pose = rr.Transform3D(translation=np.zeros(3), mat3x3=np.eye(3))
+                depth = HIDDEN_DEPTH_M
+            self._emit(path, pose)
+            self._emit(path, rr.Pinhole.from_fields(image_plane_distance=depth))
 
     def _grid_camera(self, scene: AttemptScene) -> tuple[np.ndarray, int, int]:
         if self.grid is not None:
@@ -289,36 +401,38 @@ class RerunSink:
                     self._emit(E.ERROR.format(metric=key, estimate=stage), rr.Scalars(float(value)))
 
     def _log_failure(self, failure: Failure | None) -> None:
+        """The outcome log: the whole message, with the attempt, window and time."""
         if failure is None:
-            self._emit(E.FAILURE, rr.TextLog(f"attempt {self.attempt}: success", level="INFO"))
+            self._emit(E.FAILURE, rr.TextLog(f"{self._head}: success", level="INFO"))
             return
-        text = f"attempt {self.attempt}: [{failure.category}] {failure.reason}: {failure.message}"
-        if failure.measured is not None and failure.threshold is not None:
-            text += f" (measured {failure.measured:.4g}, threshold {failure.threshold:.4g})"
         self._emit(
-            E.FAILURE, rr.TextLog(text, level="ERROR" if failure.category == "error" else "WARN")
+            E.FAILURE,
+            rr.TextLog(
+                f"{self._head}: {failure_text(failure)}",
+                level="ERROR" if failure.category == "error" else "WARN",
+            ),
         )
 
     # ----------------------------------------------------------------- compare and overview
     def log_compare(self, results: dict[str, InitResult]) -> None:
-        """FF, SC and Dong-Si on the same window: their gravity arrows, errors and timings.
+        """Every method on the same window: their gravity arrows, errors and timings.
 
         The arrows join the attempt's scene (``scene.compare``), which the panel draws."""
         arrows = compare_gravity(results)
         if self._scene is not None:
             self._scene[1].compare = arrows
         for method, res in results.items():
-            vec = np.zeros((0, 3)) if arrows[method] is None else arrows[method][None]
-            self._emit(
-                E.COMPARE_GRAVITY.format(method=method),
-                rr.Arrows3D(
-                    origins=np.zeros_like(vec),
-                    vectors=vec,
-                    labels=[method] * len(vec),
-                    colors=METHOD_COLORS.get(method, GREY),
-                    radii=0.01,
-                ),
-            )
+            if arrows[method] is not None:
+                self._emit(
+                    E.COMPARE_GRAVITY.format(method=method),
+                    rr.Arrows3D(
+                        origins=np.zeros((1, 3)),
+                        vectors=arrows[method][None],
+                        labels=[method],
+                        colors=METHOD_COLORS.get(method, GREY),
+                        radii=0.01,
+                    ),
+                )
             stage = "refined" if res.refined is not None else "linear"
             for key in E.ERROR_METRICS:
                 value = (res.errors or {}).get(f"{key}_{stage}")
@@ -334,27 +448,71 @@ class RerunSink:
                     rr.Scalars(float(total)),
                 )
 
+    def log_overview_config(self, config_id: str, params: dict[str, Any]) -> None:
+        """The options of one overview run (static, under its configuration id)."""
+        op = LogOp(
+            E.OVERVIEW_PARAMS.format(config=config_id),
+            rr.AnyValues(params_json=json.dumps(_jsonable(params), sort_keys=True)),
+            True,
+        )
+        if self.target is not None:
+            self.target.apply(op)
+        if self.book is not None:
+            self.book.commit([op])
+
     def log_overview_entry(
-        self, t_new_ns: int, outcome: str, reason: str, gravity_deg: float | None
+        self,
+        t_new_ns: int,
+        outcome: str,
+        reason: str,
+        gravity_deg: float | None,
+        config_id: str = "00000000",
     ) -> None:
-        """One window of the sequence overview, on ``sensor_time`` only."""
+        """One window of the sequence overview, on ``sensor_time`` only, under the id of its
+        configuration (runs of different options never share an entity)."""
         times = (("sensor_time", "duration", self.sensor_time_s(t_new_ns)),)
         level = "INFO" if outcome == "success" else "WARN"
+        c = config_id
         ops = [
             LogOp(
-                E.OVERVIEW_OUTCOME, rr.TextLog(f"{outcome}: {reason}", level=level), False, times
+                E.OVERVIEW_OUTCOME.format(config=c),
+                rr.TextLog(f"{outcome}: {reason}", level=level),
+                False,
+                times,
             ),
             LogOp(
-                E.OVERVIEW_SUCCESS, rr.Scalars(1.0 if outcome == "success" else 0.0), False, times
+                E.OVERVIEW_SUCCESS.format(config=c),
+                rr.Scalars(1.0 if outcome == "success" else 0.0),
+                False,
+                times,
             ),
         ]
         if gravity_deg is not None and np.isfinite(gravity_deg):
-            ops.append(LogOp(E.OVERVIEW_GRAVITY, rr.Scalars(float(gravity_deg)), False, times))
+            ops.append(
+                LogOp(
+                    E.OVERVIEW_GRAVITY.format(config=c),
+                    rr.Scalars(float(gravity_deg)),
+                    False,
+                    times,
+                )
+            )
         for op in ops:
             if self.target is not None:
                 self.target.apply(op)
         if self.book is not None:
             self.book.commit(ops)
+
+
+def failure_text(failure: Failure) -> str:
+    """``[cat] reason: message (measured x, threshold y, margin z)`` with plain numbers."""
+    text = f"[{failure.category}] {failure.reason}: {failure.message}"
+    if failure.measured is not None and failure.threshold is not None:
+        margin = failure.measured - failure.threshold
+        text += (
+            f" (measured {fmt(failure.measured)}, threshold {fmt(failure.threshold)}, "
+            f"margin {'+' if margin > 0 else ''}{fmt(margin)})"
+        )
+    return text
 
 
 def _jsonable(values: dict[str, Any]) -> dict[str, Any]:

@@ -44,7 +44,8 @@ class AttemptScene:
     ``stride``); grid_strips [n*n] closed 5-point outlines with grid_labels; gravity
     {linear, refined, truth}: -g/|g| in W (1 m) or None; cameras {estimate, truth}:
     (R_W_C [N,3,3], p_W_C [N,3]); compare {method: -g/|g| in W or None} in compare mode;
-    image_hw: the keyframe images' size when the window carried them.
+    image_hw: the keyframe images' size when the window carried them; truth_path [P,3]: the
+    true IMU positions over the window in W (placed like the truth cameras).
     """
 
     R_W_I0: np.ndarray
@@ -66,6 +67,7 @@ class AttemptScene:
     cameras: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     compare: dict[str, np.ndarray | None] | None = None
     image_hw: tuple[int, int] | None = None
+    truth_path: np.ndarray | None = None
 
     def points_all_every(self, stride: int) -> tuple[np.ndarray, np.ndarray]:
         """(points [P',3], frame [P']) at about every ``stride``-th pixel: every k-th point of
@@ -176,6 +178,8 @@ def attempt_scene(
         )  # truth seen from I0, placed like the estimate
         R = np.einsum("ab,nbc->nac", R_W_G, np.asarray(truth.R_G_Ii))
         scene.cameras["truth"] = cams(R, np.asarray(truth.p_G_Ii) @ R_W_G.T)
+        if truth.path_G is not None:
+            scene.truth_path = np.asarray(truth.path_G, float) @ R_W_G.T
     return scene
 
 

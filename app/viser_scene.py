@@ -59,6 +59,10 @@ def draw_attempt(scene: Any, geo: AttemptScene, grid: Any = None) -> dict[str, A
                 head_radius=0.03,
                 head_length=0.08,
             )
+    if geo.truth_path is not None and len(geo.truth_path) > 1:
+        name = "/attempt/truth_path"
+        segs = np.stack([geo.truth_path[:-1], geo.truth_path[1:]], 1).astype(np.float32)
+        nodes[name] = scene.add_line_segments(name, segs, GREEN, thickness=0.006)
     fov, aspect = frustum_shape(grid)
     for which, (R_W_C, p_W_C) in geo.cameras.items():
         color = BLUE if which == "estimate" else GREEN

@@ -45,14 +45,17 @@ class LatestWorker:
         on_dropped: Callable[[Request], None] | None = None,
         on_error: Callable[[Request, BaseException], None] | None = None,
         idle_step: Callable[[], bool] | None = None,
+        on_submit: Callable[[Request], None] | None = None,
     ):
         self._handle = handle
         self._on_dropped = on_dropped
         self._on_error = on_error
+        self._on_submit = on_submit  # e.g. interrupt a running background step
         self.idle_step = idle_step  # returns True while it has more background work
         self._pending: Request | None = None
         self._busy = False
         self._background = idle_step is not None
+        self._wakes = 0  # wake() calls: background work announced while a step ran
         self._cv = threading.Condition()
         self._stop = False
         self.ran = 0
@@ -64,15 +67,34 @@ class LatestWorker:
         with self._cv:
             stale, self._pending = self._pending, request
             self._cv.notify_all()
+        if self._on_submit is not None:
+            self._on_submit(request)
         if stale is not None:
             self.dropped += 1
             if self._on_dropped is not None:
                 self._on_dropped(stale)
 
+    def drop_pending(self) -> Request | None:
+        """Forget the request not yet started (Cancel); returns it."""
+        with self._cv:
+            stale, self._pending = self._pending, None
+            self._cv.notify_all()
+        if stale is not None:
+            self.dropped += 1
+            if self._on_dropped is not None:
+                self._on_dropped(stale)
+        return stale
+
+    def queued(self) -> int:
+        """Requests waiting (0 or 1: the newest replaces any other)."""
+        with self._cv:
+            return int(self._pending is not None)
+
     def wake(self) -> None:
         """New background work exists (e.g. the overview was restarted)."""
         with self._cv:
             self._background = True
+            self._wakes += 1
             self._cv.notify_all()
 
     def _loop(self) -> None:
@@ -86,6 +108,7 @@ class LatestWorker:
                     return
                 request, self._pending = self._pending, None
                 self._busy = True
+                wakes = self._wakes
             try:
                 if request is not None:
                     try:
@@ -103,7 +126,9 @@ class LatestWorker:
                         traceback.print_exc()
                         more = False
                     with self._cv:
-                        self._background = more and self._background
+                        # a wake() during the step announced new work (a restarted
+                        # overview): the finished step's "no more" must not discard it
+                        self._background = more or self._wakes != wakes
             finally:
                 with self._cv:
                     self._busy = False
@@ -164,10 +189,13 @@ def run_request(
     compare: bool = False,
     sink: Any = None,
     attempt: int = 0,
+    cancel: Any = None,
 ) -> AttemptOutcome:
     """The attempt at ``window_index`` with option overrides ``params``, reported to the sink
     (and every registered method on the same window when comparing); never raises for a bad
-    attempt or a bad parameter (that is the outcome's ``error``)."""
+    attempt or a bad parameter (that is the outcome's ``error``). cancel: a CancelToken
+    (methods.base) that stops the attempt (and the compare) when set: a ``cancelled``
+    result, not an error."""
     start = time.perf_counter()
     try:
         config = session.config(params)
@@ -180,7 +208,7 @@ def run_request(
     recorder = StageRecorder()
     observers = ((sink,) if sink is not None else ()) + (recorder,)
     try:
-        result = session.attempt(t_new_ns, config, observers=observers)
+        result = session.attempt(t_new_ns, config, observers=observers, cancel=cancel)
     except Exception as exc:  # noqa: BLE001 - a bug in an attempt is shown, the app goes on
         log.exception("the attempt at %d raised", t_new_ns)
         if sink is not None:
@@ -195,7 +223,7 @@ def run_request(
         compared = {config.method: result}
         for method in session.methods():
             if method != config.method:
-                compared[method] = session.attempt(t_new_ns, config, method=method)
+                compared[method] = session.attempt(t_new_ns, config, method=method, cancel=cancel)
         if sink is not None:
             sink.log_compare(compared)
     if sink is not None:

@@ -1,14 +1,18 @@
 """Rerun blueprints of the visual debugger, defined in code (the .rbl files are generated).
 
 Three layouts over the entity tree of ``app.entities`` (documented in docs/app.md):
-- ``overview``: 3D scene, keyframe images with samples, error / timing plots, failure log;
-- ``failure_diagnosis``: failure log and parameters first, then singular values, inlier
-  ratio and the per-window overview on ``sensor_time``;
+- ``overview``: which attempt, window and time is shown (a title), the 3D scene with the
+  keyframe frusta and their images, the images with their samples, the checks table, the
+  outcome log, the evidence of each check category, error / timing / margin plots;
+- ``failure_diagnosis``: the checks and the evidence first, then the failure log,
+  parameters and the per-window overview on ``sensor_time``;
 - ``scale_grid``: the inlier points coloured by region next to the scale grid and labels.
 
 ``write_rbl(out_dir)`` writes ``<name>.rbl`` for each; ``python -m layouts.blueprints``
 regenerates the files shipped in ``layouts/``. The recording application id is ``ffinit``:
-the stock viewer applies an .rbl only to recordings of the same application id.
+the stock viewer applies an .rbl only to recordings of the same application id. The
+blueprint is sent once with the recording (view names cannot follow the attempts; the
+``diagnostics/attempt`` title and the evidence plots' own titles say which attempt they show).
 """
 
 from __future__ import annotations
@@ -20,11 +24,13 @@ from pathlib import Path
 import rerun.blueprint as rrb
 
 from app import entities as E
+from app.evidence import BOX, PLOTS
 
 APPLICATION_ID = "ffinit"
 
 
 def _camera_views(num_keyframes: int) -> list[rrb.Spatial2DView]:
+    """One 2D view per keyframe, at its Pinhole: the image with its samples and tracks."""
     return [
         rrb.Spatial2DView(origin=E.CAMERA_KF.format(i=i), name=f"kf{i}")
         for i in range(num_keyframes)
@@ -35,29 +41,70 @@ def _errors_view() -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(origin=E.ERRORS_ROOT, name="errors (gravity °, v m/s, scale %)")
 
 
+def _title_view() -> rrb.TextDocumentView:
+    return rrb.TextDocumentView(origin=E.ATTEMPT, name="shown: attempt · window · time")
+
+
+def _checks_view() -> rrb.TextDocumentView:
+    return rrb.TextDocumentView(origin=E.CHECKS, name="checks (measured, threshold, margin)")
+
+
+def _evidence_tabs() -> rrb.Tabs:
+    """One tab per check category, a grid of its plots (each a 2D view of its pixel box)."""
+    bounds = rrb.VisualBounds2D(x_range=[0.0, BOX[0]], y_range=[0.0, BOX[1]])
+    tabs = []
+    for category, names in PLOTS.items():
+        views = [
+            rrb.Spatial2DView(
+                origin=E.EVIDENCE.format(category=category, plot=name),
+                name=f"{category}: {name}",
+                visual_bounds=bounds,
+            )
+            for name in names
+        ]
+        tabs.append(rrb.Grid(*views, name=f"evidence {category}"))
+    return rrb.Tabs(*tabs, name="evidence")
+
+
 def _time_panel() -> rrb.TimePanel:
     """Follow the ``attempt`` timeline: the newest attempt is what the viewer shows."""
     return rrb.TimePanel(timeline="attempt", play_state="following", state="collapsed")
 
 
-def overview(num_keyframes: int = 5) -> rrb.Blueprint:
-    """The default layout: what an attempt estimated against the truth, and why it failed."""
+def overview(num_keyframes: int = 5, marker: bool = False) -> rrb.Blueprint:
+    """The default layout: what an attempt estimated against the truth, which checks it
+    passed by how much, and the evidence of each. marker: a view of diagnostics/marker
+    (app/viewer_marker.py) beside the title."""
+    title: rrb.View | rrb.Container = _title_view()
+    if marker:
+        title = rrb.Horizontal(
+            title, rrb.Spatial2DView(origin=E.MARKER, name="marker"), column_shares=[4, 1]
+        )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
+                title,
                 rrb.Spatial3DView(
                     origin=E.WORLD,
                     name="scene (G, origin at I0)",
                     contents=[f"+ {E.WORLD}/**", f"- {E.POINTS_REGIONS}"],
                 ),
                 rrb.Horizontal(*_camera_views(num_keyframes)),
-                row_shares=[3, 1],
+                row_shares=[1, 6, 2],
             ),
             rrb.Vertical(
-                rrb.TextLogView(origin=E.FAILURE, name="outcome"),
-                _errors_view(),
-                rrb.TimeSeriesView(origin=E.TIMING_ROOT, name="timing ms"),
-                rrb.TextDocumentView(origin=E.PARAMS_TEXT, name="parameters"),
+                rrb.Tabs(
+                    _checks_view(),
+                    rrb.TextLogView(origin=E.FAILURE, name="outcome"),
+                    rrb.TextDocumentView(origin=E.PARAMS_TEXT, name="parameters"),
+                ),
+                _evidence_tabs(),
+                rrb.Tabs(
+                    _errors_view(),
+                    rrb.TimeSeriesView(origin=E.MARGINS_ROOT, name="check margins (%)"),
+                    rrb.TimeSeriesView(origin=E.TIMING_ROOT, name="timing ms"),
+                ),
+                row_shares=[3, 3, 2],
             ),
             column_shares=[3, 2],
         ),
@@ -67,19 +114,24 @@ def overview(num_keyframes: int = 5) -> rrb.Blueprint:
 
 
 def failure_diagnosis(num_keyframes: int = 5) -> rrb.Blueprint:
-    """Which check failed, by how much, and where along the sequence."""
+    """Which check failed, by how much, why, and where along the sequence."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
+                _title_view(),
+                _checks_view(),
                 rrb.TextLogView(origin=E.FAILURE, name="failure log"),
                 rrb.TextDocumentView(origin=E.PARAMS_TEXT, name="parameters"),
-                rrb.TextLogView(origin=E.OVERVIEW_OUTCOME, name="overview (sensor_time)"),
+                rrb.TextLogView(origin=E.OVERVIEW_ROOT, name="overview (sensor_time)"),
+                row_shares=[1, 4, 2, 2, 2],
             ),
             rrb.Vertical(
+                _evidence_tabs(),
                 rrb.BarChartView(origin=E.SINGULAR_VALUES, name="singular values"),
                 rrb.TimeSeriesView(origin=E.INLIER_RATIO, name="RANSAC inlier ratio"),
                 rrb.TimeSeriesView(origin=E.OVERVIEW_ROOT, name="overview gravity error °"),
                 rrb.Horizontal(*_camera_views(num_keyframes)),
+                row_shares=[4, 1, 1, 1, 2],
             ),
         ),
         _time_panel(),
@@ -104,7 +156,15 @@ def scale_grid() -> rrb.Blueprint:
                 name="inlier / outlier",
                 contents=[f"+ {E.POINTS_SAMPLED}", f"+ {E.SCALE_GRID}", f"+ {E.GRAVITY_ROOT}/**"],
             ),
-            rrb.Vertical(_errors_view(), rrb.TextLogView(origin=E.FAILURE)),
+            rrb.Vertical(
+                _title_view(),
+                rrb.Spatial2DView(
+                    origin=E.EVIDENCE.format(category="nl", plot="residual_regions"),
+                    name="residual per region",
+                ),
+                _errors_view(),
+                rrb.TextLogView(origin=E.FAILURE),
+            ),
             column_shares=[2, 2, 1],
         ),
         _time_panel(),

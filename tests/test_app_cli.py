@@ -28,13 +28,18 @@ def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
     attempts = [a for b in ent["diagnostics/params"] for a in b.column("attempt").to_pylist()]
     assert attempts == list(range(n))
     assert len(column(ent["diagnostics/failure"], "TextLog:text")) == n
-    assert len(column(ent["overview/outcome"], "TextLog:text")) == n
+    # one overview run: its entries under the id of its configuration, with its options
+    (config,) = {p.split("/")[1] for p in ent if p.startswith("overview/")}
+    options = json.loads(column(ent[f"overview/{config}/params"], "params_json")[0][0])
+    assert options["model"] == "perfect" and options["window"] == 0.5
+    assert len(column(ent[f"overview/{config}/outcome"], "TextLog:text")) == n
     # the emulated perfect model on a rendered room with a realistic IMU (noise, unknown
     # biases): every window initializes, and its gravity error against the simulator's truth
     # stays small (measured 0.24-0.49 deg over the 11 windows; the bias is not estimated
     # exactly in 0.5 s)
-    outcomes = [t[0] for t in column(ent["overview/outcome"], "TextLog:text")]
-    errors = np.array([v[0] for v in column(ent["overview/gravity_deg"], "Scalars:scalars")])
+    outcomes = [t[0] for t in column(ent[f"overview/{config}/outcome"], "TextLog:text")]
+    gravity = column(ent[f"overview/{config}/gravity_deg"], "Scalars:scalars")
+    errors = np.array([v[0] for v in gravity])
     assert all(o.startswith("success") for o in outcomes), outcomes
     assert len(errors) == n and np.all(np.isfinite(errors))
     assert np.all(errors < 1.0), errors

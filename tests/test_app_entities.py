@@ -57,12 +57,22 @@ def readme_paths() -> set[str]:
 
 
 def test_template_matching_on_hand_written_paths():
-    assert E.template_of("camera/kf3/image") == E.IMAGE
+    assert E.template_of("world/keyframes/estimate/kf3/image") == E.IMAGE
+    assert E.template_of("world/keyframes/estimate/kf3/image/samples") == E.SAMPLES_2D
     assert E.template_of("world/keyframes/truth/kf12") == E.KEYFRAME
+    assert E.template_of("diagnostics/margins/obs.low_rotation") == E.MARGIN
+    assert E.template_of("diagnostics/evidence/nl/cost") == E.EVIDENCE
+    assert E.template_of("overview/0123abcd/outcome") == E.OVERVIEW_OUTCOME
     assert E.template_of("diagnostics/errors/scale_pct/refined") == E.ERROR
     assert E.template_of("diagnostics/compare/dongsi/total_ms") == E.COMPARE_METRIC
     assert E.template_of("/world") == E.WORLD
-    for bad in ("world/gravity/sideways", "camera/kfx/image", "diagnostics/errors/x/linear"):
+    for bad in (
+        "world/gravity/sideways",
+        "world/keyframes/truth/kf3/image",  # images sit under the estimate cameras only
+        "diagnostics/errors/x/linear",
+        "diagnostics/evidence/xyz/cost",
+        "overview/outcome",
+    ):
         assert E.template_of(bad) is None, bad
     assert E.expand(E.GRAVITY) == [f"world/gravity/{g}" for g in ("linear", "refined", "truth")]
     assert len(E.expand(E.ERROR)) == 3 * 2 and len(E.expand(E.COMPARE_METRIC)) == 4
@@ -87,7 +97,7 @@ def record_everything() -> dict:
 
     rec = new_stream()
     mem = rec.memory_recording()
-    sink = RerunSink(rec, sequence=fake_sequence(), grid=fake_grid())
+    sink = RerunSink(rec, sequence=fake_sequence(), grid=fake_grid(), marker=True)
     ok = fake_attempt(n_kf=3)
     pixels = np.zeros((4, 3, 2))
     ok.insert(7, ("tracks", Tracks(pixels, np.ones((4, 3), bool))))
@@ -103,7 +113,8 @@ def record_everything() -> dict:
         sink.log_exception(RuntimeError("boom"))
         sink.end_attempt()
         sink.log_request(k, {"K": 100}, "ran")
-        sink.log_overview_entry(result.t_new_ns, "success", "ok", 1.5)
+        sink.log_overview_config("0123abcd", {"K": 100})
+        sink.log_overview_entry(result.t_new_ns, "success", "ok", 1.5, "0123abcd")
     rec.flush()
     return read_rrd_bytes(mem.drain_as_bytes())
 
@@ -134,6 +145,8 @@ def test_layouts_use_table_paths():
     concrete = {p.replace("{i}", str(i)) for p in table_paths() for i in range(10)}
 
     def in_tree(path: str) -> bool:  # a table path or a group of them
+        if E.template_of(path) is not None:
+            return True
         return any(p == path or p.startswith(path + "/") for p in concrete)
 
     n = 0

@@ -13,6 +13,9 @@ import numpy as np
 
 from ffinit_core.init.linear import gravity_aligned_rotation
 from ffinit_core.init.records import (
+    Check,
+    CovarianceResult,
+    Excitation,
     Failure,
     InitResult,
     LinearSolution,
@@ -38,7 +41,7 @@ def fake_sequence(t0_ns: int = 1_000_000_000) -> SimpleNamespace:
     return SimpleNamespace(name="fake", t0_ns=t0_ns, calib=calib, dataset="tumvi", frames=frames)
 
 
-def fake_initialize(sequence, t_new_ns, config, model=None, observers=()):
+def fake_initialize(sequence, t_new_ns, config, model=None, observers=(), cancel=None):
     """Stand-in for pipeline.initialize: reports a fake attempt built from the config.
 
     grid_n sets the regions, keyframes the keyframe count; K < 30 fails like too few
@@ -126,6 +129,7 @@ def fake_attempt(
         np.array([[-1.5, 1.5], [-1.2, 1.2]]),
         rng.integers(0, n * n, len(sel)),
     )
+    truth.path_G = np.column_stack([np.linspace(0, 0.505, 11), np.zeros(11), np.zeros(11)])
     g_refined = np.array([0.0, 0.1, 9.81]) * 9.81 / np.linalg.norm([0, 0.1, 9.81])
     R_G_I0_refined = gravity_aligned_rotation(g_refined)
     refined = RefinedSolution(
@@ -141,7 +145,24 @@ def fake_attempt(
         12,
         True,
         0.3,
+        residual_px_frame=np.r_[np.nan, np.full(n_kf - 1, 0.3)],
+        residual_px_region=np.full(n * n, 0.3),
     )
+    t_imu = np.linspace(t_ns[0], t_new_ns, 101).astype(np.int64)
+    excitation = Excitation(
+        int(t_ns[0]), t_new_ns, t_imu, np.full(100, 0.8727), np.full(100, 9.9),
+        np.linspace(0.0, 25.0, 101), 0.5, t_ns, t_ns,
+    )  # fmt: skip
+    checks = [
+        Check("obs.low_rotation", "pass", 25.0, 10.0, ">=", "min_rotation", "deg"),
+        Check("obs.too_few_samples", "pass", float(M), 50.0, ">=", "min_samples"),
+        Check("lin.ransac_inliers", "pass", 0.8, 0.5, ">=", "ransac_min_inliers"),
+        Check("nl.residual", "pass", 0.3, 0.55, "<=", "max_reproj_residual", "px"),
+        Check("cov.singular", "pass", 1e-6, 0.0, ">"),
+    ]
+    traces = {"ransac": [(8, 0.7), (37, 0.8)], "refine": [(0, 100.0), (1, 10.0), (2, 9.0)]}
+    covariance = CovarianceResult(np.diag(np.linspace(1e-6, 1e-2, 15)))
+    linear_info = {"singular_values": sv.tolist(), "cond": 100.0, "cond_block": 50.0}
     errors = {
         "gravity_deg_linear": 1.75,
         "gravity_deg_refined": 1.16,
@@ -171,6 +192,11 @@ def fake_attempt(
             truth=truth,
             timing_ms={"total": 1.0},
             params={"K": 100},
+            excitation=excitation,
+            checks=[
+                Check(fail.reason, "fail", fail.measured, fail.threshold, ">="),
+                Check("nl.residual", "not reached", direction="<="),
+            ],
         )
         return [("window", window), ("preintegration", preint), ("result", result)]
     result = InitResult(
@@ -183,7 +209,12 @@ def fake_attempt(
         truth=truth,
         errors=errors,
         timing_ms=timing,
-        params={"K": 100},
+        params={"K": 100, "min_rotation": 10.0, "max_reproj_residual": 0.55, "grid": n},
+        checks=checks,
+        excitation=excitation,
+        traces=traces,
+        covariance=covariance,
+        linear_info=linear_info,
     )
     return [
         ("window", window),

@@ -144,8 +144,13 @@ def test_compare_runs_three_methods_on_the_same_window(panel, tmp_path):
     assert {r.t_new_ns for r in out.compare.values()} == {out.t_new_ns}
     assert {r.method for r in out.compare.values()} == {"ff", "sc", "dongsi"}
     assert {f"/attempt/compare/{m}" for m in ("ff", "sc", "dongsi")} <= set(panel._nodes)
+    table = panel.h_compare_table.content
     for m in ("ff", "sc", "dongsi"):
-        assert f">{m}</td>" in panel.h_status.content
+        # outcome, gravity, velocity, scale, total time (the fake's refined errors), no
+        # failing check
+        row = table.split(f"<tr data-method='{m}'>", 1)[1].split("</tr>", 1)[0]
+        cells = [c.split(">", 1)[1] for c in row.split("</td>")[:-1]]
+        assert cells == [m, "success", "1.16 °", "0.02 m/s", "0.4 %", "15 ms", ""], cells
     ent = read_rrd(panel.save(tmp_path / "c.rrd"))
     for m in ("ff", "sc", "dongsi"):
         assert len(column(ent[f"world/compare/{m}"], "Arrows3D:vectors")[0]) == 1
@@ -189,16 +194,26 @@ def test_saving_while_attempts_run_holds_only_whole_attempts(tmp_path):
     assert len(seeds) == 30  # the last save holds them all
 
 
-def test_window_length_change_resizes_the_slider(panel):
-    # 3 s at 20 Hz: 50 windows of 0.5 s, 40 of 1.0 s (the first 20 frames lack a full window)
+def test_window_length_change_keeps_the_time_not_the_index(panel):
+    # 3 s at 20 Hz: 50 windows of 0.5 s (frames 10..59), 40 of 1.0 s (frames 20..59)
+    frames = fake_sequence().frames.t_ns
     assert panel.h_window.max == 49
-    panel.h_window.value = 45
+    panel.h_window.value = 45  # frame 55 (t = 2.75 s)
+    assert panel.wait_idle(20)
+    assert panel.history.current.t_new_ns == frames[55]
     panel.h_window_s.value = 1.0
     assert panel.wait_idle(20)
-    assert panel.h_window.max == 39 and panel.h_window.value == 39
+    assert panel.h_window.max == 39 and panel.h_window.value == 35  # the same frame 55
     last = panel.history.current
-    assert last.params["window"] == 1.0 and last.window_index == 39
-    assert last.t_new_ns == fake_sequence().frames.t_ns[-1]
+    assert last.params["window"] == 1.0 and last.window_index == 35
+    assert last.t_new_ns == frames[55]
+    # a time no 1.0 s window ends at goes to the nearest that does (the first, frame 20)
+    panel.h_window_s.value = 0.5
+    panel.h_window.value = 2  # frame 12
+    assert panel.wait_idle(20)
+    panel.h_window_s.value = 1.0
+    assert panel.wait_idle(20)
+    assert panel.h_window.value == 0 and panel.history.current.t_new_ns == frames[20]
 
 
 def test_overview_in_the_panel_lists_failures_and_jumps(tmp_path):

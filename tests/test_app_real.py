@@ -40,7 +40,7 @@ def test_real_attempt_logs_every_entity(sim_seq):
     assert len(column(ent["world/scale_grid"], "LineStrips3D:labels")[0]) == 9
     for i in range(5):
         assert f"world/keyframes/estimate/kf{i}" in ent and f"world/keyframes/truth/kf{i}" in ent
-        assert f"camera/kf{i}/image" in ent
+        assert f"world/keyframes/estimate/kf{i}/image" in ent
     assert "world/keyframes/estimate/kf5" not in ent
     arrows = {
         k: np.array(column(ent[f"world/gravity/{k}"], "Arrows3D:vectors")[0][0])
@@ -65,7 +65,9 @@ def test_static_real_window_logs_obs_category_and_reason():
     assert f.category == "obs" and f.reason == "obs.low_rotation"
     text = column(ent["diagnostics/failure"], "TextLog:text")[0][0]
     assert "[obs] obs.low_rotation" in text
-    assert f"measured {f.measured:.4g}, threshold {f.threshold:.4g}" in text
+    from app.evidence import fmt
+
+    assert f"measured {fmt(f.measured)}, threshold {fmt(f.threshold)}" in text
     assert f.measured < f.threshold == 5.0  # EuRoC gate 5°
 
 

@@ -20,6 +20,16 @@ except ImportError:  # pragma: no cover
     from test_app_fakes import fake_attempt, fake_grid, fake_sequence
 
 
+def by_attempt(batches, name):
+    """{attempt: row} of one column (chunks may come back in any order)."""
+    out = {}
+    for b in batches:
+        if name in b.schema.names and "attempt" in b.schema.names:
+            attempts, values = b.column("attempt").to_pylist(), b.column(name).to_pylist()
+            out.update(zip(attempts, values, strict=True))
+    return out
+
+
 def run_sink(attempts, book=None):
     rec = new_stream()
     mem = rec.memory_recording()
@@ -60,16 +70,20 @@ def test_sink_logs_every_entity_with_right_counts():
     angle = np.degrees(np.arccos(np.clip(truth @ down, -1, 1)))
     expected = np.degrees(np.arccos(g_true @ g_ref / 9.81**2))
     assert np.isclose(angle, expected, atol=1e-4)
-    # N keyframes, estimate and truth, each with a transform and a pinhole
+    # N keyframes, estimate and truth, each with a transform and a (static) pinhole; the
+    # images and their samples are children of the estimate cameras (Rerun's SfM layout)
     for which in ("estimate", "truth"):
-        kfs = [p for p in ent if p.startswith(f"world/keyframes/{which}/kf")]
+        kfs = [p for p in ent if p.startswith(f"world/keyframes/{which}/kf") and p.count("/") == 3]
         assert sorted(kfs) == [f"world/keyframes/{which}/kf{i}" for i in range(5)]
         assert column(ent[f"world/keyframes/{which}/kf0"], "Pinhole:resolution")[0] == [[64, 48]]
+        assert len(column(ent[f"world/keyframes/{which}/kf0"], "Transform3D:translation")) == 1
     # images and samples per keyframe; frame 0 has no samples
     for i in range(5):
-        assert f"camera/kf{i}/image" in ent
-        n_px = len(column(ent[f"camera/kf{i}/samples"], "Points2D:positions")[0])
+        assert f"world/keyframes/estimate/kf{i}/image" in ent
+        samples = ent[f"world/keyframes/estimate/kf{i}/image/samples"]
+        n_px = len(column(samples, "Points2D:positions")[0])
         assert n_px == (0 if i == 0 else 20)
+    assert not [p for p in ent if p.startswith("world/keyframes/truth/") and "image" in p]
     # all predicted points with conf > 0 at stride 8 (one invalid cell per frame at (0, 0))
     n_all = len(column(ent["world/points/all"], "Points3D:positions")[0])
     assert n_all == 5 * (len(range(0, 48, 8)) * len(range(0, 64, 8)) - 1)
@@ -90,7 +104,9 @@ def test_sink_logs_every_entity_with_right_counts():
         0.5,
     ]
     assert column(ent["diagnostics/inlier_ratio"], "Scalars:scalars")[0][0] == 0.8
-    assert column(ent["diagnostics/failure"], "TextLog:text")[0] == ["attempt 0: success"]
+    assert column(ent["diagnostics/failure"], "TextLog:text")[0] == [
+        "attempt 0 · t = 2.00 s: success"
+    ]
     params = json.loads(column(ent["diagnostics/params"], "params_json")[0][0])
     assert params == {"K": 100, "method": "ff"}
     assert "diagnostics/params_text" in ent
@@ -98,13 +114,28 @@ def test_sink_logs_every_entity_with_right_counts():
 
 def test_failing_attempt_logs_category_and_reason():
     fail = Failure("obs", "obs.low_rotation", "rotation 6.2° < 10°", 6.2, 10.0)
-    ent = run_sink([fake_attempt(fail=fail)])
-    text = column(ent["diagnostics/failure"], "TextLog:text")[0][0]
-    assert "[obs] obs.low_rotation" in text and "6.2" in text and "10" in text
-    assert column(ent["diagnostics/failure"], "TextLog:level")[0] == ["WARN"]
-    # nothing estimated: empty linear/refined arrows, the truth arrow still shown
-    assert column(ent["world/gravity/linear"], "Arrows3D:vectors")[0] == []
-    assert len(column(ent["world/gravity/truth"], "Arrows3D:vectors")[0]) == 1
+    ent = run_sink([fake_attempt(), fake_attempt(fail=fail)])
+    text = by_attempt(ent["diagnostics/failure"], "TextLog:text")[1][0]
+    # the whole message with attempt, time and the numbers (plain units, the margin)
+    assert text == (
+        "attempt 1 · t = 2.00 s: [obs] obs.low_rotation: rotation 6.2° < 10° "
+        "(measured 6.2, threshold 10, margin -3.8)"
+    )
+    assert by_attempt(ent["diagnostics/failure"], "TextLog:level")[1] == ["WARN"]
+    # nothing estimated: the success's linear/refined arrows are emptied (no Clear: see the
+    # sink), the truth arrow still shown; no entity of the success stays visible
+    for name in ("linear", "refined"):
+        vectors = by_attempt(ent[f"world/gravity/{name}"], "Arrows3D:vectors")
+        assert len(vectors[0]) == 1 and vectors[1] == []
+    assert len(by_attempt(ent["world/gravity/truth"], "Arrows3D:vectors")[1]) == 1
+    assert by_attempt(ent["world/points/sampled"], "Points3D:positions")[1] == []
+    assert (
+        by_attempt(ent["world/keyframes/estimate/kf2/image/samples"], "Points2D:positions")[1] == []
+    )
+    assert not [p for p, bs in ent.items() for b in bs if any("Clear" in n for n in b.schema.names)]
+    # the estimate cameras stay (a Pinhole must not be cleared) with an invisible frustum
+    depth = by_attempt(ent["world/keyframes/estimate/kf0"], "Pinhole:image_plane_distance")
+    assert depth == {0: [pytest.approx(0.15)], 1: [pytest.approx(1e-4)]}
 
 
 def test_attempt_timeline_and_sensor_time():
@@ -147,7 +178,7 @@ def test_tracks_stage_logs_the_tracked_pixels_per_keyframe():
     stages.insert(7, ("tracks", Tracks(pixels, valid)))
     ent = run_sink([stages])
     for i, expect in enumerate(([0, 10, 20, 30], [0, 10, 30], [0, 30])):
-        got = column(ent[f"camera/kf{i}/tracks"], "Points2D:positions")[0]
+        got = column(ent[f"world/keyframes/estimate/kf{i}/image/tracks"], "Points2D:positions")[0]
         assert [p[0] for p in got] == expect
 
 
@@ -160,7 +191,7 @@ def test_book_keeps_heavy_data_of_the_newest_attempts_only(tmp_path):
     assert len(column(ent["diagnostics/params"], "params_json")) == 10
     assert len(column(ent["diagnostics/failure"], "TextLog:text")) == 10
     assert len(column(ent["world/scale_grid"], "LineStrips3D:strips")) == 10
-    for path in ("world/points/all", "world/points/sampled", "camera/kf1/image"):
+    for path in ("world/points/all", "world/points/sampled", "world/keyframes/estimate/kf1/image"):
         timed = [b for b in ent[path] if "attempt" in b.schema.names]  # not the static setup
         assert sorted(a for b in timed for a in b.column("attempt").to_pylist()) == [7, 8, 9]
     assert book.dropped == 0
@@ -176,4 +207,5 @@ def test_book_drops_the_oldest_attempts_beyond_max_ops(tmp_path):
     ent = read_rrd(book.save(tmp_path / "d.rrd"))
     params = column(ent["diagnostics/params"], "params_json")
     assert [json.loads(p[0])["K"] for p in params] == [107, 108, 109]  # the newest three
-    assert "world" in ent and "camera" in ent  # the static setup always stays
+    assert "world" in ent  # the static setup always stays
+    assert column(ent["world/keyframes/estimate/kf0"], "Pinhole:resolution") == [[[64, 48]]]
