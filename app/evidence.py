@@ -85,9 +85,11 @@ class Geometry:
 
 # ---------------------------------------------------------------------- number formatting
 def fmt(value: float | None, unit: str = "", digits: int = 3) -> str:
-    """A number in plain units for people: 1030 ms, 0.584 px, 37.9 deg, 1e+08; "–" if none.
+    """A number in plain units for people: 1030 ms, 0.584 px, 37.9 deg, 1e+8, 1.5e-5; "–" if
+    none.
 
-    Three significant digits, no exponent between 1e-3 and 1e6 (integers as integers)."""
+    Three significant digits without trailing zeros, no exponent between 1e-3 and 1e6
+    (integers as integers)."""
     if value is None:
         return "–"
     v = float(value)
@@ -97,7 +99,10 @@ def fmt(value: float | None, unit: str = "", digits: int = 3) -> str:
     if a == 0:
         text = "0"
     elif a >= 1e6 or a < 1e-3:
-        text = f"{v:.{max(digits - 1, 0)}e}".replace("e+0", "e+").replace("e-0", "e-")
+        mantissa, exponent = f"{v:.{max(digits - 1, 0)}e}".split("e")
+        if "." in mantissa:
+            mantissa = mantissa.rstrip("0").rstrip(".")
+        text = f"{mantissa}e{exponent[0]}{int(exponent[1:])}"
     elif float(v).is_integer() and a >= 1:
         text = str(int(v))
     else:

@@ -59,6 +59,10 @@ CONTROLS: dict[str, str] = {
     "method": "method",
     "model": "model profile",
     "seed": "seed",
+    # acceptance thresholds: how close a check came, and what would pass
+    "min_rotation": "min rotation [deg]",
+    "ransac_min_inliers": "min RANSAC inliers",
+    "max_reproj_residual": "max residual [px]",
 }
 #: Handle attributes that keep their earlier names (h_window is the window-index slider).
 HANDLE_NAMES = {"window": "window_s", "grid": "grid_n"}

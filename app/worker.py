@@ -107,7 +107,7 @@ class LatestWorker:
                 if self._stop:
                     return
                 request, self._pending = self._pending, None
-                self._busy = True
+                self._busy = request is not None  # a request runs (not a background step)
                 wakes = self._wakes
             try:
                 if request is not None:
@@ -135,6 +135,7 @@ class LatestWorker:
                     self._cv.notify_all()
 
     def idle(self) -> bool:
+        """No request pending or running (a background step may run: a request interrupts it)."""
         with self._cv:
             return self._pending is None and not self._busy
 

@@ -190,3 +190,21 @@ def test_sampling_ignores_nan_confidences():
     pred.conf[1, r, c] = np.nan  # a NaN cell: its patch still gives its best valid cell
     with_nan = sample_points(pred, grid, cfg)
     np.testing.assert_array_equal(clean.pixel, with_nan.pixel)
+
+
+def test_small_batches_for_many_samples_give_the_same_result(monkeypatch):
+    """Many samples shrink RANSAC's batches (cancellation between them within a second);
+    the result is the plain loop's whatever the batch size, and progress sees every batch."""
+    import ffinit_core.init.ransac as ransac_mod
+
+    samples, preint, calib, _ = make_case(K=50, seed=5, outlier_ratio=0.3)
+    system = build_linear_system(samples, preint, calib, CFG)
+    cfg = CFG.replace(ransac_iterations=60, ransac_samples_per_frame=2)
+    ref = run_ransac_loop(system, samples, cfg)
+    monkeypatch.setattr(ransac_mod, "_CHUNK_PAIRS", 3 * len(samples))  # 3 per batch
+    seen = []
+    res = run_ransac(system, samples, cfg, progress=lambda n, r: seen.append((n, r)))
+    np.testing.assert_array_equal(res.inlier_mask, ref.inlier_mask)
+    assert res.iterations == ref.iterations
+    assert [n for n, _ in seen] == sorted({min(k, ref.iterations) for k in range(3, 63, 3)})
+    assert all(0.0 <= r <= 1.0 for _, r in seen)

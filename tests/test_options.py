@@ -150,7 +150,7 @@ def test_describe_lists_every_option_with_its_range():
     assert "[1, 2000]" in text and "sweep" in text
 
 
-def test_panel_shows_an_out_of_range_value_and_keeps_running():
+def test_panel_holds_an_out_of_range_value_to_its_range_and_keeps_running():
     import viser
 
     from app.viser_panel import VizPanel
@@ -167,15 +167,16 @@ def test_panel_shows_an_out_of_range_value_and_keeps_running():
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     panel = VizPanel(server, session, overview=False, auto_run=False)
     try:
-        panel.h_ransac_iterations.value = 999999  # a number field: no slider bounds it
+        # a number field: the panel holds it to the option table's range (issue 15) and says so
+        panel.h_ransac_iterations.value = 999999
+        assert panel.wait_idle(20)
+        assert panel.h_ransac_iterations.value == 5000
+        assert "[1, 5000]" in panel.h_input_note.content
         panel.request_run()
         assert panel.wait_idle(20)
         out = panel.history.current
-        assert out.result is None and "ransac_iterations=999999" in out.error
-        assert "[1, 5000]" in panel.h_status.content
-        panel.h_ransac_iterations.value = 300
-        panel.request_run()
-        assert panel.wait_idle(20) and panel.history.current.result.success
+        assert out.error is None and out.params["ransac_iterations"] == 5000
+        assert out.result.success
     finally:
         panel.close()
         server.stop()

@@ -35,6 +35,11 @@ from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Sample
 
 _CHUNK = 48  # hypotheses per batch: early stops save work, chunks keep numpy efficient
 _FIRST_CHUNK = 8
+#: At most this many hypothesis x sample pairs per batch: with many samples (K = 2000 on 30
+#: keyframes: 58000) a batch of 48 takes seconds, and ``progress`` (the cancellation
+#: checkpoint) runs between batches. Batch sizes do not change the result (the subsets
+#: come from one generator in order, ties go to the earlier hypothesis either way).
+_CHUNK_PAIRS = 200_000
 
 #: A sample counts as an inlier only if its point lies at least this far in front of the
 #: camera that sees it (cheirality with a margin). The rows are metric, so shrinking the
@@ -166,7 +171,9 @@ def run_ransac(
     best = None  # (key tuple, mask, score)
     done = 0
     # a first small chunk: clean windows usually stop on their first hypotheses
-    starts = [0, *range(_FIRST_CHUNK, Q, _CHUNK)] if Q > _FIRST_CHUNK else [0]
+    chunk = max(1, min(_CHUNK, _CHUNK_PAIRS // max(M, 1)))
+    first = min(_FIRST_CHUNK, chunk)
+    starts = [0, *range(first, Q, chunk)] if Q > first else [0]
     for q0, q1 in zip(starts, [*starts[1:], Q], strict=True):
         sub = _subsets_from_keys(
             samples.frame, rng.random((q1 - q0, M)), config.ransac.samples_per_frame

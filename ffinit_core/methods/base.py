@@ -87,6 +87,15 @@ class Cancelled(Stop):
         )
 
 
+def _checkpoint(token: CancelToken | None, started: float, stage: str) -> None:
+    """Mark ``stage`` on the token and raise Cancelled when it is set."""
+    if token is None:
+        return
+    token.stage = stage
+    if token.cancelled:
+        raise Cancelled(token, stage, 1e3 * (time.perf_counter() - started))
+
+
 @dataclass(frozen=True)
 class Method:
     """A registered initialization method.
@@ -133,12 +142,7 @@ class AttemptContext:
 
     def checkpoint(self, stage: str) -> None:
         """Enter ``stage``: stop here (Cancelled) when the token is set."""
-        token = self.cancel
-        if token is None:
-            return
-        token.stage = stage
-        if token.cancelled:
-            raise Cancelled(token, stage, 1e3 * (time.perf_counter() - self.started))
+        _checkpoint(self.cancel, self.started, stage)
 
     def timed(self, key: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """fn(*args, **kwargs) after a cancellation checkpoint, its wall time added to
@@ -164,10 +168,14 @@ class AttemptContext:
         (RANSAC: hypotheses and best inlier ratio; refinement: iteration and cost) and stops
         the attempt there when cancelled."""
         rows = self.result.traces.setdefault(trace, [])
+        # The hook must not hold the context: gtsam keeps it in its C++ parameters, a cycle
+        # the garbage collector cannot see, which kept every attempt's prediction alive
+        # (17 MB per attempt in tests/test_app_soak.py).
+        token, started = self.cancel, self.started
 
         def hook(iteration: int, value: float) -> None:
             rows.append((int(iteration), float(value)))
-            self.checkpoint(trace)
+            _checkpoint(token, started, trace)
 
         return hook
 
