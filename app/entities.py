@@ -18,6 +18,7 @@ ERROR_METRICS = ("gravity_deg", "velocity_mps", "scale_pct")
 ESTIMATE_STAGES = ("linear", "refined")
 COMPARE_METRICS = (*ERROR_METRICS, "total_ms")
 EVIDENCE_CATEGORIES = ("obs", "lin", "nl", "cov")
+AFFINE_PARAMS = ("scale", "shift")  # the baselines' depth affine z = a d + b
 
 #: Placeholder -> its values; any other placeholder is free (see ``FREE``).
 CHOICES: dict[str, tuple[str, ...]] = {
@@ -27,6 +28,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "estimate": ESTIMATE_STAGES,
     "compare_metric": COMPARE_METRICS,
     "category": EVIDENCE_CATEGORIES,
+    "affine": AFFINE_PARAMS,
 }
 #: Free placeholder -> the regular expression its values match.
 FREE = {
@@ -55,6 +57,9 @@ KEYFRAME = "world/keyframes/{pose}/kf{i}"
 IMAGE = "world/keyframes/estimate/kf{i}/image"
 SAMPLES_2D = "world/keyframes/estimate/kf{i}/image/samples"
 TRACKS = "world/keyframes/estimate/kf{i}/image/tracks"
+FRAME_TRACKS = "world/keyframes/estimate/kf{i}/image/frame_tracks"
+DEPTH_PRIORS = "world/keyframes/estimate/kf{i}/image/depth_priors"
+ALIGNED_TRAJECTORY = "world/aligned_trajectory"
 # ---------------------------------------------------------------- diagnostics
 ATTEMPT = "diagnostics/attempt"
 CHECKS = "diagnostics/checks"
@@ -70,6 +75,8 @@ PARAMS_TEXT = "diagnostics/params_text"
 REQUESTS = "diagnostics/requests"
 COMPARE_METRIC = "diagnostics/compare/{method}/{compare_metric}"
 MARKER = "diagnostics/marker"
+POSE_SELECTION = "diagnostics/pose_selection"
+DEPTH_AFFINE = "diagnostics/depth_affine/{estimate}/{affine}"
 # ---------------------------------------------------------------- sequence overview
 OVERVIEW_PARAMS = "overview/{config}/params"
 OVERVIEW_OUTCOME = "overview/{config}/outcome"
@@ -89,7 +96,10 @@ ENTITY_PATHS = (
     IMAGE,
     SAMPLES_2D,
     TRACKS,
+    FRAME_TRACKS,
+    DEPTH_PRIORS,
     COMPARE_GRAVITY,
+    ALIGNED_TRAJECTORY,
     ATTEMPT,
     CHECKS,
     MARGIN,
@@ -105,13 +115,18 @@ ENTITY_PATHS = (
     COMPARE_METRIC,
     MARKER,
     OVERVIEW_PARAMS,
+    POSE_SELECTION,
+    DEPTH_AFFINE,
     OVERVIEW_OUTCOME,
     OVERVIEW_GRAVITY,
     OVERVIEW_SUCCESS,
 )
 #: Point clouds and images: the bulk of an attempt's bytes (what RecordingBook may drop from
 #: old attempts to stay bounded, app/recording.py).
-HEAVY = (POINTS_ALL, POINTS_SAMPLED, POINTS_REGIONS, IMAGE, SAMPLES_2D, TRACKS)
+HEAVY = (
+    POINTS_ALL, POINTS_SAMPLED, POINTS_REGIONS, IMAGE, SAMPLES_2D, TRACKS, FRAME_TRACKS,
+    DEPTH_PRIORS,
+)  # fmt: skip
 
 # Groups of the tree that layouts use as view origins and contents (prefixes of table paths).
 GRAVITY_ROOT = "world/gravity"
@@ -120,6 +135,7 @@ ERRORS_ROOT = "diagnostics/errors"
 TIMING_ROOT = "diagnostics/timing_ms"
 MARGINS_ROOT = "diagnostics/margins"
 EVIDENCE_ROOT = "diagnostics/evidence"
+DEPTH_AFFINE_ROOT = "diagnostics/depth_affine"
 OVERVIEW_ROOT = "overview"
 CAMERA_KF = "world/keyframes/estimate/kf{i}"
 

@@ -5,7 +5,8 @@
 
 Prints medians per stage and method (from InitResult.timing_ms), the ratio FF / Dong-Si and
 SC / Dong-Si of the whole attempt, vectorized / loop RANSAC on the same linear systems, and
-the wall time of ``ffinit-eval --seq room1 --methods ff,sc,dongsi`` (jobs 1 and 2). Medians
+the wall time of ``ffinit-eval --seq room1 --methods ff,sc,dongsi,lc,dep_ab,dep_const`` (jobs 1
+and 2). Medians
 and ratios only: speed is measured here, never asserted in tests.
 """
 
@@ -24,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-METHODS = ("ff", "sc", "dongsi")
+METHODS = ("ff", "sc", "dongsi", "lc", "dep_ab", "dep_const")  # every registered method
 
 
 class Capture:
@@ -156,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-protocol", action="store_true")
     args = p.parse_args(argv)
 
-    from ffinit_core.io.catalog import load_sequence
     from ffinit_core.options import InitConfig
+    from ffinit_core.session import load_sequence
 
     seq = load_sequence(args.seq)
     L = InitConfig.for_dataset(seq.dataset).window_s

@@ -134,25 +134,28 @@ def test_overview_counts_agree_with_one_by_one():
     assert c["obs"] == outcome.count("obs") == 50 and sum(c.values()) == 50
 
 
-def test_compare_runs_three_methods_on_the_same_window(panel, tmp_path):
+def test_compare_runs_every_registered_method_on_the_same_window(panel, tmp_path):
+    from ffinit_core.methods import method_names
+
+    methods = method_names()  # ff, sc, dongsi, lc, dep_ab, dep_const
     panel.h_window.value = 7
     assert panel.wait_idle(20)
     panel.h_compare.value = True
     assert panel.wait_idle(20)
     out = panel.history.current
-    assert sorted(out.compare) == ["dongsi", "ff", "sc"]
+    assert sorted(out.compare) == sorted(methods) and len(methods) == 6
     assert {r.t_new_ns for r in out.compare.values()} == {out.t_new_ns}
-    assert {r.method for r in out.compare.values()} == {"ff", "sc", "dongsi"}
-    assert {f"/attempt/compare/{m}" for m in ("ff", "sc", "dongsi")} <= set(panel._nodes)
+    assert {r.method for r in out.compare.values()} == set(methods)
+    assert {f"/attempt/compare/{m}" for m in methods} <= set(panel._nodes)
     table = panel.h_compare_table.content
-    for m in ("ff", "sc", "dongsi"):
+    for m in methods:
         # outcome, gravity, velocity, scale, total time (the fake's refined errors), no
         # failing check
         row = table.split(f"<tr data-method='{m}'>", 1)[1].split("</tr>", 1)[0]
         cells = [c.split(">", 1)[1] for c in row.split("</td>")[:-1]]
         assert cells == [m, "success", "1.16 °", "0.02 m/s", "0.4 %", "15 ms", ""], cells
     ent = read_rrd(panel.save(tmp_path / "c.rrd"))
-    for m in ("ff", "sc", "dongsi"):
+    for m in methods:
         assert len(column(ent[f"world/compare/{m}"], "Arrows3D:vectors")[0]) == 1
         assert column(ent[f"diagnostics/compare/{m}/gravity_deg"], "Scalars:scalars")[0] == [1.16]
 

@@ -62,7 +62,7 @@ def test_every_accept_option_names_a_check_that_names_it():
         assert set(method.checks) <= set(checks.CHECKS), method.name
 
 
-@pytest.mark.parametrize("method", ["ff", "sc", "dongsi"])
+@pytest.mark.parametrize("method", ["ff", "sc", "dongsi", "lc", "dep_ab", "dep_const"])
 def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     rec = Recorder()
     res = initialize(seq, _t(seq, 1.2), CFG.replace(method=method), observers=(rec,))
@@ -70,20 +70,25 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     names = [c.name for c in res.checks]
     declared = checks.WINDOW_CHECKS + METHODS[method].checks
     # every declared check evaluated, in pipeline order (repeats: a second evaluation)
-    assert [n for n in dict.fromkeys(names)] == [n for n in declared if n in names]
+    assert list(dict.fromkeys(names)) == list(dict.fromkeys(n for n in declared if n in names))
     assert set(declared) <= set(names)
     for c in res.checks:
         assert c.status == "pass", c
+        spec = checks.CHECKS[c.name]
+        if spec.direction == "":  # a check without numbers (a model's camera poses given)
+            assert c.measured is None and c.threshold is None, c
+            continue
         assert c.measured is not None and np.isfinite(c.measured), c
         assert c.margin == c.measured - c.threshold
-        spec = checks.CHECKS[c.name]
         assert spec.passes(c.measured, c.threshold)
         if c.name == "obs.window_outside":  # the window length less the 1 ms start tolerance
             assert c.threshold == pytest.approx(res.params["window"] - 1e-3, abs=1e-12)
-        elif c.name == "lin.rank_deficient":  # rank_rtol defines the rank; 7 unknowns
-            assert c.threshold == 7
-        elif spec.option is not None:
-            assert c.threshold == pytest.approx(float(res.params[spec.option]), rel=1e-12)
+        elif c.name == "lin.rank_deficient" and method in ("ff", "sc"):
+            assert c.threshold == 7  # rank_rtol defines the rank; 7 unknowns
+        elif c.name == "lin.rank_deficient":  # a baseline's rows or rank against its unknowns
+            assert c.measured >= c.threshold > 6
+        elif c.option is not None:  # the option that set it (a baseline may use its own)
+            assert c.threshold == pytest.approx(float(res.params[c.option]), rel=1e-12)
     by = {c.name: c for c in res.checks}
     win = rec.records["window"]
     assert by["obs.low_rotation"].measured == win.rotation_deg
@@ -91,7 +96,7 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     assert by["nl.residual"].measured == res.refined.mean_residual_px
     eig = np.linalg.eigvalsh(res.covariance.matrix)
     assert by["cov.singular"].measured == pytest.approx(eig.min(), rel=1e-9)
-    if method != "dongsi":
+    if method in ("ff", "sc"):
         assert by["obs.too_few_samples"].measured == len(rec.records["samples"])
         assert by["lin.ransac_inliers"].measured == rec.records["ransac"].inlier_ratio
         assert by["lin.residual"].measured == res.linear.mean_residual

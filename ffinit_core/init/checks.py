@@ -83,7 +83,15 @@ _SPECS = (
     CheckSpec("lin.negative_scale", ">", None, "", "linear scale"),
     # feature tracks (sc, dongsi)
     CheckSpec("obs.too_few_tracks", ">=", "min_tracks", "", "usable feature tracks"),
-    CheckSpec("obs.low_parallax", ">=", "min_parallax", "deg", "median feature parallax"),
+    # the baselines (baselines/, methods/dongsi, lc, dep_ab, dep_const)
+    CheckSpec("obs.no_camera_poses", "", None, "", "the model gives camera poses (LC, depth)"),
+    CheckSpec("obs.too_few_poses", ">=", "dongsi_poses", "", "pose times OpenVINS selects"),
+    CheckSpec("obs.too_few_measurements", ">=", None, "",
+              "observation rows of the closed form against its unknowns (3 per feature + 6)"),
+    CheckSpec("lin.alignment", "<=", "lc_gravity_tol", "m/s^2",
+              "| |g| - gravity | of LC's free alignment (VINS-Mono's check)"),
+    CheckSpec("lin.features_behind", ">=", "baseline_min_features", "",
+              "features in front of camera 0"),
     # refinement (every method)
     CheckSpec("nl.bad_start", ">", None, "", "start scale of the refinement (above 1e-5)"),
     CheckSpec("nl.no_samples", ">=", None, "", "inlier samples outside keyframe 0"),
@@ -172,6 +180,10 @@ def recording(log: CheckLog) -> Iterator[CheckLog]:
         _LOG.reset(token)
 
 
+#: gate's default for ``option``: the check's own (CheckSpec.option).
+FROM_SPEC = object()
+
+
 def _number(v: float | None) -> float | None:
     return None if v is None else float(v)
 
@@ -184,13 +196,15 @@ def gate(
     *,
     passed: bool | None = None,
     note: str = "",
+    option: str | None | object = FROM_SPEC,
 ) -> Failure | None:
     """Evaluate check ``name``: the Failure (category from the name, the message, measured
     and threshold) when it fails, else None; recorded in the running attempt's log.
 
     passed: the verdict when the stage decides it itself (a check without numbers, or a
     flag such as ``converged``); otherwise ``measured <direction> threshold``, and a missing
-    or NaN measured value fails.
+    or NaN measured value fails. option: the option that sets this threshold when it is not
+    the check's usual one (a baseline's own option; None: a derived threshold).
     """
     spec = CHECKS[name]
     if passed is None:
@@ -211,7 +225,7 @@ def gate(
                 _number(measured),
                 _number(threshold),
                 spec.direction,
-                spec.option,
+                spec.option if option is FROM_SPEC else option,
                 spec.unit,
                 note,
             )

@@ -50,6 +50,13 @@ def window_span(frames, t_new_ns: int, window_s: float) -> tuple[int, int]:
     return t_new - int(round(window_s * NS_PER_S)), t_new
 
 
+def window_frames(frame_t_ns: np.ndarray, t_start_ns: int, t_new_ns: int) -> np.ndarray:
+    """Indices of every camera frame in [t_start, t_new] (start within the tolerance): the
+    frames the keyframes are chosen from, and those a continuous feature tracker follows."""
+    t = np.asarray(frame_t_ns, dtype=np.int64)
+    return np.flatnonzero((t >= int(t_start_ns) - START_TOLERANCE_NS) & (t <= int(t_new_ns)))
+
+
 def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> Window | Failure:
     """Window ending at the camera frame nearest t_new_ns, or the obs.* failure refusing it.
 
@@ -100,7 +107,7 @@ def keyframe_window(sequence, t_new_ns: int, config) -> Window | Failure:
     )
     if fail is not None:
         return fail
-    in_win = np.flatnonzero((frames.t_ns >= t_start - START_TOLERANCE_NS) & (frames.t_ns <= t_new))
+    in_win = window_frames(frames.t_ns, t_start, t_new)
     fail = checks.gate(
         "obs.too_few_frames",
         in_win.size,
