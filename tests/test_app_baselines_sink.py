@@ -65,14 +65,16 @@ def test_dep_ab_affines_depth_priors_and_tracks_are_logged_as_recorded(seq):
         np.testing.assert_allclose(shift[aff.frame], aff.b)
         assert np.all(np.isnan(np.delete(bars, aff.frame)))
     pri = recs["depth_priors"]
-    logged = sum(len(column(ent[f"world/keyframes/estimate/kf{i}/image/depth_priors"], "Points2D:positions")[0])
+    priors = "world/keyframes/estimate/kf{i}/image/depth_priors"
+    logged = sum(len(column(ent[priors.format(i=i)], "Points2D:positions")[0])
                  for i in np.unique(pri.frame))  # fmt: skip
     assert logged == len(pri) > 20
     # frame tracks on keyframe 2: the model-grid pixels of the tracked rays (K_grid [u, v, 1])
     grid, tracks = model_grid_for(seq), recs["frame_tracks"]
     col = int(np.searchsorted(tracks.frame_index, result.window.frame_index[2]))
     uv = tracks.uv[:, col][tracks.valid[:, col]]
-    px = np.array(column(ent["world/keyframes/estimate/kf2/image/frame_tracks"], "Points2D:positions")[0])
+    kf2_tracks = ent["world/keyframes/estimate/kf2/image/frame_tracks"]
+    px = np.array(column(kf2_tracks, "Points2D:positions")[0])
     np.testing.assert_allclose(px, uv * [grid.fx, grid.fy] + [grid.cx, grid.cy], atol=1e-3)
 
 
