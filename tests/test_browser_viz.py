@@ -2,7 +2,12 @@
 
 Starts ``ffinit-viz`` as a user would (a subprocess printing one URL), loads the page, moves
 the window slider, presses Run, sees the status text change, finds the embedded Rerun
-viewer frame loaded, and saves a screenshot to test-artifacts/ui.png.
+viewer frame loaded and drawing, and saves a screenshot to test-artifacts/ui.png.
+
+Robust on a loaded machine (issue 18): every wait is on the page's own readiness signals
+(the status element's ``data-attempt`` / ``data-running``, the Rerun frame's load event and
+the attempt number its viewer draws, app/viewer_marker.py), with generous limits
+(``WAIT_S``), never a fixed sleep.
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ import pytest
 from app.recording import column, read_rrd
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Limit of every wait on a readiness signal: a loaded 2-core machine runs an attempt (or
+#: starts the app, or compiles the Rerun viewer) many times slower than an idle one.
+WAIT_S = 240.0
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--no-sandbox",
@@ -43,6 +51,27 @@ def free_ports(n: int) -> list[int]:
     for s in socks:
         s.close()
     return ports
+
+
+def wait_viewer_attempt(frame_el, ok, timeout_s: float = WAIT_S) -> int | None:
+    """Poll screenshots of the Rerun frame until the attempt its viewer draws (the marker of
+    app/viewer_marker.py, None before it draws one) satisfies ``ok``; returns it. Each poll
+    waits for the viewer to render a frame (a screenshot), so no sleep is needed."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from app.viewer_marker import read_marker
+
+    deadline = time.monotonic() + timeout_s
+    seen = None
+    while time.monotonic() < deadline:
+        png = frame_el.screenshot(animations="allow", caret="initial")
+        seen = read_marker(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")))
+        if ok(seen):
+            return seen
+    raise AssertionError(f"the Rerun viewer drew attempt {seen} after {timeout_s:.0f} s")
 
 
 @pytest.fixture
@@ -67,6 +96,7 @@ def viz_url(sim_dir, tmp_path):
         "--no-overview",
         "--record",
         str(record),
+        "--viewer-marker",
     ]
     proc = subprocess.Popen(
         cmd,
@@ -79,9 +109,9 @@ def viz_url(sim_dir, tmp_path):
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + WAIT_S
     while not lines and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.1)
+        reader.join(timeout=0.1)
 
     def stop() -> int:
         if proc.poll() is None:
@@ -110,9 +140,10 @@ def test_page_slider_run_status_and_rerun_frame(viz_url):
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            page.set_default_timeout(WAIT_S * 1e3)
             page.goto(url)
             status = page.locator("#ffinit-status")
-            page.wait_for_selector('#ffinit-status[data-attempt="0"]', timeout=60_000)
+            page.wait_for_selector('#ffinit-status[data-attempt="0"]')
             first = status.inner_text()
             assert "window 0" in first and ("SUCCESS" in first or "FAILED" in first)
             assert "Synthetic data, emulated model" in page.content()
@@ -122,8 +153,7 @@ def test_page_slider_run_status_and_rerun_frame(viz_url):
             for _ in range(3):
                 slider.press("ArrowRight")
             page.wait_for_function(
-                "document.querySelector('#ffinit-status')?.innerText.includes('window 3')",
-                timeout=60_000,
+                "document.querySelector('#ffinit-status')?.innerText.includes('window 3')"
             )
             after_slider = status.inner_text()
             assert after_slider != first
@@ -131,18 +161,20 @@ def test_page_slider_run_status_and_rerun_frame(viz_url):
             # Run re-runs the same window: a new attempt number
             page.get_by_role("button", name="Run", exact=True).click()
             page.wait_for_function(
-                f"Number(document.querySelector('#ffinit-status')?.dataset.attempt) > {attempt}",
-                timeout=60_000,
+                f"Number(document.querySelector('#ffinit-status')?.dataset.attempt) > {attempt}"
             )
             assert "window 3" in status.inner_text()
             # the embedded Rerun web viewer, served on 127.0.0.1, has loaded its page
-            frame_el = page.wait_for_selector("iframe#ffinit-rerun", timeout=30_000)
+            frame_el = page.wait_for_selector("iframe#ffinit-rerun")
             assert frame_el.get_attribute("src").startswith(f"http://127.0.0.1:{web}/")
             frame = frame_el.content_frame()
-            frame.wait_for_load_state("load", timeout=30_000)
-            frame.wait_for_selector("canvas", timeout=60_000)
+            frame.wait_for_load_state("load")
+            frame.wait_for_selector("canvas")
             assert frame.title() == "Rerun Viewer"
-            time.sleep(2.0)  # let the viewer draw the recording before the screenshot
+            # the viewer has drawn the recording: the attempt number it shows (its marker)
+            newest = int(status.get_attribute("data-attempt"))
+            drawn = wait_viewer_attempt(frame_el, lambda a: a is not None and a <= newest)
+            assert 0 <= drawn <= newest
             out = ROOT / "test-artifacts" / "ui.png"
             out.parent.mkdir(exist_ok=True)
             page.screenshot(path=str(out))
@@ -164,9 +196,11 @@ STATUS = "#ffinit-status"
 
 
 def _control(page, label: str):
-    """The input of the viser control labelled ``label``."""
+    """The typed input of the viser control labelled ``label`` (a slider's number field, not
+    its hidden or range inputs)."""
     return page.locator(
-        f"xpath=//*[normalize-space(text())='{label}']/ancestor::*[.//input][1]//input"
+        f"xpath=//*[normalize-space(text())='{label}']/ancestor::*[.//input][1]"
+        "//input[not(@type='hidden') and not(@type='range')]"
     ).first
 
 
@@ -181,7 +215,7 @@ def _choose(page, label: str, option: str) -> None:
     page.get_by_role("option", name=option, exact=True).click()
 
 
-def _wait_status(page, condition: str, timeout_s: float = 60.0) -> None:
+def _wait_status(page, condition: str, timeout_s: float = WAIT_S) -> None:
     """Wait on the page's own readiness signal: the status element's data attributes."""
     find = f"const s = document.querySelector('{STATUS}')"
     js = f"(() => {{ {find}; return !!s && ({condition}); }})()"
@@ -192,7 +226,7 @@ def _attempt(page) -> int:
     return int(page.get_attribute(STATUS, "data-attempt"))
 
 
-def _change(page, action, condition: str = "true", timeout_s: float = 60.0) -> None:
+def _change(page, action, condition: str = "true", timeout_s: float = WAIT_S) -> None:
     """Do ``action`` and wait for a newer finished attempt that satisfies ``condition``."""
     k = _attempt(page)
     action()
@@ -253,6 +287,7 @@ def test_checks_evidence_cancel_and_overview_in_chromium(viz_issue15):
             ctx = browser.new_context(viewport={"width": 1400, "height": 1000})
             ctx.route(f"http://127.0.0.1:{web}/**", lambda route: route.abort())
             page = ctx.new_page()
+            page.set_default_timeout(WAIT_S * 1e3)
             page.goto(url)
             _wait_status(page, "s.dataset.attempt === '0' && s.dataset.running === '0'")
             # --- a success with every check and its margin
@@ -333,8 +368,7 @@ def test_checks_evidence_cancel_and_overview_in_chromium(viz_issue15):
             _wait_status(page, f"s.dataset.running === '1' && {in_ransac}")
             t0 = time.monotonic()
             page.get_by_role("button", name="Cancel", exact=True).click()
-            _wait_status(page, f"Number(s.dataset.attempt) > {k} && s.dataset.running === '0'",
-                         timeout_s=10)  # fmt: skip
+            _wait_status(page, f"Number(s.dataset.attempt) > {k} && s.dataset.running === '0'")
             returned = time.monotonic() - t0
             assert page.get_attribute(STATUS, "data-outcome") == "cancelled"
             assert "cancelled by the user during ransac" in page.locator(STATUS).inner_text()
@@ -349,7 +383,7 @@ def test_checks_evidence_cancel_and_overview_in_chromium(viz_issue15):
             page.wait_for_function(
                 "(() => { const o = document.querySelector('#ffinit-overview');"
                 " return o && o.dataset.windows && o.dataset.done === o.dataset.windows; })()",
-                timeout=240_000,
+                timeout=3 * WAIT_S * 1e3,  # 30 windows of sc
             )
             windows = int(page.get_attribute("#ffinit-overview", "data-windows"))
             assert windows == 30  # 2 s at 20 Hz, the first 10 frames lack a full window
