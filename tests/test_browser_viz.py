@@ -197,9 +197,11 @@ STATUS = "#ffinit-status"
 
 def _control(page, label: str):
     """The typed input of the viser control labelled ``label`` (a slider's number field, not
-    its hidden or range inputs)."""
+    its hidden or range inputs). The label is matched on its whole text: viser breaks long
+    labels into several text nodes ("K (points /", "", " frame)")."""
     return page.locator(
-        f"xpath=//*[normalize-space(text())='{label}']/ancestor::*[.//input][1]"
+        f"xpath=//*[normalize-space(.)='{label}' and not(.//*[normalize-space(.)='{label}'])]"
+        "/ancestor::*[.//input][1]"
         "//input[not(@type='hidden') and not(@type='range')]"
     ).first
 
@@ -386,7 +388,8 @@ def test_checks_evidence_cancel_and_overview_in_chromium(viz_issue15):
                 timeout=3 * WAIT_S * 1e3,  # 30 windows of sc
             )
             windows = int(page.get_attribute("#ffinit-overview", "data-windows"))
-            assert windows == 30  # 2 s at 20 Hz, the first 10 frames lack a full window
+            # 2 s at 20 Hz: frames at 0, 0.05, ..., 2.0 s (41); the first 10 lack a full window
+            assert windows == 31
             page.get_by_role("button", name="next failure →").click()
         finally:
             browser.close()
