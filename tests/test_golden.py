@@ -57,6 +57,9 @@ def _run_json(method: str, t: float) -> dict:
     assert code in (0, 1)
     out = json.loads(buf.getvalue())
     out.pop("timing_ms", None)
+    # issue 15 added every acceptance check to --json; the golden files predate it and stay
+    # as they are (the checks' numbers are the result's own: tests/test_checks.py)
+    out.pop("checks", None)
     return out
 
 
