@@ -17,6 +17,7 @@ from ffinit_core.baselines.feature_ba import (
     refine_features,
 )
 from ffinit_core.baselines.records import DepthAffine
+from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.init.landmarks import triangulate_normalized
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import finish_refined, keyframe_depths, keyframe_tracks
@@ -60,7 +61,8 @@ def run(ctx: AttemptContext) -> None:
     factors = DepthFactors(d, depth_start(z, d, shift=True), shift=True)
     args = ("dep_ab", uv, ctx.preint, sol, L_G, calib, cfg, ctx.pixel_scale(uv), factors,
             False)  # fmt: skip
-    ba = ctx.check(ctx.timed("refine", refine_features, *args))
+    hook = ctx.iteration_hook("refine")
+    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
     frames = np.flatnonzero(np.isfinite(ba.a))
     ctx.report("depth_affine_refined", DepthAffine(frames, ba.a[frames], ba.b[frames], "refined"))
     ba.refined.scales = effective_scales(ba.a, ba.b, d)
@@ -71,4 +73,8 @@ METHOD = Method(
     "dep_ab", "Dep.(AB)", run, uses_prediction=True, uses_tracks=True,
     doc="closed form in gravity, velocity and a per-keyframe depth affine (Merrill et al.) "
     "+ VI-BA with affine depth factors",
+    checks=(
+        "obs.no_camera_poses", "obs.too_few_tracks", "lin.rank_deficient",
+        "lin.ill_conditioned", "lin.nonfinite", *REFINED_CHECKS,
+    ),
 )  # fmt: skip
