@@ -103,9 +103,14 @@ PROFILES: dict[str, EmulatorProfile] = {
     # per-frame rotation errors above ~0.05 deg already push the FF reprojection residual
     # over its 0.55 px acceptance threshold. On room1 the sample's IMU biases (zero-bias
     # linearization) alone give a perfect model 2.1 deg / 0.34 m/s / 28 %.
-    # The image-dependent errors (blur_*, sky_pass_rate) are not calibrated: they follow the
-    # paper's statements (docs/emulator.md "Errors that follow the image") with values
-    # chosen, not fitted; they act only on sequences rendered with image formation / sky.
+    # The image-dependent errors follow the paper's statements (docs/emulator.md "Errors that
+    # follow the image"); they act only on sequences rendered with image formation / sky.
+    # blur_pose_gain is calibrated once (issue 14 part 4) on twin_room1 (TUM-VI room1's whole
+    # motion with image formation) against the paper's FF success rate: 1.0 let 130 of 277
+    # windows fail nl.residual (success 44 % against 94.7 %), 0.25 gives 86 % (vggt) and 92 %
+    # (pi3, paper 92.0 %) with the linear errors in their bands (docs/emulator.md,
+    # "Calibration with image formation"); then frozen. blur_depth_px and sky_pass_rate are
+    # chosen, not fitted (the linear and FF stages do not see depth along a ray).
     "vggt": EmulatorProfile(
         name="vggt",
         intrinsics=False,
@@ -114,7 +119,7 @@ PROFILES: dict[str, EmulatorProfile] = {
         depth_smooth=0.03,
         depth_noise=0.01,
         focal_err=0.003,
-        blur_pose_gain=1.0,
+        blur_pose_gain=0.25,
         blur_depth_px=4.0,
         sky_pass_rate=0.3,
         # the camera head (LC's poses): calibrated on room1 against the paper's "LC (1s)" row
@@ -131,7 +136,7 @@ PROFILES: dict[str, EmulatorProfile] = {
         pose_trans_rel=0.0003,
         depth_smooth=0.01,
         depth_noise=0.005,
-        blur_pose_gain=1.0,
+        blur_pose_gain=0.25,
         blur_depth_px=4.0,
         sky_pass_rate=0.3,
     ),
