@@ -75,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the sequence overview in the background",
     )
     p.add_argument(
+        "--track",
+        action="store_true",
+        help="start with the track toggle on: the VIO from every success (path, Traj. ATE)",
+    )
+    p.add_argument(
         "--viewer-marker",
         action="store_true",
         help="log the attempt number as a small image (measuring how far the viewer trails)",
@@ -286,6 +291,7 @@ def main_interactive(args: argparse.Namespace) -> int:
             save_path=args.record,
             force=args.force,
             overview=args.overview,
+            track=args.track,
         )
         url = f"http://{_browser_host(args.host)}:{args.port}/"
         print(url, flush=True)

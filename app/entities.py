@@ -60,6 +60,7 @@ TRACKS = "world/keyframes/estimate/kf{i}/image/tracks"
 FRAME_TRACKS = "world/keyframes/estimate/kf{i}/image/frame_tracks"
 DEPTH_PRIORS = "world/keyframes/estimate/kf{i}/image/depth_priors"
 ALIGNED_TRAJECTORY = "world/aligned_trajectory"
+TRACK_PATH = "world/track/{pose}"  # the VIO from the attempt (track toggle) and the truth
 # ---------------------------------------------------------------- diagnostics
 ATTEMPT = "diagnostics/attempt"
 CHECKS = "diagnostics/checks"
@@ -77,6 +78,8 @@ COMPARE_METRIC = "diagnostics/compare/{method}/{compare_metric}"
 MARKER = "diagnostics/marker"
 POSE_SELECTION = "diagnostics/pose_selection"
 DEPTH_AFFINE = "diagnostics/depth_affine/{estimate}/{affine}"
+TRACK_ERROR = "diagnostics/track/error_m"  # per tracked frame, on sensor_time
+TRACK_OUTCOME = "diagnostics/track/outcome"
 # ---------------------------------------------------------------- sequence overview
 OVERVIEW_PARAMS = "overview/{config}/params"
 OVERVIEW_OUTCOME = "overview/{config}/outcome"
@@ -100,6 +103,7 @@ ENTITY_PATHS = (
     DEPTH_PRIORS,
     COMPARE_GRAVITY,
     ALIGNED_TRAJECTORY,
+    TRACK_PATH,
     ATTEMPT,
     CHECKS,
     MARGIN,
@@ -117,6 +121,8 @@ ENTITY_PATHS = (
     OVERVIEW_PARAMS,
     POSE_SELECTION,
     DEPTH_AFFINE,
+    TRACK_ERROR,
+    TRACK_OUTCOME,
     OVERVIEW_OUTCOME,
     OVERVIEW_GRAVITY,
     OVERVIEW_SUCCESS,

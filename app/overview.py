@@ -18,16 +18,18 @@ from typing import Any
 
 import numpy as np
 
+from app.worker import track_attempt
 from ffinit_core.init.records import InitResult
 from ffinit_core.methods.base import CancelToken
 
-OUTCOMES = ("success", "obs", "lin", "nl", "cov", "error")
+OUTCOMES = ("success", "obs", "lin", "nl", "cov", "track", "error")
 OUTCOME_COLORS = {
     "success": "#2ca02c",
     "obs": "#9e9e9e",
     "lin": "#ff7f0e",
     "nl": "#d62728",
     "cov": "#9467bd",
+    "track": "#e377c2",  # initialized, but the VIO from it failed (track toggle on)
     "error": "#000000",
     "cancelled": "#607d8b",
 }
@@ -72,11 +74,20 @@ def gravity_error(result: InitResult) -> float | None:
 
 
 def entry_of(
-    window_index: int, t_new_ns: int, result: InitResult, config: str = ""
+    window_index: int, t_new_ns: int, result: InitResult, config: str = "", track: Any = None
 ) -> OverviewEntry:
+    """The window's entry; with ``track`` (a TrackOutcome of the successful result, or the
+    tracker's error text) a success counts only when it also tracked (the paper's success):
+    otherwise its outcome is ``track`` with the track's failure (or error) as the reason."""
+    outcome = outcome_of(result)
     reason = "ok" if result.failure is None else result.failure.reason
+    if outcome == "success" and track is not None:
+        if isinstance(track, str):
+            outcome, reason = "track", "track.error"
+        elif track.failure is not None:
+            outcome, reason = "track", track.failure.reason
     return OverviewEntry(
-        window_index, int(t_new_ns), outcome_of(result), reason, gravity_error(result), config
+        window_index, int(t_new_ns), outcome, reason, gravity_error(result), config
     )
 
 
@@ -101,6 +112,7 @@ class OverviewJob:
     session: Any
     params: dict[str, Any]
     sink: Any = None
+    track: bool = False  # also track every success (the paper's success, ~25 attempts' CPU)
     entries: list[OverviewEntry] = field(default_factory=list)
     cancelled: bool = False
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -140,7 +152,13 @@ class OverviewJob:
         result = self.session.attempt(t_new, self.config, cancel=token)
         if token.cancelled:  # interrupted or cancelled: nothing to keep from this window
             return not self.cancelled
-        entry = entry_of(k, t_new, result, self.config_id)
+        track = None
+        if self.track and result.success:
+            tracked, error = track_attempt(self.session, result, self.config)
+            track = tracked if tracked is not None else error
+            if self.cancelled:
+                return False
+        entry = entry_of(k, t_new, result, self.config_id, track)
         with self._lock:
             if self.cancelled:
                 return False

@@ -43,6 +43,8 @@ from app.scene import (
     attempt_scene,
     compare_gravity,
     palette,
+    track_paths,
+    track_text,
 )
 from app.viewer_marker import marker_image
 from ffinit_core.init.records import Failure, InitResult, LinearSystem, RansacResult, Window
@@ -542,6 +544,28 @@ class RerunSink:
                     rr.Scalars(float(total)),
                 )
 
+    def log_track(self, track: Any) -> None:
+        """The VIO tracked from this attempt (a track.records.TrackOutcome): its path and the
+        truth on it (app.scene.track_paths) in W, the position error of every row on
+        ``sensor_time`` (at the attempt's index), and its outcome text."""
+        est, truth = track_paths(track)
+        ok = np.all(np.isfinite(est), axis=1) & np.all(np.isfinite(truth), axis=1)
+        for which, path, color in (("estimate", est, BLUE), ("truth", truth, GREEN)):
+            self._emit(
+                E.TRACK_PATH.format(pose=which),
+                rr.LineStrips3D([path[ok]], colors=color, radii=0.006, labels=[f"track {which}"]),
+            )
+        attempt_time = self._times[:1]
+        for t_ns, err in zip(np.asarray(track.t_ns), np.asarray(track.error_m), strict=True):
+            if np.isfinite(err):
+                times = (*attempt_time, ("sensor_time", "duration", self.sensor_time_s(t_ns)))
+                op = LogOp(E.TRACK_ERROR, rr.Scalars(float(err)), False, times)
+                if self.target is not None:
+                    self.target.apply(op)
+                self._ops.append(op)
+        self._now.setdefault(E.TRACK_ERROR, set()).add(rr.Scalars)
+        self._emit(E.TRACK_OUTCOME, rr.TextLog(track_text(track), level=track_level(track)))
+
     def log_overview_config(self, config_id: str, params: dict[str, Any]) -> None:
         """The options of one overview run (static, under its configuration id)."""
         op = LogOp(
@@ -595,6 +619,10 @@ class RerunSink:
                 self.target.apply(op)
         if self.book is not None:
             self.book.commit(ops)
+
+
+def track_level(track: Any) -> str:
+    return "INFO" if track.failure is None else "WARN"
 
 
 def failure_text(failure: Failure) -> str:

@@ -50,7 +50,9 @@ class AttemptScene:
     (R_W_C [N,3,3], p_W_C [N,3]); compare {method: -g/|g| in W or None} in compare mode;
     image_hw: the keyframe images' size when the window carried them; truth_path [P,3]: the
     true IMU positions over the window in W (placed like the truth cameras); aligned [N,3]:
-    LC's aligned camera trajectory (the model's camera centres times its scale) in W.
+    LC's aligned camera trajectory (the model's camera centres times its scale) in W;
+    track_estimate [M,3] / track_truth [M,3]: the VIO tracked from the attempt (the panel's
+    track toggle, ``track_paths``) and the truth placed on it by the Traj. ATE's alignment.
     """
 
     R_W_I0: np.ndarray
@@ -74,6 +76,8 @@ class AttemptScene:
     image_hw: tuple[int, int] | None = None
     truth_path: np.ndarray | None = None
     aligned: np.ndarray | None = None
+    track_estimate: np.ndarray | None = None
+    track_truth: np.ndarray | None = None
 
     def points_all_every(self, stride: int) -> tuple[np.ndarray, np.ndarray]:
         """(points [P',3], frame [P']) at about every ``stride``-th pixel: every k-th point of
@@ -240,3 +244,26 @@ def compare_gravity(results: dict[str, InitResult]) -> dict[str, np.ndarray | No
         est = res.refined or res.linear
         out[method] = down_arrow(est.g_I0 if est is not None else None, R_W_I0)
     return out
+
+
+def track_paths(track: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(estimate [M,3], truth [M,3]) in W of a track.records.TrackOutcome: the tracked
+    positions as the tracker has them (its G is the initializer's, whose origin is I0, as
+    W's) and the truth mapped onto them by the inverse of the 4-DoF alignment of the Traj.
+    ATE (p_true = R_align p_est + t_align), so the gap drawn at each row is its error_m."""
+    est = np.asarray(track.p_est, float)
+    truth = (np.asarray(track.p_true, float) - np.asarray(track.t_align, float)) @ np.asarray(
+        track.R_align, float
+    )
+    return est, truth
+
+
+def track_text(track: Any) -> str:
+    """``tracked · Traj. ATE 0.053 m over 9.5 s · Win. ATE 0.029 m`` or, when the track failed,
+    ``[track] track.ate: <message> · Traj. ATE ...`` (both views' one line of a track)."""
+    t = np.asarray(track.t_ns)
+    span = (int(t[-1]) - int(t[0])) * 1e-9 if len(t) else 0.0
+    ate = "n/a" if track.traj_ate_m is None else f"{track.traj_ate_m:.3f} m"
+    line = f"Traj. ATE {ate} over {span:.1f} s · Win. ATE {track.win_ate_m:.3f} m"
+    f = track.failure
+    return f"tracked · {line}" if f is None else f"[{f.category}] {f.reason}: {f.message} · {line}"

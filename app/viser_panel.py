@@ -33,7 +33,15 @@ from app.check_table import checks_html
 from app.evidence import CATEGORIES, evidence_plots, fmt, fmt_ms, legend_html, svg
 from app.history import PanelHistory
 from app.overview import OUTCOME_COLORS, OverviewJob, counts, outcome_of, strip_html
-from app.scene import METHOD_COLORS, AttemptScene, attempt_scene, compare_gravity, region_scales
+from app.scene import (
+    METHOD_COLORS,
+    AttemptScene,
+    attempt_scene,
+    compare_gravity,
+    region_scales,
+    track_paths,
+    track_text,
+)
 from app.viser_scene import SCENE_STRIDE, draw_attempt
 from app.worker import AttemptOutcome, LatestWorker, Request, run_request
 from ffinit_core.errors import ConfigError
@@ -180,7 +188,26 @@ def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int =
         "<table style='width:100%;font-size:0.85em'>"
         "<tr><th></th><th>linear</th><th>refined</th></tr>"
         f"{rows}</table>"
+        f"{track_html(outcome)}"
         f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div></div>'
+    )
+
+
+def track_html(outcome: AttemptOutcome) -> str:
+    """The tracked line of the status (track toggle): ``tracked · Traj. ATE ...`` in green,
+    the track's failure in red, or the tracker's error; "" when nothing was tracked."""
+    if outcome.track is None and outcome.track_error is None:
+        return ""
+    if outcome.track is None:
+        kind, color, text = "error", "#000", f"track error: {outcome.track_error}"
+    else:
+        failure = outcome.track.failure
+        kind = "tracked" if failure is None else failure.reason
+        color = "#2ca02c" if failure is None else "#d62728"
+        text = track_text(outcome.track)
+    return (
+        f'<div id="ffinit-track" data-track="{html.escape(kind)}" '
+        f'style="font-size:0.95em;font-weight:600;color:{color}">{html.escape(text)}</div>'
     )
 
 
@@ -294,6 +321,7 @@ class VizPanel:
         force: bool = False,
         auto_run: bool = True,
         overview: bool = True,
+        track: bool = False,
         on_applied: Callable[[AttemptOutcome], None] | None = None,
     ):
         self.server = server
@@ -327,7 +355,7 @@ class VizPanel:
         )
         config = session.config(dict(start or {}))
         self._window_s = config.window.window_s  # the window length of the slider's range
-        self._build_gui(config, window_index, auto_run, overview, rerun_viewer_url)
+        self._build_gui(config, window_index, auto_run, overview, rerun_viewer_url, track)
         server.scene.set_up_direction("+z")
         self._play_thread = threading.Thread(target=self._play_loop, daemon=True)
         self._play_thread.start()
@@ -335,7 +363,9 @@ class VizPanel:
             self.restart_overview()
 
     # ------------------------------------------------------------------ GUI
-    def _build_gui(self, cfg, window_index: int, auto_run: bool, overview: bool, rerun_url) -> None:
+    def _build_gui(
+        self, cfg, window_index: int, auto_run: bool, overview: bool, rerun_url, track: bool
+    ) -> None:
         gui = self.server.gui
         seq = self.session.sequence
         gui.configure_theme(control_width="large", show_share_button=False)
@@ -374,6 +404,13 @@ class VizPanel:
             self.h_auto = gui.add_checkbox("auto-run", auto_run)
             self.h_compare = gui.add_checkbox("compare all methods", False)
             self.h_overview_on = gui.add_checkbox("sequence overview", overview)
+            self.h_track = gui.add_checkbox(
+                "track (VIO)",
+                track,
+                hint="run the VIO from a successful attempt over track_window and show its "
+                "path and Traj. ATE; the overview then colours a window by the paper's success "
+                "(initialized and tracked)",
+            )
             self.h_save = gui.add_button("Save recording")
             self.h_saved = gui.add_markdown("")
         for name, handle in self._controls.items():
@@ -387,6 +424,7 @@ class VizPanel:
         self.h_next_fail.on_click(lambda _e: self.jump_to_next_failure())
         self.h_failures.on_update(lambda _e: self._jump_to_selected())
         self.h_overview_on.on_update(lambda _e: self.restart_overview())
+        self.h_track.on_update(lambda _e: self._changed(config_changed=False, track_changed=True))
         if rerun_url:
             panel = gui.add_panel()
             with panel.add_tab("Rerun viewer"):
@@ -459,9 +497,12 @@ class VizPanel:
         self._valid[name] = value
         self._changed(config_changed=True, window_changed=name == "window")
 
-    def _changed(self, config_changed: bool, window_changed: bool = False) -> None:
+    def _changed(
+        self, config_changed: bool, window_changed: bool = False, track_changed: bool = False
+    ) -> None:
         if config_changed:
             self._resize_window_slider(keep_time=window_changed)
+        if config_changed or track_changed:
             self.restart_overview()
         if self.h_auto.value:
             self.request_run()
@@ -472,7 +513,11 @@ class VizPanel:
             self._request_id += 1
             rid = self._request_id
             request = Request(
-                rid, int(self.h_window.value), self.params(), bool(self.h_compare.value)
+                rid,
+                int(self.h_window.value),
+                self.params(),
+                bool(self.h_compare.value),
+                bool(self.h_track.value),
             )
             running = self._running
             if running is not None and time.perf_counter() - running.started > SUPERSEDE_S:
@@ -528,7 +573,7 @@ class VizPanel:
         try:
             outcome = run_request(
                 self.session, request.window_index, request.params, compare=request.compare,
-                sink=self.sink, attempt=attempt, cancel=token,
+                sink=self.sink, attempt=attempt, cancel=token, track=request.track,
             )  # fmt: skip
         finally:
             self._running = None
@@ -590,10 +635,14 @@ class VizPanel:
         computation for both views), else built here from the outcome's stage records."""
         if outcome.result is None:
             return None
-        if self.sink is not None:
-            scene = self.sink.scene_for(outcome.attempt)
-            if scene is not None:
-                return scene
+        scene = self.sink.scene_for(outcome.attempt) if self.sink is not None else None
+        if scene is None:
+            scene = self._own_scene(outcome)
+        if scene is not None and outcome.track is not None:
+            scene.track_estimate, scene.track_truth = track_paths(outcome.track)
+        return scene
+
+    def _own_scene(self, outcome: AttemptOutcome) -> AttemptScene | None:
         calib = getattr(self.session.sequence, "calib", None)
         if calib is None:
             return None
@@ -624,7 +673,9 @@ class VizPanel:
             )
             return
         try:
-            self._overview = OverviewJob(self.session, self.params(), self.sink)
+            self._overview = OverviewJob(
+                self.session, self.params(), self.sink, track=bool(self.h_track.value)
+            )
         except Exception:  # noqa: BLE001 - a bad parameter shows in the status instead
             self._overview = None
             return

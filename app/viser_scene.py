@@ -63,6 +63,17 @@ def draw_attempt(scene: Any, geo: AttemptScene, grid: Any = None) -> dict[str, A
         name = "/attempt/truth_path"
         segs = np.stack([geo.truth_path[:-1], geo.truth_path[1:]], 1).astype(np.float32)
         nodes[name] = scene.add_line_segments(name, segs, GREEN, thickness=0.006)
+    for which, path, color in (
+        ("estimate", geo.track_estimate, BLUE),
+        ("truth", geo.track_truth, GREEN),
+    ):
+        if path is None:
+            continue
+        path = path[np.all(np.isfinite(path), axis=1)]
+        if len(path) > 1:
+            name = f"/attempt/track/{which}"
+            segs = np.stack([path[:-1], path[1:]], 1).astype(np.float32)
+            nodes[name] = scene.add_line_segments(name, segs, color, thickness=0.008)
     fov, aspect = frustum_shape(grid)
     for which, (R_W_C, p_W_C) in geo.cameras.items():
         color = BLUE if which == "estimate" else GREEN

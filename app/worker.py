@@ -32,6 +32,7 @@ class Request:
     window_index: int
     params: dict[str, Any]
     compare: bool = False
+    track: bool = False
     submitted: float = field(default_factory=time.perf_counter)
 
 
@@ -170,6 +171,9 @@ class AttemptOutcome:
     compare: dict[str, InitResult] | None = None
     elapsed_ms: float = 0.0
     records: dict[str, Any] = field(default_factory=dict)
+    #: the VIO tracked from a successful attempt (track.records.TrackOutcome) when asked
+    track: Any = None
+    track_error: str | None = None
 
 
 class StageRecorder:
@@ -191,6 +195,7 @@ def run_request(
     sink: Any = None,
     attempt: int = 0,
     cancel: Any = None,
+    track: bool = False,
 ) -> AttemptOutcome:
     """The attempt at ``window_index`` with option overrides ``params``, reported to the sink
     (and every registered method on the same window when comparing); never raises for a bad
@@ -227,6 +232,11 @@ def run_request(
                 compared[method] = session.attempt(t_new_ns, config, method=method, cancel=cancel)
         if sink is not None:
             sink.log_compare(compared)
+    tracked, track_error = None, None
+    if track and result.success:
+        tracked, track_error = track_attempt(session, result, config)
+        if sink is not None and tracked is not None:
+            sink.log_track(tracked)
     if sink is not None:
         sink.end_attempt()
     return AttemptOutcome(
@@ -239,4 +249,19 @@ def run_request(
         compared,
         (time.perf_counter() - start) * 1e3,
         recorder.records,
+        tracked,
+        track_error,
     )
+
+
+def track_attempt(session: InitializerSession, result: Any, config: Any) -> tuple[Any, str | None]:
+    """(TrackOutcome, None) of the VIO started from a successful ``result`` over track_window
+    (ffinit_core.track.evaluate.track_result), or (None, the error's text): a tracker that
+    raises (e.g. a sequence without ground truth) is shown, never kills the app."""
+    from ffinit_core.track.evaluate import track_result
+
+    try:
+        return track_result(session.sequence, result, config), None
+    except Exception as exc:  # noqa: BLE001 - shown in the status, the app goes on
+        log.exception("tracking from the attempt at %d raised", result.t_new_ns)
+        return None, f"{type(exc).__name__}: {exc}"

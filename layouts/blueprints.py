@@ -106,6 +106,9 @@ def overview(num_keyframes: int = 5, marker: bool = False) -> rrb.Blueprint:
                     _errors_view(),
                     rrb.TimeSeriesView(origin=E.MARGINS_ROOT, name="check margins (%)"),
                     rrb.TimeSeriesView(origin=E.TIMING_ROOT, name="timing ms"),
+                    rrb.TimeSeriesView(
+                        origin=E.TRACK_ERROR, name="track error m (track toggle, sensor_time)"
+                    ),
                 ),
                 row_shares=[3, 3, 2],
             ),

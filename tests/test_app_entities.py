@@ -112,6 +112,7 @@ def record_everything() -> dict:
         if k == 0:
             other = fake_attempt(seed=3)[-1][1]
             sink.log_compare({"ff": result, "sc": other, "dongsi": other})
+            sink.log_track(fake_track(result.t_new_ns))
         sink.log_exception(RuntimeError("boom"))
         sink.end_attempt()
         sink.log_request(k, {"K": 100}, "ran")
@@ -119,6 +120,18 @@ def record_everything() -> dict:
         sink.log_overview_entry(result.t_new_ns, "success", "ok", 1.5, "0123abcd")
     rec.flush()
     return read_rrd_bytes(mem.drain_as_bytes())
+
+
+def fake_track(t0_ns: int):
+    """A TrackOutcome-like record of 5 rows (what RerunSink.log_track reads)."""
+    from types import SimpleNamespace
+
+    p = np.cumsum(np.full((5, 3), 0.1), axis=0)
+    return SimpleNamespace(
+        t_ns=t0_ns + np.arange(5) * 50_000_000, p_est=p, p_true=p + 0.01, R_align=np.eye(3),
+        t_align=np.zeros(3), error_m=np.full(5, 0.017), traj_ate_m=0.017, win_ate_m=0.01,
+        failure=None,
+    )  # fmt: skip
 
 
 def baseline_records(stages: list) -> list[tuple[str, object]]:
