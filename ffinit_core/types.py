@@ -80,8 +80,23 @@ def _decode_pool():
     return _DECODE_POOL
 
 
-def _read_gray(path: Path) -> np.ndarray:
-    """One grayscale image, read-only; DataError naming the file when it cannot be read."""
+def _check_size(img: np.ndarray, path: Path, size: tuple[int, int] | None, what: str) -> None:
+    """DataError naming the file when an image is not ``size`` (width, height) px: a frame of
+    another camera, or a calibration that does not belong to these images."""
+    if size is not None and img.shape[:2] != (size[1], size[0]):
+        from ffinit_core.errors import DataError
+
+        raise DataError(
+            path,
+            None,
+            f"{what} of {size[0]}x{size[1]} px (the calibration's resolution)",
+            f"{img.shape[1]}x{img.shape[0]}",
+        )
+
+
+def _read_gray(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """One grayscale image, read-only; DataError naming the file when it cannot be read or
+    is not ``size`` (width, height) px."""
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -89,6 +104,7 @@ def _read_gray(path: Path) -> np.ndarray:
         from ffinit_core.errors import DataError
 
         raise DataError(path, None, "a readable image file")
+    _check_size(img, path, size, "an image")
     img.flags.writeable = False
     return img
 
@@ -123,6 +139,8 @@ class CameraFrames:
     t_ns: np.ndarray
     image_paths: list[Path]
     depth_paths: list[Path] | None = None
+    #: (width, height) every image and depth map must have (the calibration's), or None.
+    image_size: tuple[int, int] | None = None
     #: decoded images kept (least recently used dropped): consecutive attempts of a sweep
     #: or of the debugger's slider share most of their keyframes.
     cache_size: int = 64
@@ -140,7 +158,8 @@ class CameraFrames:
         (OpenCV's PNG decoder releases the GIL: ~3 ms per 512x512 frame, five per window)."""
         paths = [self.image_paths[int(i)] for i in indices]
         missing = list(dict.fromkeys(p for p in paths if p not in self._images))
-        decoded = dict(zip(missing, _decode_pool().map(_read_gray, missing), strict=True))
+        sizes = [self.image_size] * len(missing)
+        decoded = dict(zip(missing, _decode_pool().map(_read_gray, missing, sizes), strict=True))
         out = []
         for path in paths:  # cache updates stay on the calling thread
             img = self._images.get(path)  # keyed by file: a changed path is a new image
@@ -163,10 +182,11 @@ class CameraFrames:
             return None
         path = self.depth_paths[i]
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if raw is None or raw.dtype != np.uint16:
+        if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
             from ffinit_core.errors import DataError
 
-            raise DataError(path, None, "a 16-bit PNG depth image in millimetres")
+            raise DataError(path, None, "a single-channel 16-bit PNG depth image in millimetres")
+        _check_size(raw, path, self.image_size, "a depth image")
         return raw.astype(np.float32) / 1000.0
 
     def nearest(self, t_ns: int) -> int:

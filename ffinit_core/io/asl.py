@@ -55,6 +55,43 @@ def infer_dataset(camera: CameraModel, spec: dict[str, Any] | None) -> str:
     return str(rig) if rig in DATASETS else "tumvi"
 
 
+def check_sequence_spec(spec: dict[str, Any], path: Path) -> None:
+    """The fields of a rendered sequence's spec.yaml that readers use: the name, the rig and
+    the image section (the emulator reads the sensor-noise model from it). The simulator's
+    full check is sim.spec.normalize_spec; io does not import sim."""
+
+    def bad(key: str, expected: str) -> DataError:
+        return DataError(path, line_of_key(path, key), f"{key} {expected}", repr(spec.get(key)))
+
+    if "name" in spec and not isinstance(spec["name"], str | int | float):
+        raise bad("name", "as a text")
+    if "rig" in spec and not isinstance(spec["rig"], str):
+        raise bad("rig", "as a rig name (tumvi, euroc, d455)")
+    image = spec.get("image")
+    if image is None:
+        return
+    if not isinstance(image, dict):
+        raise bad("image", "as a mapping (the image formation)")
+    if image.get("noise"):
+        for key, low in (("electrons_per_dn", 0.0), ("read_noise_dn", -1.0)):
+            value = image.get(key)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (ok and np.isfinite(value) and value > low and not (low == 0 and value == 0)):
+                sign = "positive" if low == 0 else "non-negative"
+                raise DataError(
+                    path, line_of_key(path, key), f"image.{key} as a {sign} number", repr(value)
+                )
+
+
+def line_of_key(path: Path, key: str) -> int | None:
+    from ffinit_core.io.calib import line_of
+
+    try:
+        return line_of(path.read_text(), key)
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
 def read_frames(folder: Path, what: str) -> CameraFrames:
     """Timestamps and file paths of <folder>/data.csv, every file checked to exist."""
     table = read_csv_table(folder / "data.csv", 2, f"{what}: timestamp, file name", True)
@@ -111,6 +148,7 @@ def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Seque
     spec: dict[str, Any] | None = None
     if (root / "spec.yaml").is_file():
         spec, _ = load_yaml(root / "spec.yaml", "simulator spec")
+        check_sequence_spec(spec, root / "spec.yaml")
     calib = _calibration(mav0, camchain)
     frames = read_frames(mav0 / "cam0", "cam0")
     depth_dir = mav0 / "depth0"
@@ -121,6 +159,7 @@ def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Seque
                 depth_dir / "data.csv", None, "the same timestamps as cam0/data.csv", "others"
             )
         frames.depth_paths = depth.image_paths
+    frames.image_size = (calib.camera.width, calib.camera.height)
     imu = read_imu(mav0 / "imu0" / "data.csv")
     gt = None
     for sub in ("state_groundtruth_estimate0", "mocap0"):

@@ -59,7 +59,10 @@ _CalibLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 def load_yaml(path: Path | str, what: str) -> tuple[dict[str, Any], str]:
     """(mapping, raw text) of a YAML file of any flavour; OpenCV's ``%YAML:1.0`` is accepted."""
     path = require_file(Path(path), what)
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(path, None, f"a readable text file ({what})", str(exc)) from None
     body = re.sub(r"\A%YAML[: ]1\.\d[^\n]*\n(---[^\n]*\n)?", "", text)
     try:
         data = yaml.load(body, Loader=_CalibLoader)
@@ -68,8 +71,10 @@ def load_yaml(path: Path | str, what: str) -> tuple[dict[str, Any], str]:
         skipped = text.count("\n") - body.count("\n")  # header lines removed above
         line = None if mark is None else mark.line + 1 + skipped
         raise DataError(path, line, f"valid YAML ({what})", str(exc).splitlines()[0]) from None
-    except (KeyError, ValueError) as exc:
+    except (KeyError, ValueError, TypeError) as exc:
         raise DataError(path, None, "!!opencv-matrix with rows, cols, data", str(exc)) from None
+    except RecursionError:
+        raise DataError(path, None, f"YAML nested a few levels deep ({what})", "deeper") from None
     if not isinstance(data, dict):
         raise DataError(path, None, f"a YAML mapping ({what})", type(data).__name__)
     return data, text
@@ -99,6 +104,27 @@ def _matrix(node: dict, key: str, path: Path, text: str) -> np.ndarray:
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
         raise DataError(path, line_of(text, key), f"{key} with a rotation block (R R^T = I)")
     return T
+
+
+def positive_number(node: dict, key: str, default: float, path: Path, text: str) -> float:
+    """node[key] (default when absent) as a positive finite float, else DataError at its line."""
+    value = node.get(key, default)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = float("nan")
+    if isinstance(value, bool) or not (np.isfinite(number) and number > 0):
+        raise DataError(path, line_of(text, key), f"{key} as a positive number", repr(value))
+    return number
+
+
+def _pixels(value: object) -> int:
+    """An image side in pixels: a positive integer (not a bool, not 752.7)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+        raise ValueError(f"{value!r} (not a whole number of pixels)")
+    if value <= 0:
+        raise ValueError(f"{value!r} (not a positive number of pixels)")
+    return int(value)
 
 
 def invert_T(T: np.ndarray) -> np.ndarray:
@@ -166,7 +192,9 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
     else:
         raise DataError(path, None, "resolution [width, height] or image_width/image_height")
     try:
-        width, height = int(res[0]), int(res[1])
+        if isinstance(res, str | bytes | dict) or len(res) != 2:
+            raise ValueError(f"{res!r} (not [width, height])")
+        width, height = _pixels(res[0]), _pixels(res[1])
         return CameraModel(DISTORTION_NAMES[dist_name], width, height, intr, dist)
     except ConfigError as exc:
         field_name = exc.name.split(".")[-1]
@@ -174,7 +202,8 @@ def parse_camera(node: dict, path: Path, text: str) -> CameraModel:
         line = line_of(text, key)
         raise DataError(path, line, exc.expected, repr(exc.value)) from None
     except (TypeError, ValueError, IndexError) as exc:
-        raise DataError(path, None, "a numeric resolution and intrinsics", str(exc)) from None
+        line = line_of(text, "resolution") or line_of(text, "image_width")
+        raise DataError(path, line, "a numeric resolution and intrinsics", str(exc)) from None
 
 
 def camera_to_imu(node: dict, path: Path, text: str) -> tuple[np.ndarray, str]:
@@ -199,17 +228,16 @@ def parse_noise(data: dict, text: str, path: Path | str | None = None) -> ImuNoi
         if key not in data and m is None:
             continue
         value = data[key] if key in data else m.group(1)
-        try:
-            vals[field_name] = float(value)
-        except (TypeError, ValueError):
-            raise DataError(path, line_of(text, key), f"{key} as a number", repr(value)) from None
+        vals[field_name] = positive_number({key: value}, key, 0.0, Path(path or "<yaml>"), text)
     if len(vals) != 4:
         return None
-    rate = data.get("rate_hz", data.get("update_rate"))
-    if rate is None:
+    where = Path(path or "<yaml>")
+    key = "rate_hz" if "rate_hz" in data else "update_rate"
+    if key not in data:
         m = re.search(r"update_rate\s*[:=]?\s*([0-9.]+)", text)
-        rate = float(m.group(1)) if m else 200.0
-    return ImuNoise(rate_hz=float(rate), **vals)
+        data = {key: m.group(1) if m else 200.0}
+    rate = positive_number(data, key, 200.0, where, text)
+    return ImuNoise(rate_hz=rate, **vals)
 
 
 def read_camchain(path: Path | str, cam: str = "cam0") -> Calibration:
@@ -226,7 +254,7 @@ def read_camchain(path: Path | str, cam: str = "cam0") -> Calibration:
     noise_src = "noise from the file"
     if noise is None:
         noise, noise_src = TUMVI_IMU_NOISE, "TUM-VI default noise"
-    rate = float(node.get("rate_hz", 20.0))
+    rate = positive_number(node, "rate_hz", 20.0, path, text)
     return Calibration(camera, T_I_C, noise, f"{path}: Kalibr {cam}.{how}; {noise_src}", rate)
 
 
@@ -252,7 +280,7 @@ def read_sensor_yaml(path: Path | str, imu_yaml: Path | str | None = None) -> Ca
         radtan = camera.model == "pinhole-radtan"
         noise = EUROC_IMU_NOISE if radtan else TUMVI_IMU_NOISE
         noise_src = ("EuRoC" if radtan else "TUM-VI") + " default noise"
-    rate = float(data.get("rate_hz", 20.0))
+    rate = positive_number(data, "rate_hz", 20.0, path, text)
     return Calibration(camera, T_I_C, noise, f"{source}; {noise_src}", rate)
 
 

@@ -15,6 +15,9 @@ import numpy as np
 
 from ffinit_core.errors import DataError
 
+#: The range of an int64 timestamp in ns (a longer integer would overflow numpy's int64).
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
 
 @dataclass
 class CsvTable:
@@ -81,6 +84,8 @@ def read_csv_table(
             raise DataError(
                 path, lineno, "an integer timestamp in nanoseconds", repr(cells[0])
             ) from None
+        if not INT64_MIN <= t <= INT64_MAX:
+            raise DataError(path, lineno, "a timestamp that fits int64 nanoseconds", cells[0])
         if t_list and t <= t_list[-1]:
             kind = "a duplicated" if t == t_list[-1] else "a decreasing"
             raise DataError(

@@ -9,7 +9,7 @@ import numpy as np
 
 from ffinit_core.errors import DataError
 from ffinit_core.io.atomic import write_text_atomic
-from ffinit_core.io.csvtable import require_file
+from ffinit_core.io.csvtable import INT64_MAX, INT64_MIN, require_file
 from ffinit_core.types import NS_PER_S
 
 
@@ -39,7 +39,11 @@ def read_tum(path: Path | str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_ns [N] int64, p_xyz [N,3], q_xyzw [N,4]) of a TUM file (space or comma separated)."""
     path = require_file(Path(path), "TUM trajectory: t tx ty tz qx qy qz qw")
     t_list, rows = [], []
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(path, None, "a readable text file (TUM trajectory)", str(exc)) from None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
@@ -49,8 +53,10 @@ def read_tum(path: Path | str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         try:
             t_list.append(_seconds_to_ns(cells[0]))
             vals = [float(c) for c in cells[1:]]
-        except ValueError:
+        except (ValueError, OverflowError):
             raise DataError(path, lineno, "numbers in every column", line) from None
+        if not INT64_MIN <= t_list[-1] <= INT64_MAX:
+            raise DataError(path, lineno, "a time that fits int64 nanoseconds", cells[0])
         if not all(math.isfinite(v) for v in vals):
             raise DataError(path, lineno, "finite numbers in every column", "NaN or inf")
         if len(t_list) > 1 and t_list[-1] <= t_list[-2]:

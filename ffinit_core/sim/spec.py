@@ -77,6 +77,10 @@ def load_spec(path: Path | str) -> dict[str, Any]:
         raise DataError(path, None, "a simulator spec YAML file", "no such file")
     try:
         spec = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(path, None, "a readable text file (simulator spec)", str(exc)) from None
+    except RecursionError:
+        raise DataError(path, None, "YAML nested a few levels deep", "deeper") from None
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         raise DataError(path, None if line is None else line + 1, "valid YAML") from None
@@ -101,7 +105,10 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
         if not isinstance(sub, dict) or set(sub) - set(out[key]):
             raise ConfigError(key, sub, f"a mapping with keys among {sorted(out[key])}")
         out[key].update(sub)
-    traj = dict(spec.get("trajectory") or {"type": "handheld"})
+    traj = spec.get("trajectory") or {"type": "handheld"}
+    if not isinstance(traj, dict):
+        raise ConfigError("trajectory", traj, "a mapping {type: handheld | replay | figure_eight}")
+    traj = dict(traj)
     if out["rig"] not in RIGS:
         raise ConfigError("rig", out["rig"], f"one of {list(RIGS)}")
     if out["scene"] not in SCENES:
@@ -126,7 +133,10 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     kind = traj.get("type", "handheld")
     if kind == "handheld":
         if "seed" in traj:
-            out["seeds"]["motion"] = int(traj.pop("seed"))
+            seed = traj.pop("seed")
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                raise ConfigError("trajectory.seed", seed, "a non-negative integer")
+            out["seeds"]["motion"] = seed
         if set(traj) - {"type"}:
             raise ConfigError("trajectory", traj, "{type: handheld, seed: N}")
         out["trajectory"] = {"type": "handheld", "seed": out["seeds"]["motion"]}
@@ -135,10 +145,15 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     elif kind == "replay":
         if "gt_file" not in traj or set(traj) - {"type", "gt_file", "start_s"}:
             raise ConfigError("trajectory", traj, "{type: replay, gt_file: PATH, start_s: S}")
+        start_s = traj.get("start_s", 0.0)
+        if not _is_num(start_s) or not 0 <= start_s < 1e6:
+            raise ConfigError("trajectory.start_s", start_s, "a number of seconds >= 0")
+        if not isinstance(traj["gt_file"], str) or not traj["gt_file"]:
+            raise ConfigError("trajectory.gt_file", traj["gt_file"], "a file path")
         out["trajectory"] = {
             "type": "replay",
-            "gt_file": str(traj["gt_file"]),
-            "start_s": float(traj.get("start_s", 0.0)),
+            "gt_file": traj["gt_file"],
+            "start_s": float(start_s),
         }
     else:
         raise ConfigError("trajectory.type", kind, "handheld, replay or figure_eight")
