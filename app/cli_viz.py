@@ -120,6 +120,28 @@ def rerun_binary() -> str:
     return str(Path(rerun_cli.__file__).parent / "rerun")
 
 
+#: prctl option: the signal the kernel sends this process when its parent dies (Linux).
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent_pid: int):
+    """preexec_fn of the Rerun child: the kernel SIGKILLs it when the app dies, however
+    hard (kill -9, a test failing mid-way), so no ``rerun --serve-web`` outlives the app
+    holding its ports. The signal follows the death of the *thread* that started the child:
+    start_rerun_server is called from the main thread. The parent may already be gone
+    before prctl runs: then the child ends itself."""
+
+    def set_death_signal() -> None:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+    return set_death_signal
+
+
 def start_rerun_server(host: str, grpc_port: int, web_port: int) -> subprocess.Popen:
     """The wheel's ``rerun`` serving the web viewer and gRPC, both bound to ``host``."""
     cmd = [
@@ -135,7 +157,13 @@ def start_rerun_server(host: str, grpc_port: int, web_port: int) -> subprocess.P
         "1GiB",
     ]
     env = {**os.environ, "RERUN_ANALYTICS": "0"}
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        preexec_fn=_die_with_parent(os.getpid()) if sys.platform.startswith("linux") else None,
+    )
     if not (_wait_port(host, grpc_port) and _wait_port(host, web_port)):
         proc.terminate()
         raise FFInitError(f"the Rerun viewer did not start on {host}:{grpc_port}/{web_port}")

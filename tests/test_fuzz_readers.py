@@ -617,8 +617,8 @@ def test_fuzz_groundtruth_csv(gt, mutation, data):
                 st.sampled_from(["nan", "inf", "-inf"])
             )
         elif mutation == "columns":
-            cells = cells[: data.draw(st.sampled_from([c for c in (2, 7, 9, 16, 18) if c != cols]))]
-            cells += ["0"] * max(0, 18 - len(cells)) if len(cells) > 17 else []
+            want = data.draw(st.sampled_from([c for c in (2, 7, 9, 16, 18) if c != cols]))
+            cells = (cells + ["0"] * want)[:want]  # cut or padded to a count that is not 8 / 17
         elif mutation == "swap":
             if len(t) < 2:
                 return

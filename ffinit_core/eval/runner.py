@@ -32,7 +32,7 @@ from ffinit_core.eval.protocol import (
     summarize_segment,
 )
 from ffinit_core.eval.store import AttemptLog, UnitKey
-from ffinit_core.io.atomic import write_text_atomic
+from ffinit_core.io.atomic import remove_stale_temporaries, write_text_atomic
 
 
 class AttemptSource(Protocol):
@@ -212,6 +212,10 @@ def run_protocol(
         raise ConfigError("segment", segment_s, "a positive segment length in seconds")
     if jobs < 1:
         raise ConfigError("jobs", jobs, "at least 1 worker process")
+    # A run killed inside an atomic write (kill -9, a lost node) leaves a temporary file
+    # beside its target, never a half target: the resume removes them (one writer per folder;
+    # a prediction cache inside it may have other writers: its .npz.tmp files stay).
+    remove_stale_temporaries(out_dir, keep_suffixes=(".npz.tmp",))
     _check_params(out_dir, {"segment_s": segment_s, "sweep": sweep, **source.params()})
     units = plan_units(source, seqs, methods, segment_s, sweep)
     order = canonical_order(units)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -36,3 +37,27 @@ def atomic_path(target: Path | str, suffix: str = ".tmp") -> Iterator[Path]:
 def write_text_atomic(target: Path | str, text: str) -> None:
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+#: atomic_path's temporary names: ``.<target name>.<8 random chars from mkstemp><suffix>``.
+_TEMPORARY = re.compile(r"^\.(?P<target>.+)\.[A-Za-z0-9_]{8}(\.[A-Za-z0-9.]+)?$")
+
+
+def remove_stale_temporaries(
+    folder: Path | str, names: set[str] | None = None, keep_suffixes: tuple[str, ...] = ()
+) -> list[Path]:
+    """Delete the temporary files a process killed inside ``atomic_path`` left in ``folder``
+    and its subfolders (its targets were never touched); only for a folder with one writer.
+
+    names: the target names to clean (None: any); keep_suffixes: temporaries left alone (of
+    files other processes may be writing now). Returns the removed paths.
+    """
+    removed = []
+    for path in sorted(Path(folder).rglob(".*")):
+        m = _TEMPORARY.match(path.name)
+        if keep_suffixes and path.name.endswith(keep_suffixes):
+            continue
+        if m and path.is_file() and (names is None or m["target"] in names):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

@@ -48,9 +48,17 @@ class _CalibLoader(yaml.SafeLoader):
     """SafeLoader that understands OpenCV's ``!!opencv-matrix`` nodes."""
 
 
+def _shaped(data: object, rows: object, cols: object) -> np.ndarray:
+    """data as a rows x cols float matrix; ValueError unless rows, cols are positive integers
+    and data holds exactly rows * cols numbers (numpy would read a negative size as 'any')."""
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in (rows, cols)):
+        raise ValueError(f"rows and cols as positive integers, found {rows!r}, {cols!r}")
+    return np.asarray(data, dtype=np.float64).reshape(rows, cols)
+
+
 def _opencv_matrix(loader: yaml.SafeLoader, node: yaml.Node) -> np.ndarray:
     m = loader.construct_mapping(node, deep=True)
-    return np.asarray(m["data"], dtype=np.float64).reshape(int(m["rows"]), int(m["cols"]))
+    return _shaped(m["data"], m["rows"], m["cols"])
 
 
 _CalibLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
@@ -92,9 +100,7 @@ def _matrix(node: dict, key: str, path: Path, text: str) -> np.ndarray:
     value = node[key]
     try:
         if isinstance(value, dict) and "data" in value:  # EuRoC: {cols, rows, data}
-            value = np.asarray(value["data"], dtype=np.float64).reshape(
-                int(value.get("rows", 4)), int(value.get("cols", 4))
-            )
+            value = _shaped(value["data"], value.get("rows", 4), value.get("cols", 4))
         T = np.asarray(value, dtype=np.float64).reshape(4, 4)
     except (ValueError, TypeError):
         raise DataError(path, line_of(text, key), f"{key} as a 4x4 matrix") from None

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ffinit_core.errors import ConfigError, DataError
+from ffinit_core.errors import ConfigError, DataError, FFInitError
 
 CAM_TOPICS = ("/cam0/image_raw",)
 IMU_TOPICS = ("/imu0",)
@@ -170,6 +170,12 @@ def import_bag(
             ) from exc
         try:
             _read_into(reader, bag, mav0, cam_topic, imu_topic, report, progress)
+        except FFInitError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a bag damaged after its index: one line
+            raise DataError(
+                bag, None, "a readable ROS bag (every message)", f"{type(exc).__name__}: {exc}"
+            ) from exc
         finally:
             reader_cm.__exit__(None, None, None)
         _copy_extras(tmp, mav0, calib, calib_kind, imu_yaml, groundtruth)

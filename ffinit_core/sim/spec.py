@@ -168,7 +168,8 @@ FIGURE_EIGHT = {"size_m": [0.6, 0.3], "period_s": 4.0, "pitch_deg": 0.0, "yaw_am
 def _figure_eight(traj: dict[str, Any], seeds: dict[str, int]) -> dict[str, Any]:
     if "seed" in traj:
         seeds["motion"] = traj.pop("seed")
-        if isinstance(seeds["motion"], bool) or not isinstance(seeds["motion"], int):
+        motion = seeds["motion"]
+        if isinstance(motion, bool) or not isinstance(motion, int) or motion < 0:
             raise ConfigError("trajectory.seed", seeds["motion"], "a non-negative integer")
     if set(traj) - {"type", *FIGURE_EIGHT}:
         raise ConfigError("trajectory", traj, f"figure_eight keys among {sorted(FIGURE_EIGHT)}")
