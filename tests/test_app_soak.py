@@ -28,6 +28,8 @@ import pytest
 N_CHANGES = 300
 WARM_UP = 60  # fills the bounded caches (64 frames of images and true depth, 4 predictions)
 LIMIT_MB = 300.0
+#: The random soak's length in CI (benchmarks/soak_app.py runs 500).
+CI_RANDOM_CHANGES = 80
 
 
 def rss_mb() -> float:
@@ -94,3 +96,151 @@ def test_300_window_changes_keep_rss_within_300_mb():
     assert book.heavy_units == min(book.keep_heavy, WARM_UP + N_CHANGES)
     growth = curve[-1][1] - curve[0][1]
     assert growth < LIMIT_MB, f"RSS grew {growth:.0f} MB over {N_CHANGES} changes ({text})"
+
+
+# --------------------------------------------------------------------------- random soak
+#: What a user changes: option -> values the random soak picks from (a change restarts the
+#: overview, as in the app).
+RANDOM_OPTIONS = {
+    "K": [20, 30, 40],
+    "seed": [0, 1, 2, 3],
+    "ransac": [True, False],
+    "keyframes": [4, 5, 6],
+    "conf_threshold": [0.0, 0.5, 1.0],
+}
+
+
+def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 25) -> dict:
+    """Drive the app's panel and worker on room1 with ``n_changes`` random user actions:
+    window jumps (60 %) and option changes (40 %, each restarting the sequence overview,
+    which runs between requests), half of them without waiting for the previous attempt
+    (so requests go stale and are dropped, as when a slider is dragged).
+
+    Returns submitted / ran / dropped request counts, the errors the worker reported (request
+    handler and overview steps), the RSS curve [(changes done, MB)] sampled every ``every``
+    changes after ``warm_up`` (after gc), latencies of the applied requests [ms], overview
+    progress, and the wall time.
+    """
+    import random
+    import time
+    import traceback
+
+    import viser
+
+    from app.recording import RecordingBook, new_stream
+    from app.rerun_sink import RerunSink
+    from app.viser_panel import VizPanel
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.io.catalog import load_sequence
+    from ffinit_core.session import InitializerSession
+
+    rng = random.Random(seed)
+    t_start = time.perf_counter()
+    rss_start = rss_mb()
+    seq = load_sequence("room1")
+    book = RecordingBook()
+    rec = new_stream(book.recording_id)
+    mem = rec.memory_recording()
+    sink = RerunSink(rec, sequence=seq, grid=model_grid_for(seq), book=book)
+    session = InitializerSession(seq, base={"K": 30})
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    panel = VizPanel(server, session, sink=sink, book=book, overview=True)
+    errors: list[str] = []
+    worker = panel.worker
+    on_error, idle_step = worker._on_error, worker.idle_step
+
+    def record_error(request, exc):
+        errors.append(f"request {request.request_id}: {type(exc).__name__}: {exc}")
+        on_error(request, exc)
+
+    def record_idle() -> bool:
+        try:
+            return idle_step()
+        except BaseException:
+            errors.append("overview: " + traceback.format_exc(limit=3))
+            raise
+
+    worker._on_error, worker.idle_step = record_error, record_idle
+    controls = {name: getattr(panel, f"h_{name}") for name in RANDOM_OPTIONS}
+
+    def answered(timeout: float = 300.0) -> bool:
+        """Every request so far ran or was dropped (the overview may keep the worker busy:
+        LatestWorker.wait_idle waits for it too, and can starve while it has steps)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with panel._lock:
+                if worker.ran + worker.dropped == panel._request_id:
+                    return True
+            time.sleep(0.02)
+        return False
+
+    curve: list[tuple[int, float]] = []
+    overview_done = 0
+    try:
+        assert answered(), "the first attempt was not answered"
+        for k in range(warm_up + n_changes):
+            if rng.random() < 0.6:
+                panel.h_window.value = rng.randrange(int(panel.h_window.max) + 1)
+            else:
+                name = rng.choice(sorted(RANDOM_OPTIONS))
+                choices = [v for v in RANDOM_OPTIONS[name] if v != controls[name].value]
+                controls[name].value = rng.choice(choices)
+            if rng.random() < 0.5:
+                assert answered(), f"change {k}: no answer within 300 s"
+            rec.flush()
+            mem.drain_as_bytes()
+            done = k + 1 - warm_up
+            if done >= 0 and done % every == 0:
+                assert answered()
+                gc.collect()
+                curve.append((done, rss_mb()))
+                counts = panel.overview_counts() or {}
+                overview_done = max(overview_done, sum(counts.values()))
+        assert answered()
+        submitted = panel._request_id
+        latencies = [s.latency_ms for s in panel.history.summaries]
+    finally:
+        panel.close()
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+    return {
+        "submitted": submitted,
+        "ran": worker.ran,
+        "dropped": worker.dropped,
+        "errors": errors,
+        "rss_start_mb": rss_start,
+        "curve": curve,
+        "latencies_ms": latencies,
+        "overview_done": overview_done,
+        "wall_s": time.perf_counter() - t_start,
+    }
+
+
+def p95(values: list[float]) -> float:
+    import numpy as np
+
+    return float(np.percentile(np.asarray(values, dtype=float), 95))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/status")
+def test_random_changes_with_the_overview_answer_every_request():
+    """CI's short random soak (benchmarks/soak_app.py runs 500 changes): every request is
+    answered or dropped as stale, nothing raises, the overview makes progress between
+    requests, and RSS after warm-up stays within the long soak's bound. Memory is the
+    measure; latency is printed, not asserted (no timed tests)."""
+    out = random_soak(CI_RANDOM_CHANGES)
+    curve = ", ".join(f"{n}: {mb:.0f}" for n, mb in out["curve"])
+    print(
+        f"\nrandom soak: {out['submitted']} requests, {out['ran']} ran, {out['dropped']} dropped;"
+        f" RSS MB {curve}; p95 latency {p95(out['latencies_ms']):.0f} ms;"
+        f" overview windows done {out['overview_done']}"
+    )
+    assert not out["errors"], out["errors"][:3]
+    assert out["ran"] + out["dropped"] == out["submitted"] >= CI_RANDOM_CHANGES
+    assert out["dropped"] >= 1 and out["ran"] >= CI_RANDOM_CHANGES // 4
+    assert out["overview_done"] >= 1
+    growth = out["curve"][-1][1] - out["curve"][0][1]
+    assert growth < LIMIT_MB, f"RSS grew {growth:.0f} MB ({curve})"
+    assert out["curve"][-1][1] < 1500.0
