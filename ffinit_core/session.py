@@ -35,6 +35,9 @@ from ffinit_core.pipeline import initialize
 
 log = logging.getLogger(__name__)
 
+#: Models (one per model name and seed) a session keeps, least recently used dropped.
+MAX_MODELS = 3
+
 
 def load_sequence(seq: str | Path, data_root: str | Path | None = None) -> Any:
     """``--seq`` resolved and read (samples rendered on demand)."""
@@ -124,7 +127,7 @@ class InitializerSession:
         self._make_model = make_model
         self.memo_size = memo_size
         self.charge_memo_hits = charge_memo_hits
-        self._models: dict[tuple[str, int], PredictionMemo | BaseException] = {}
+        self._models: OrderedDict[tuple[str, int], PredictionMemo | BaseException] = OrderedDict()
         self._times: dict[int, np.ndarray] = {}
         self.config()  # every starting value is checked now
 
@@ -170,7 +173,9 @@ class InitializerSession:
 
     def _model_or_error(self, config: InitConfig) -> PredictionMemo | BaseException:
         key = (config.model, config.seed)
-        if key not in self._models:
+        if key in self._models:
+            self._models.move_to_end(key)
+        else:
             make = self._make_model
             if make is None:
                 from ffinit_core.models.factory import make_model as make
@@ -179,6 +184,11 @@ class InitializerSession:
                 self._models[key] = PredictionMemo(inner, self.memo_size)
             except Exception as exc:  # noqa: BLE001 - kept: every attempt reports it
                 self._models[key] = exc
+            # Bounded: each (model, seed) holds its own caches (the emulator's 64 true frames,
+            # the memo's predictions): a session trying seeds grew without bound (the random
+            # soak, docs/reliability.md).
+            while len(self._models) > MAX_MODELS:
+                self._models.popitem(last=False)
         return self._models[key]
 
     # ------------------------------------------------------------------ attempts
