@@ -228,8 +228,8 @@ def p95(values: list[float]) -> float:
 def test_random_changes_with_the_overview_answer_every_request():
     """CI's short random soak (benchmarks/soak_app.py runs 500 changes): every request is
     answered or dropped as stale, nothing raises, the overview makes progress between
-    requests, and RSS after warm-up stays within the long soak's bound. Memory is the
-    measure; latency is printed, not asserted (no timed tests)."""
+    requests, and RSS stays under 1.5 GB. Latency is printed, not asserted (no timed
+    tests)."""
     out = random_soak(CI_RANDOM_CHANGES)
     curve = ", ".join(f"{n}: {mb:.0f}" for n, mb in out["curve"])
     print(
@@ -241,6 +241,7 @@ def test_random_changes_with_the_overview_answer_every_request():
     assert out["ran"] + out["dropped"] == out["submitted"] >= CI_RANDOM_CHANGES
     assert out["dropped"] >= 1 and out["ran"] >= CI_RANDOM_CHANGES // 4
     assert out["overview_done"] >= 1
-    growth = out["curve"][-1][1] - out["curve"][0][1]
-    assert growth < LIMIT_MB, f"RSS grew {growth:.0f} MB ({curve})"
-    assert out["curve"][-1][1] < 1500.0
+    # The issue's bound. Not a growth bound: the caches fill over the first ~125 changes
+    # (3 models x 64 true frames + 4 predictions; 580 -> 1000 MB in the 500-change run, then
+    # flat within ~100 MB), longer than this run (docs/reliability.md).
+    assert max(mb for _, mb in out["curve"]) < 1500.0, curve

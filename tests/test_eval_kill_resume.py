@@ -173,14 +173,16 @@ def _check_after_kill(out: Path, ref: dict[str, bytes]) -> None:
 @pytest.mark.parametrize("point", POINTS + ["wall", "wall"])
 def test_kill_9_then_resume_gives_the_uninterrupted_outputs(point, reference, tmp_path):
     out = tmp_path / "out"
-    if point == "wall":  # a random moment of the run, from outside
-        code = _run(out, wall_s=random.uniform(1.0, 6.0))
+    if point == "wall":  # a random moment of the run, from outside (printed if it fails)
+        wall_s = random.uniform(1.0, 6.0)
+        point = f"wall:{wall_s:.2f}s"
+        _run(out, wall_s=wall_s)
     else:
         code = _run(out, kill_at=point)
         assert code == -signal.SIGKILL, f"{point}: the kill point was not reached ({code})"
     _check_after_kill(out, reference)
-    assert _run(out) == 0  # the resume: the same command
-    assert _named_outputs(out) == reference
+    assert _run(out) == 0, point  # the resume: the same command
+    assert _named_outputs(out) == reference, point
     left = [p.name for p in out.rglob(".*")]
     assert not left, f"temporary files left after the resume: {left}"
 
