@@ -49,10 +49,11 @@ class _CalibLoader(yaml.SafeLoader):
 
 
 def _shaped(data: object, rows: object, cols: object) -> np.ndarray:
-    """data as a rows x cols float matrix; ValueError unless rows, cols are positive integers
-    and data holds exactly rows * cols numbers (numpy would read a negative size as 'any')."""
-    if not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in (rows, cols)):
-        raise ValueError(f"rows and cols as positive integers, found {rows!r}, {cols!r}")
+    """data as a rows x cols float matrix; ValueError unless rows, cols are integers >= 0 (an
+    empty distortion is 1 x 0) and data holds exactly rows * cols numbers (numpy would read a
+    negative size as 'any')."""
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in (rows, cols)):
+        raise ValueError(f"rows and cols as integers >= 0, found {rows!r}, {cols!r}")
     return np.asarray(data, dtype=np.float64).reshape(rows, cols)
 
 

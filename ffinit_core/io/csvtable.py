@@ -70,8 +70,8 @@ def read_csv_table(
             continue
         cells = [c.strip() for c in line.split(",")]
         first_row, seen_row = not seen_row, True
-        if first_row and not _is_float(cells[0]):
-            continue  # a header without '#' (names, not numbers)
+        if first_row and not any(_is_float(c) for c in cells):
+            continue  # a header without '#' (names only; a bad stamp before numbers is a row)
         if len(cells) not in allowed or (width is not None and len(cells) != width):
             need = str(width) if width is not None else expect
             raise DataError(
