@@ -63,6 +63,7 @@ def test_two_tabs_share_the_state_and_survive_each_other(sim_dir):
                 a = browser.new_page(viewport={"width": 1600, "height": 1000})
                 b = browser.new_page(viewport={"width": 1600, "height": 1000})
                 for page in (a, b):
+                    page.set_default_timeout(LIMIT_MS)  # goto, focus, click too (loaded CI)
                     page.goto(url)
                     page.wait_for_selector("#ffinit-status[data-attempt]", timeout=LIMIT_MS)
                 assert _attempt(a) == _attempt(b) == panel.history.count - 1
