@@ -15,6 +15,9 @@ import numpy as np
 
 from ffinit_core.errors import DataError
 
+#: The range of an int64 timestamp in ns (a longer integer would overflow numpy's int64).
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
 
 @dataclass
 class CsvTable:
@@ -67,8 +70,8 @@ def read_csv_table(
             continue
         cells = [c.strip() for c in line.split(",")]
         first_row, seen_row = not seen_row, True
-        if first_row and not _is_float(cells[0]):
-            continue  # a header without '#' (names, not numbers)
+        if first_row and not any(_is_float(c) for c in cells):
+            continue  # a header without '#' (names only; a bad stamp before numbers is a row)
         if len(cells) not in allowed or (width is not None and len(cells) != width):
             need = str(width) if width is not None else expect
             raise DataError(
@@ -81,6 +84,8 @@ def read_csv_table(
             raise DataError(
                 path, lineno, "an integer timestamp in nanoseconds", repr(cells[0])
             ) from None
+        if not INT64_MIN <= t <= INT64_MAX:
+            raise DataError(path, lineno, "a timestamp that fits int64 nanoseconds", cells[0])
         if t_list and t <= t_list[-1]:
             kind = "a duplicated" if t == t_list[-1] else "a decreasing"
             raise DataError(
