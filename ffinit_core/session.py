@@ -189,22 +189,32 @@ class InitializerSession:
         *,
         method: str | None = None,
         observers: Sequence[Any] = (),
+        model: Any = None,
+        sequence: Any = None,
     ) -> InitResult:
         """One attempt at the camera frame nearest t_new_ns; never raises for a bad attempt
-        (a model that cannot be built is an ``error`` failure of the attempts that need it)."""
+        (a model that cannot be built is an ``error`` failure of the attempts that need it).
+
+        model / sequence: substituted ingredients (``ffinit_core.explain``): a point-map model
+        used instead of config.model's (e.g. the model's depths with the true poses), a
+        variant of the session's sequence (e.g. its IMU regenerated without noise). Both
+        default to the session's own.
+        """
         config = config or self.config()
         if method is not None and method != config.method:
             config = config.replace(method=method)
-        model = self._model_or_error(config)
+        if model is None:
+            model = self._model_or_error(config)
         error = model if isinstance(model, BaseException) else None
         memo = None if error is not None else model
-        if memo is not None:
+        if isinstance(memo, PredictionMemo):
             memo.last = (False, 0.0)
         kw = {"model_error": error} if error is not None else {}
         result = self._initialize(
-            self.sequence, int(t_new_ns), config, model=memo, observers=tuple(observers), **kw
-        )
-        if memo is not None and self.charge_memo_hits:
+            self.sequence if sequence is None else sequence, int(t_new_ns), config,
+            model=memo, observers=tuple(observers), **kw,
+        )  # fmt: skip
+        if isinstance(memo, PredictionMemo) and self.charge_memo_hits:
             _charge_hit(result, memo.last)
         return result
 

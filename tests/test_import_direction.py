@@ -32,6 +32,7 @@ LAYERS = {
     "pipeline": 8,
     "session": 9,
     "track": 10,
+    "explain": 10,
     "eval": 11,
 }
 UI = ("app", "layouts", "rerun", "viser", "rerun_bindings")

@@ -1,0 +1,180 @@
+"""Counterfactual explanations (ffinit_core.explain) on windows whose cause is known by
+construction: every case is a small noise-free simulated sequence with one ingredient
+spoiled on purpose (a gyro bias, a model's pose error, too little rotation, gross outliers),
+so the verdict has one right answer; the errors are checked against the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ffinit_core import imu as imu_mod
+from ffinit_core.explain import TruePosesModel, explain_attempt
+from ffinit_core.models.base import Prediction
+from ffinit_core.models.emulator import Emulator
+from ffinit_core.models.factory import make_model
+from ffinit_core.models.profiles import resolve_profile
+from ffinit_core.session import InitializerSession
+from ffinit_core.types import ImuData
+
+#: A gyro bias far above real sensors' (BIAS_GYRO_RANGE tops at 0.08 rad/s per axis).
+LARGE_GYRO_BIAS = np.array([0.25, -0.2, 0.3])
+
+
+@pytest.fixture(scope="module")
+def clean_seq(sim_seq):
+    """3 s handheld room, IMU without noise and without biases: every error is injected."""
+    return sim_seq(scene="room", duration_s=3.0, imu_noise=False, bias=False, seed=2)
+
+
+def _factory(overrides_by_name: dict, wrap=None):
+    """make_model for the session: named emulator profiles with overrides, else the default
+    factory; ``wrap`` applies to every model (a property of the data, not of one model)."""
+
+    def make(name, sequence, seed, cache_dir):
+        if name in overrides_by_name:
+            base, over = overrides_by_name[name]
+            model = Emulator(sequence, resolve_profile(base, over), seed=seed)
+        else:
+            model = make_model(name, sequence, seed, cache_dir)
+        return wrap(model) if wrap is not None else model
+
+    return make
+
+
+def _middle(session: InitializerSession) -> int:
+    times = session.attempt_times()
+    return int(times[len(times) * 2 // 3])
+
+
+def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
+    """A large constant gyro bias added to the IMU and recorded in the truth: linearized at
+    zero the attempt fails or errs; with the true biases it succeeds within 0.2 deg."""
+    imu = clean_seq.imu
+    gt = clean_seq.gt
+    seq = dataclasses.replace(
+        clean_seq,
+        imu=ImuData(imu.t_ns, imu.gyro + LARGE_GYRO_BIAS, imu.accel),
+        gt=dataclasses.replace(gt, b_g=gt.b_g + LARGE_GYRO_BIAS, _cache={}),
+    )
+    session = InitializerSession(seq, base={"model": "perfect"})
+    e = explain_attempt(session, _middle(session))
+    assert not e.original.success, e.table()
+    assert e.cause == "biases", e.table()
+    assert e.explained_by == ("biases",)
+    biased = e.trial("biases")
+    assert biased.outcome.success
+    assert biased.outcome.gravity_deg < 0.2
+    # the IMU is no longer the spec's: regenerating it is refused, with the reason
+    why = {n["name"]: n["why"] for n in e.not_possible}
+    assert "noise" in why and "spec" in why["noise"]
+
+
+def test_pose_error_of_the_model_is_explained_by_the_model(clean_seq):
+    """The perfect emulator with a 2 deg per-frame pose error: only the model is wrong."""
+    make = _factory({"pose2": ("perfect", {"pose_rot_deg": 2.0})})
+    session = InitializerSession(clean_seq, base={"model": "pose2"}, make_model=make)
+    e = explain_attempt(session, _middle(session))
+    assert not e.original.success, e.table()
+    assert e.cause == "model", e.table()
+    assert e.trial("model").outcome.gravity_deg < 0.2
+
+
+def test_too_little_rotation_is_explained_by_the_motion(clean_seq):
+    """The window with the least rotation of the sequence, the rotation threshold just above
+    it (so the gate refuses it by construction) and below the rotation of a window twice as
+    long: everything else ideal, the longer window succeeds."""
+    session = InitializerSession(clean_seq, base={"model": "perfect"})
+    t_all = session.attempt_times(1.0)
+    rot = lambda t, L: imu_mod.rotation_angle_deg(clean_seq.imu, int(t - L * 1e9), int(t))  # noqa: E731
+    r05 = np.array([rot(t, 0.5) for t in t_all])
+    r10 = np.array([rot(t, 1.0) for t in t_all])
+    k = int(np.argmax(r10 - r05))
+    assert r10[k] > r05[k] + 2.0  # the sequence has a window that rotates more when longer
+    threshold = float(r05[k] + 1.0)
+    session.base["min_rotation"] = threshold
+    e = explain_attempt(session, int(t_all[k]))
+    assert e.original.reason == "obs.low_rotation", e.table()
+    assert e.cause == "motion", e.table()
+    assert e.explained_by == ("window",)
+    assert e.trial("window").outcome.success
+
+
+class Outliers:
+    """Gross outliers in every point map: 30 % of the valid cells of frames 1..N-1 moved to
+    2-4 x their distance from C0 (off their rays for every frame but C0)."""
+
+    def __init__(self, inner, fraction: float = 0.3):
+        self.inner, self.fraction = inner, fraction
+        self.name = f"{inner.name}+outliers"
+
+    def key(self) -> str:
+        return self.inner.key() + ":outliers"
+
+    def predict(self, images, camera, t_ns) -> Prediction:
+        pred = self.inner.predict(images, camera, t_ns)
+        pts = np.array(pred.points_C0)
+        rng = np.random.default_rng(int(t_ns[-1]) % 2**32)
+        valid = np.asarray(pred.conf) > 0
+        valid[0] = False
+        hit = valid & (rng.random(valid.shape) < self.fraction)
+        pts[hit] *= rng.uniform(2.0, 4.0, (int(hit.sum()), 1)).astype(np.float32)
+        return Prediction(pts, np.array(pred.conf), self.name, dict(pred.meta))
+
+
+def test_gross_outliers_without_ransac_are_explained_by_ransac(clean_seq):
+    """30 % gross outliers in every model's maps (the perfect one too) and RANSAC off. Its
+    hypotheses take 2 samples per frame (8 in all: 0.7^8 = 6 % of them are clean, so 200
+    iterations find one); with the default 10 per frame (40: 0.7^40 ~ 1e-6) RANSAC itself
+    could not cope, and the verdict would rightly be unexplained."""
+    make = _factory({}, wrap=Outliers)
+    base = {"model": "perfect", "ransac": False, "ransac_samples": 2}
+    session = InitializerSession(clean_seq, base=base, make_model=make)
+    e = explain_attempt(session, _middle(session))
+    assert not e.original.success, e.table()
+    assert e.cause == "ransac", e.table()
+    assert e.explained_by == ("ransac",)
+    assert e.trial("ransac").outcome.success
+
+
+def test_without_truth_lists_what_was_not_possible_and_runs_the_rest(clean_seq):
+    """No ground truth and no spec (a recording): model, biases and noise cannot be
+    substituted, the option substitutions still run, and no error is invented."""
+    bare = dataclasses.replace(clean_seq, gt=None, spec=None, synthetic=False)
+    # the emulator needs the truth: it is built on the full sequence, the session sees none
+    make = lambda name, sequence, seed, cache: make_model(name, clean_seq, seed)  # noqa: E731
+    session = InitializerSession(bare, base={"model": "vggt"}, make_model=make)
+    e = explain_attempt(session, _middle(session))
+    why = {n["name"]: n["why"] for n in e.not_possible}
+    assert set(why) == {"model", "biases", "noise"}
+    assert "ground truth" in why["model"] and "ground truth" in why["biases"]
+    assert "spec" in why["noise"]
+    assert {t.names[0] for t in e.trials} >= {"samples", "ransac", "window", "keyframes"}
+    assert all(t.outcome.gravity_deg is None for t in e.trials)
+    assert e.original.gravity_deg is None
+    assert "not possible" in e.table()
+
+
+def test_true_poses_model_rebuilds_the_perfect_map(clean_seq):
+    """The perfect emulator with a 2 deg pose error, its depths kept and its poses replaced by
+    the true ones, is the perfect map (both in metres: x its true scale)."""
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.init.window import select_window
+    from ffinit_core.options import InitConfig
+
+    grid = model_grid_for(clean_seq)
+    win = select_window(clean_seq, int(clean_seq.frames.t_ns[40]), InitConfig())
+    posed = Emulator(clean_seq, resolve_profile("perfect", {"pose_rot_deg": 2.0}))
+    fixed = TruePosesModel(posed, clean_seq).predict(win.images, grid, win.t_ns)
+    perfect = Emulator(clean_seq, "perfect").predict(win.images, grid, win.t_ns)
+    bad = posed.predict(win.images, grid, win.t_ns)
+    both = (np.asarray(fixed.conf) > 0) & (np.asarray(perfect.conf) > 0)
+    assert both[1:].mean() > 0.5
+    a = np.asarray(fixed.points_C0, float)[both] * fixed.meta["true_scale"]
+    b = np.asarray(perfect.points_C0, float)[both] * perfect.meta["true_scale"]
+    c = np.asarray(bad.points_C0, float)[both] * bad.meta["true_scale"]
+    assert np.max(np.linalg.norm(a - b, axis=1)) < 1e-3  # metres; float32 maps
+    assert np.median(np.linalg.norm(c - b, axis=1)) > 1e-2  # the pose error was real
