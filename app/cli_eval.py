@@ -3,10 +3,13 @@
     ffinit-eval --seq room1 --methods ff,sc,dongsi --model vggt --out results/room1
     ffinit-eval --seq room1 --methods ff --out results/K --sweep K=25,50,100,200
     ffinit-eval --seq room1 --methods ff,sc --out results/r1 --engine ray --ray-address auto
+    ffinit-eval --seq lowtex --methods ff,sc --out results/lowtex --explain --jobs 2
 
 A thin shell over ffinit_core.eval (the launcher's error boundary: a known problem is one
 line on stderr and exit 2), resumable (rerun the same command after an interruption).
 Every option of the table is a flag (``--describe``); ``--methods`` lists registered ones.
+``--explain`` then attributes every failed attempt to a cause (ffinit_core.explain;
+explanations.jsonl, causes.md, figures/failure_causes.png, a section of summary.md).
 """
 
 from __future__ import annotations
@@ -61,6 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--explain",
+        action="store_true",
+        help="attribute every failed attempt to a cause (docs/explain.md)",
+    )
+    p.add_argument(
+        "--explain-limit",
+        type=int,
+        default=None,
+        metavar="N",
+        help="explain at most N failed attempts per sequence and method (evenly spaced)",
+    )
     add_engine_arguments(p)
     add_option_arguments(p, exclude=("method",))
     return p
@@ -174,7 +189,25 @@ def _evaluate(
     ]
     write_tables(out, run.segments, run.attempts, methods, notes=notes)
     write_figures(out, run.segments, run.attempts, methods)
+    if args.explain:
+        _explain(out, run.attempts, methods, source, args, engine)
     return run.segments, run.attempts
+
+
+def _explain(out: Path, attempts: list, methods: list[str], source: Any, args: Any,
+             engine: Any) -> None:  # fmt: skip
+    """--explain: explanations.jsonl, causes.md, the figure and summary.md's section."""
+    from ffinit_core.eval.causes import causes_markdown, explain_failures
+    from ffinit_core.eval.figures import failure_causes
+    from ffinit_core.io.atomic import write_text_atomic
+
+    rows = explain_failures(out, attempts, source, limit=args.explain_limit, engine=engine,
+                            progress=not args.no_progress)  # fmt: skip
+    section = causes_markdown(rows, methods, args.explain_limit)
+    write_text_atomic(out / "causes.md", section)
+    failure_causes(rows, methods, out / "figures" / "failure_causes.png")
+    summary = out / "summary.md"
+    write_text_atomic(summary, summary.read_text() + "\n" + section)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -199,6 +232,8 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     if out.exists() and not out.is_dir():
         raise ConfigError("out", str(out), "an output folder, not an existing file")
+    if args.explain_limit is not None and args.explain_limit < 1:
+        raise ConfigError("explain-limit", args.explain_limit, "at least 1 attempt")
     engine = make_engine(args, args.jobs)
     recorder = None
     if args.rrd:

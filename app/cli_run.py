@@ -2,11 +2,14 @@
 
     ffinit-run --seq room1 --t 12.5 [--method ff] [--model vggt] [--seed 0]
                [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json]
+               [--explain]
 
 A thin shell over one ``InitializerSession.attempt``; every option of the table is a flag
 (``--describe`` lists them). The launcher's error boundary: a known problem is one line on
 stderr and exit code 2; the attempt's own refusals (obs/lin/nl/cov) are results, printed
-with exit code 1.
+with exit code 1. ``--explain`` re-runs the attempt with each ingredient replaced by its
+ideal (ffinit_core.explain) and prints the table and the verdict (``--json``: under
+"explanation").
 """
 
 from __future__ import annotations
@@ -30,12 +33,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t", type=float, help="seconds from the first camera frame")
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument(
+        "--explain",
+        action="store_true",
+        help="why did it fail? re-run with each ingredient ideal (docs/explain.md)",
+    )
     add_option_arguments(p)
     return p
 
 
 def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
-    """Load, check the arguments against the sequence, run the attempt."""
+    """Load, check the arguments against the sequence, run the attempt (and with --explain
+    its explanation, as ``out["explanation"]``)."""
     from ffinit_core.models.factory import EMULATOR_PROFILES
     from ffinit_core.session import InitializerSession, load_sequence
 
@@ -60,7 +69,12 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
         session.model(cfg)  # a model that cannot be built is a one-line error here
     t_new_ns = seq.t0_ns + int(round(args.t * NS_PER_S))
     result = session.attempt(t_new_ns, cfg)
-    return result_to_json(result), result
+    out = result_to_json(result)
+    if getattr(args, "explain", False):
+        from ffinit_core.explain import explain_attempt
+
+        out["explanation"] = explain_attempt(session, t_new_ns, cfg, original=result).to_dict()
+    return out, result
 
 
 def report(out: dict) -> str:
@@ -101,11 +115,25 @@ def report(out: dict) -> str:
     return "\n".join(lines)
 
 
+def explanation_report(e: dict) -> str:
+    """The explanation's table (its ``to_dict``) as the core prints it."""
+    from ffinit_core.explain import explanation_from_dict
+
+    return (
+        "why? (each ingredient ideal in turn; docs/explain.md)\n" + explanation_from_dict(e).table()
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     if args.seq is None or args.t is None:
         raise FFInitError("the following arguments are required: --seq, --t")
     out, _ = run_attempt(args)
-    print(json.dumps(out) if args.json else report(out))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(report(out))
+        if "explanation" in out:
+            print("\n" + explanation_report(out["explanation"]))
     return 0 if out["success"] else 1
 
 

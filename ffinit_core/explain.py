@@ -192,6 +192,18 @@ class Explanation:
         return "\n".join(lines)
 
 
+def explanation_from_dict(d: dict) -> Explanation:
+    """An Explanation back from its ``to_dict`` (JSON lines, ``--json``)."""
+    d = dict(d)
+    d["original"] = Outcome(**d["original"])
+    d["trials"] = [
+        Trial(tuple(t["names"]), t["label"], t["cause"], Outcome(**t["outcome"]), t["delta"])
+        for t in d["trials"]
+    ]
+    d["explained_by"] = tuple(d["explained_by"])
+    return Explanation(**d)
+
+
 def _num(v: Any) -> float | None:
     if v is None:
         return None
@@ -237,7 +249,8 @@ def _sub_model(case: Case) -> Change | str:
     if getattr(seq, "synthetic", False) and getattr(frames, "depth_paths", None) is not None:
         if cfg.model.removeprefix("emulator:") == "perfect":
             return "the model is already the perfect one"
-        return Change("the perfect model", {"model": "perfect"})
+        # emulator: spelled out, so that with a prediction cache it computes (and stores)
+        return Change("the perfect model", {"model": "emulator:perfect"})
     inner = case.session.model(cfg)
     return Change("the true relative poses", model=PredictionMemo(TruePosesModel(inner, seq)))
 
@@ -645,6 +658,7 @@ __all__ = [
     "TruePosesModel",
     "decide",
     "explain_attempt",
+    "explanation_from_dict",
     "noise_free_sequence",
     "true_relative_poses",
 ]

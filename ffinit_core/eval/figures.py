@@ -66,6 +66,53 @@ def failure_sources(attempts: list[AttemptRecord], methods: list[str], path: Pat
     return _save(fig, path)
 
 
+#: Colours of the explanation's cause columns (eval/causes.py)
+CAUSE_COLORS = {
+    "model": "#4c72b0",
+    "biases": "#dd8452",
+    "noise": "#e6b35a",
+    "samples": "#55a868",
+    "ransac": "#8172b3",
+    "motion": "#64b5cd",
+    "two causes": "#937860",
+    "unexplained": "#c44e52",
+    "not attributable": "#bbbbbb",
+}
+
+
+def failure_causes(rows: list[dict], methods: list[str], path: Path) -> Path:
+    """The explained failed attempts per method: by check category (left, the paper's
+    failure sources) and by cause (right, eval/causes.py), stacked bars."""
+    from ffinit_core.eval.causes import cause_column
+
+    fig = Figure(figsize=(2.4 + 2.2 * len(methods), 3.8), layout="constrained")
+    ax_check, ax_cause = fig.subplots(1, 2, sharey=True)
+    x = np.arange(len(methods))
+    panels = (
+        (ax_check, "Failures by check", FAIL_CATEGORIES, CATEGORY_COLORS, CATEGORY_LABELS,
+         lambda r: r["original"]["category"]),
+        (ax_cause, "Failures by cause", tuple(CAUSE_COLORS), CAUSE_COLORS, {},
+         lambda r: cause_column(r["cause"])),
+    )  # fmt: skip
+    for ax, title, keys, colors, labels, key_of in panels:
+        counts = {m: Counter(key_of(r) for r in rows if r["method"] == m) for m in methods}
+        bottom = np.zeros(len(methods))
+        for k in keys:
+            h = np.array([counts[m].get(k, 0) for m in methods], dtype=float)
+            if not h.any():
+                continue
+            ax.bar(x, h, 0.6, bottom=bottom, color=colors[k], label=labels.get(k, k))
+            bottom += h
+        ax.set_xticks(x, [_label(m) for m in methods])
+        ax.set_title(title)
+        if bottom.any():
+            ax.legend(fontsize=7)
+        else:
+            _empty(ax, "no failed attempts")
+    ax_check.set_ylabel("failed attempts (explained)")
+    return _save(fig, path)
+
+
 def t_tot_distribution(segments: list[SegmentOutcome], methods: list[str], path: Path) -> Path:
     """T_tot of the initialized segments per method (box + points), SR in the labels."""
     fig = Figure(figsize=(1.6 + 1.3 * len(methods), 3.6), layout="constrained")
