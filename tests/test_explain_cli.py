@@ -87,3 +87,31 @@ def test_eval_explain_writes_causes(tmp_path, sim_dir):
     before = (out / "explanations.jsonl").read_text()
     assert main(argv) == 0
     assert (out / "explanations.jsonl").read_text() == before
+
+
+def test_panel_view_of_an_explanation():
+    """The panel's "why?": the table rows, the tooltip and the entity names of a window the
+    rotation gate refuses (room1), and a bad option shown as the outcome's error."""
+    from app.explain_view import entity_name, run_explain, table_rows, tooltip
+    from ffinit_core.session import InitializerSession
+
+    seq = load_sequence("room1")
+    session = InitializerSession(seq)
+    t = _low_rotation_time(seq)
+    index = int(np.searchsorted(session.attempt_times(), seq.t0_ns + int(t * NS_PER_S) - 1))
+    seen: list[str] = []
+    out = run_explain(session, index, {}, observers_for=lambda label: seen.append(label) or ())
+    e = out.explanation
+    assert out.error is None and e.cause == "motion"
+    rows = table_rows(e)
+    assert len(rows) == 1 + len(e.trials) + len(e.not_possible)
+    assert rows[0]["attempt"] == "original" and rows[0]["outcome"] == "obs.low_rotation"
+    assert rows[0]["measured"] < rows[0]["threshold"]
+    longer = next(r for r in rows if r["attempt"] == "a 1 s window")
+    assert longer["outcome"] == "success" and longer["gravity_deg"] > 0
+    assert tooltip(e).endswith(e.verdict) and "motion" in tooltip(e)
+    names = [entity_name(x) for x in seen]
+    assert seen[0] == "original" and len(set(names)) == len(names)
+    assert entity_name("the true biases") == "why/the_true_biases"
+    bad = run_explain(session, index, {"K": -3})
+    assert bad.explanation is None and "K" in bad.error

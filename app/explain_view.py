@@ -1,0 +1,92 @@
+"""The debugger's "why?": an explanation of the current window, shaped for the panel.
+
+Plain functions the panel (and the lead's Rerun wiring) call; nothing here imports viser or
+rerun. ``run_explain`` explains the attempt of a window with the panel's options (never
+raises: a bad option or a bug is the outcome's ``error``); ``table_rows`` are the rows of the
+table under the status; ``tooltip`` is the verdict for the outcome strip; ``entity_name``
+names a substituted attempt's own Rerun entity (``why/<name>``), so a user flips between the
+original and e.g. ``why/biases``. ``observers_for(label)`` is where a sink per substituted
+attempt plugs in.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from ffinit_core.explain import Explanation, explain_attempt
+from ffinit_core.session import InitializerSession
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ExplainOutcome:
+    window_index: int
+    t_new_ns: int
+    explanation: Explanation | None
+    error: str | None = None
+    elapsed_ms: float = 0.0
+
+
+def run_explain(
+    session: InitializerSession,
+    window_index: int,
+    params: dict[str, Any],
+    *,
+    original: Any = None,
+    observers_for: Callable[[str], Sequence[Any]] | None = None,
+) -> ExplainOutcome:
+    """Explain the attempt at ``window_index`` with option overrides ``params`` (the panel's);
+    ``original``: its InitResult when the panel already has it (saves one attempt)."""
+    start = time.perf_counter()
+    try:
+        config = session.config(params)
+        t_new_ns = session.t_new_at(window_index, config.window.window_s)
+    except Exception as exc:  # noqa: BLE001 - a bad parameter is shown, not raised
+        return ExplainOutcome(window_index, 0, None, f"{exc}")
+    try:
+        e = explain_attempt(
+            session, t_new_ns, config, original=original, observers_for=observers_for
+        )
+    except Exception as exc:  # noqa: BLE001 - a bug is shown, the app goes on
+        log.exception("the explanation at %d raised", t_new_ns)
+        return ExplainOutcome(window_index, t_new_ns, None, f"{type(exc).__name__}: {exc}")
+    return ExplainOutcome(window_index, t_new_ns, e, None, 1e3 * (time.perf_counter() - start))
+
+
+def table_rows(e: Explanation) -> list[dict[str, Any]]:
+    """One row per attempt (original, then each substitution), then the not-possible ones:
+    attempt, outcome (success / failing check), measured, threshold, gravity (deg), change."""
+    g0 = e.original.gravity_deg
+    rows = []
+    for label, o in [("original", e.original)] + [(t.label, t.outcome) for t in e.trials]:
+        g = o.gravity_deg
+        rows.append({
+            "attempt": label,
+            "outcome": "success" if o.success else o.reason,
+            "measured": o.measured,
+            "threshold": o.threshold,
+            "gravity_deg": g,
+            "change_deg": None if label == "original" or g is None or g0 is None else g - g0,
+        })  # fmt: skip
+    for n in e.not_possible:
+        rows.append({"attempt": n["label"], "outcome": f"not possible: {n['why']}",
+                     "measured": None, "threshold": None, "gravity_deg": None,
+                     "change_deg": None})  # fmt: skip
+    return rows
+
+
+def tooltip(e: Explanation) -> str:
+    """The verdict, for the outcome strip's tooltip."""
+    return f"why? {e.verdict}"
+
+
+def entity_name(label: str) -> str:
+    """``why/<slug>`` of a substituted attempt (``the true biases`` -> ``why/the_true_biases``)."""
+    slug = re.sub(r"[^0-9a-zA-Z]+", "_", label).strip("_").lower() or "attempt"
+    return f"why/{slug}"
