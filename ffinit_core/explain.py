@@ -38,7 +38,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -415,23 +414,23 @@ def true_relative_poses(sequence: Any, t_ns: np.ndarray) -> tuple[np.ndarray, np
     return R_C0_G[None] @ R_G_C, (p_G_C - p_G_C[0]) @ R_C0_G.T
 
 
-#: noise-free variants, per sequence object (kept as long as the sequence lives)
-_NOISE_FREE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: noise-free variants of the last few sequences: id -> (the sequence, its variant or why not)
+_NOISE_FREE: dict[int, tuple[Any, Any]] = {}
+_NOISE_FREE_KEEP = 4
 
 
 def noise_free_sequence(sequence: Any) -> Any | str:
     """The sequence with its IMU regenerated from its spec without white noise (same motion,
     same biases and bias walk: the simulator draws them from streams of their own), or the
-    reason it cannot be: no spec, a spec without noise, an IMU that is not the spec's."""
-    try:
-        return _NOISE_FREE[sequence]
-    except (KeyError, TypeError):
-        pass
+    reason it cannot be: no spec, a spec without noise, an IMU that is not the spec's.
+    Kept for the last few sequences (a replayed trajectory's spline fit takes a second)."""
+    hit = _NOISE_FREE.get(id(sequence))
+    if hit is not None and hit[0] is sequence:
+        return hit[1]
     got = _noise_free(sequence)
-    try:
-        _NOISE_FREE[sequence] = got
-    except TypeError:
-        pass
+    _NOISE_FREE[id(sequence)] = (sequence, got)
+    while len(_NOISE_FREE) > _NOISE_FREE_KEEP:
+        _NOISE_FREE.pop(next(iter(_NOISE_FREE)))
     return got
 
 
@@ -442,14 +441,13 @@ def _noise_free(sequence: Any) -> Any | str:
     flags = dict(spec.get("imu") or {})
     if flags.get("noise") is False:
         return "the spec's IMU has no noise"
-    from ffinit_core.sim.generate import spec_imu
+    from ffinit_core.sim.generate import spec_imu_variants
 
     root = Path(getattr(sequence, "root", "."))
     gt_file = (spec.get("trajectory") or {}).get("gt_file")
     base = root.parent if gt_file and (root.parent / gt_file).exists() else root
     try:
-        same = spec_imu(spec, base).imu
-        clean = spec_imu({**spec, "imu": {**flags, "noise": False}}, base).imu
+        same, clean = (v.imu for v in spec_imu_variants(spec, [{}, {"noise": False}], base))
     except (FFInitError, OSError, KeyError, ValueError) as exc:
         return f"its spec cannot be replayed ({exc})"
     imu = sequence.imu

@@ -33,7 +33,7 @@ from ffinit_core.sim.spline import SE3Spline
 from ffinit_core.sim.trajectory import figure_eight, handheld, replay
 from ffinit_core.sim.writer import camera_yaml, fmt_rows, imu_yaml, swap_into_place, write_frames
 
-__all__ = ["generate", "load_spec", "normalize_spec", "spec_imu"]
+__all__ = ["generate", "load_spec", "normalize_spec", "spec_imu", "spec_imu_variants"]
 
 #: Time of the first sample of handheld sequences (ns): any fixed epoch works.
 HANDHELD_T0_NS = 1_700_000_000_000_000_000
@@ -104,6 +104,21 @@ def spec_imu(spec: dict[str, Any], base_dir: Path | str | None = None) -> SynthI
     rig = get_rig(spec["rig"])
     spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
     return _synthesize(spec, rig, spline, t0_ns, t_imu)
+
+
+def spec_imu_variants(
+    spec: dict[str, Any], imu_flags: list[dict[str, Any]], base_dir: Path | str | None = None
+) -> list[SynthImu]:
+    """spec_imu for several settings of the spec's imu flags, the motion built once (a replayed
+    trajectory's spline fit is the expensive part)."""
+    spec = normalize_spec(spec)
+    rig = get_rig(spec["rig"])
+    spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
+    out = []
+    for flags in imu_flags:
+        variant = {**spec, "imu": {**spec["imu"], **flags}}
+        out.append(_synthesize(variant, rig, spline, t0_ns, t_imu))
+    return out
 
 
 def generate(
