@@ -178,3 +178,22 @@ def test_true_poses_model_rebuilds_the_perfect_map(clean_seq):
     c = np.asarray(bad.points_C0, float)[both] * bad.meta["true_scale"]
     assert np.max(np.linalg.norm(a - b, axis=1)) < 1e-3  # metres; float32 maps
     assert np.median(np.linalg.norm(c - b, axis=1)) > 1e-2  # the pose error was real
+
+
+def test_noise_free_imu_is_the_motion_plus_the_true_biases(sim_seq):
+    """The noise substitution's IMU of a noisy, biased simulated sequence, minus its true
+    biases (the simulator's truth, at the IMU times), is the IMU the simulator writes for the
+    same motion with neither noise nor biases, to the written precision."""
+    from ffinit_core.explain import noise_free_sequence
+
+    noisy = sim_seq()  # noise, biases and bias walk (the fixtures other tests render too)
+    ideal = sim_seq(imu_noise=False, bias=False)
+    got = noise_free_sequence(noisy)
+    assert not isinstance(got, str), got
+    b_g, b_a = noisy.gt.biases(got.imu.t_ns)
+    assert np.array_equal(got.imu.t_ns, ideal.imu.t_ns)
+    assert np.allclose(got.imu.gyro - b_g, ideal.imu.gyro, atol=1e-5)
+    assert np.allclose(got.imu.accel - b_a, ideal.imu.accel, atol=1e-4)
+    assert np.abs(noisy.imu.gyro - b_g - ideal.imu.gyro).max() > 1e-3  # the noise was real
+    assert noise_free_sequence(noisy) is got  # kept: the spline fit is not repeated
+    assert "no noise" in noise_free_sequence(ideal)
