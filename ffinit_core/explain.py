@@ -496,7 +496,10 @@ def explain_attempt(
     changes: dict[str, Change] = {}
     not_possible: list[dict] = []
     for sub in SUBSTITUTIONS:
-        got = sub.prepare(case)
+        try:
+            got = sub.prepare(case)
+        except Exception as exc:  # noqa: BLE001 - e.g. a model that cannot be built
+            got = f"{type(exc).__name__}: {exc}"
         if isinstance(got, str):
             not_possible.append({"name": sub.name, "label": sub.title, "why": got})
         else:
@@ -505,7 +508,10 @@ def explain_attempt(
     trials: list[Trial] = []
 
     def attempt(names: tuple[str, ...], change: Change) -> Trial | None:
-        outcome = Outcome.from_result(run(change.label, change))
+        try:
+            outcome = Outcome.from_result(run(change.label, change))
+        except Exception as exc:  # noqa: BLE001 - e.g. an option the table refuses
+            outcome = Outcome(False, "error", f"error.{type(exc).__name__}", str(exc))
         if outcome.reason == f"error.{SubstitutionNotPossible.__name__}":
             not_possible.append({"name": "+".join(names), "label": change.label,
                                  "why": outcome.message})  # fmt: skip
