@@ -512,9 +512,14 @@ def explain_attempt(
             outcome = Outcome.from_result(run(change.label, change))
         except Exception as exc:  # noqa: BLE001 - e.g. an option the table refuses
             outcome = Outcome(False, "error", f"error.{type(exc).__name__}", str(exc))
+        why = None
         if outcome.reason == f"error.{SubstitutionNotPossible.__name__}":
-            not_possible.append({"name": "+".join(names), "label": change.label,
-                                 "why": outcome.message})  # fmt: skip
+            why = outcome.message
+        elif outcome.reason == "error.DataError" and "no such entry" in outcome.message:
+            # a replay-only prediction cache (a real model): other keyframes are not in it
+            why = "the prediction cache has no prediction of its keyframes (ffinit-predict)"
+        if why is not None:
+            not_possible.append({"name": "+".join(names), "label": change.label, "why": why})
             return None
         causes = tuple(dict.fromkeys(BY_NAME[n].cause for n in names))
         trial = Trial(names, change.label, "+".join(causes), outcome, _delta(base, outcome))

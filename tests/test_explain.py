@@ -197,3 +197,29 @@ def test_noise_free_imu_is_the_motion_plus_the_true_biases(sim_seq):
     assert np.abs(noisy.imu.gyro - b_g - ideal.imu.gyro).max() > 1e-3  # the noise was real
     assert noise_free_sequence(noisy) is got  # kept: the spline fit is not repeated
     assert "no noise" in noise_free_sequence(ideal)
+
+
+def test_replayed_predictions_are_reused_and_missing_ones_listed(clean_seq, tmp_path):
+    """A prediction cache holding only the original window's prediction (a real model run
+    elsewhere, replayed): the substitutions that keep its keyframes reuse it, those that need
+    other keyframes are listed as not possible, the perfect model is computed (and stored)."""
+    from ffinit_core.models.cache import CachedModel
+
+    session = InitializerSession(clean_seq, base={"model": "vggt"}, cache_dir=tmp_path)
+    t = _middle(session)
+    cfg = session.config()
+    filler = CachedModel(Emulator(clean_seq, "vggt"), tmp_path, "vggt")
+    direct = InitializerSession(clean_seq, base={"model": "vggt"})
+    win = direct.attempt(t).window
+    from ffinit_core.camera import model_grid_for
+
+    filler.predict(win.images, model_grid_for(clean_seq), win.t_ns)
+    stored = lambda: sum(1 for p in tmp_path.rglob("*") if p.is_file())  # noqa: E731
+    before = stored()
+    e = explain_attempt(session, t, cfg)
+    assert e.original.reason != "error.DataError", e.table()
+    why = {n["name"]: n["why"] for n in e.not_possible}
+    assert "prediction cache" in why["window"] and "prediction cache" in why["keyframes"]
+    assert e.trial("biases") is not None and e.trial("model") is not None
+    assert e.trial("model").outcome.reason != "error.DataError"
+    assert stored() > before  # the perfect model's prediction was stored beside it
