@@ -3,14 +3,15 @@
 Plain functions the panel (and the lead's Rerun wiring) call; nothing here imports viser or
 rerun. ``run_explain`` explains the attempt of a window with the panel's options (never
 raises: a bad option or a bug is the outcome's ``error``); ``table_rows`` are the rows of the
-table under the status; ``tooltip`` is the verdict for the outcome strip; ``entity_name``
-names a substituted attempt's own Rerun entity (``why/<name>``), so a user flips between the
+table under the status (``table_html``: the same as HTML); ``tooltip`` is the verdict for
+the outcome strip; ``entity_name`` names a substituted attempt's own Rerun entity (``why/<name>``), so a user flips between the
 original and e.g. ``why/biases``. ``observers_for(label)`` is where a sink per substituted
 attempt plugs in.
 """
 
 from __future__ import annotations
 
+import html
 import logging
 import re
 import time
@@ -79,6 +80,28 @@ def table_rows(e: Explanation) -> list[dict[str, Any]]:
                      "measured": None, "threshold": None, "gravity_deg": None,
                      "change_deg": None})  # fmt: skip
     return rows
+
+
+def table_html(e: Explanation) -> str:
+    """The table under the status as HTML (``gui.add_html``): attempt, outcome, measured /
+    threshold, gravity and its change; the verdict last. id ``ffinit-why`` for the tests."""
+
+    def num(x: Any, fmt: str = ".3g") -> str:
+        return "–" if x is None else format(x, fmt)
+
+    head = "".join(f"<th>{h}</th>" for h in ("attempt", "outcome", "measured / threshold",
+                                               "gravity (°)", "change (°)"))  # fmt: skip
+    body = []
+    for r in table_rows(e):
+        mt = "" if r["measured"] is None else f"{num(r['measured'])} / {num(r['threshold'])}"
+        change = "" if r["change_deg"] is None else format(r["change_deg"], "+.2f")
+        cells = (r["attempt"], r["outcome"], mt, num(r["gravity_deg"], ".2f"), change)
+        body.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
+    return (
+        f'<div id="ffinit-why" data-cause="{html.escape(e.cause)}">'
+        f'<table style="font-size:0.8em"><tr>{head}</tr>{"".join(body)}</table>'
+        f"<p><b>why?</b> {html.escape(e.verdict)}</p></div>"
+    )
 
 
 def tooltip(e: Explanation) -> str:

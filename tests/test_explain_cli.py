@@ -92,7 +92,7 @@ def test_eval_explain_writes_causes(tmp_path, sim_dir):
 def test_panel_view_of_an_explanation():
     """The panel's "why?": the table rows, the tooltip and the entity names of a window the
     rotation gate refuses (room1), and a bad option shown as the outcome's error."""
-    from app.explain_view import entity_name, run_explain, table_rows, tooltip
+    from app.explain_view import entity_name, run_explain, table_html, table_rows, tooltip
     from ffinit_core.session import InitializerSession
 
     seq = load_sequence("room1")
@@ -110,6 +110,8 @@ def test_panel_view_of_an_explanation():
     longer = next(r for r in rows if r["attempt"] == "a 1 s window")
     assert longer["outcome"] == "success" and longer["gravity_deg"] > 0
     assert tooltip(e).endswith(e.verdict) and "motion" in tooltip(e)
+    page = table_html(e)
+    assert 'data-cause="motion"' in page and page.count("<tr>") == len(rows) + 1
     names = [entity_name(x) for x in seen]
     assert seen[0] == "original" and len(set(names)) == len(names)
     assert entity_name("the true biases") == "why/the_true_biases"
