@@ -2,11 +2,11 @@
 
 Plain functions the panel (and the lead's Rerun wiring) call; nothing here imports viser or
 rerun. ``run_explain`` explains the attempt of a window with the panel's options (never
-raises: a bad option or a bug is the outcome's ``error``); ``table_rows`` are the rows of the
-table under the status (``table_html``: the same as HTML); ``tooltip`` is the verdict for
-the outcome strip; ``entity_name`` names a substituted attempt's own Rerun entity (``why/<name>``), so a user flips between the
-original and e.g. ``why/biases``. ``observers_for(label)`` is where a sink per substituted
-attempt plugs in.
+raises: a bad option or a bug is the outcome's ``error``); ``table_rows`` are the rows of
+the table under the status (``table_html``: the same as HTML); ``tooltip`` is the verdict
+for the outcome strip; ``entity_name`` names a substituted attempt's own Rerun entity
+(``why/<name>``), so a user flips between the original and e.g. ``why/the_true_biases``.
+``observers_for(label)`` is where a sink per substituted attempt plugs in.
 """
 
 from __future__ import annotations
