@@ -1,6 +1,7 @@
 """ffinit-eval: the paper's evaluation protocol with tables, figures, sweeps and poses.
 
     ffinit-eval --seq room1 --methods ff,sc,dongsi --model vggt --out results/room1
+    ffinit-eval --seq room1 --methods ff --out results/init-only --no-track
     ffinit-eval --seq room1 --methods ff --out results/K --sweep K=25,50,100,200
     ffinit-eval --seq room1 --methods ff,sc --out results/r1 --engine ray --ray-address auto
     ffinit-eval --seq lowtex --methods ff,sc --out results/lowtex --explain --jobs 2
@@ -65,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--no-track",
+        action="store_true",
+        help="do not track the successes (SR_init only: the initialization-only protocol)",
+    )
+    p.add_argument(
         "--explain",
         action="store_true",
         help="attribute every failed attempt to a cause (docs/explain.md)",
@@ -123,9 +129,12 @@ class RrdRecorder:
         return (self._sink(seq),)
 
     def wrap(self, seq: str, method: str, attempt: Any) -> Any:
+        from app.overview import config_id
+
         sink = self._sink(seq)
         params = {"seq": seq, "method": method, "model": self.source.model,
                   **self.source.overrides}  # fmt: skip
+        cid = config_id(params)  # each method's overview apart from the others'
 
         def recorded(t_new_ns: int) -> Any:
             sink.begin_attempt(self.count, t_new_ns, params)
@@ -143,6 +152,7 @@ class RrdRecorder:
                 "success" if failure is None else failure.category,
                 "" if failure is None else failure.reason,
                 (getattr(result, "errors", None) or {}).get("gravity_deg_refined"),
+                cid,
             )
             return result
 
@@ -182,13 +192,16 @@ def _evaluate(
         progress=not args.no_progress,
         recorder=recorder,
         engine=engine,
+        track=not args.no_track,
     )
     notes = [
         f"Model: {source.model}; segment {args.segment:g} s; "
-        f"{len(run.segments)} segments, {len(run.attempts)} attempts."
+        f"{len(run.segments)} segments, {len(run.attempts)} attempts"
+        + ("." if args.no_track else "; each success tracked to its segment's end.")
     ]
-    write_tables(out, run.segments, run.attempts, methods, notes=notes)
-    write_figures(out, run.segments, run.attempts, methods)
+    bound = source.config(seqs[0], methods[0]).track.ate_bound_m
+    write_tables(out, run.segments, run.attempts, methods, notes=notes, ate_bound_m=bound)
+    write_figures(out, run.segments, run.attempts, methods, bound)
     if args.explain:
         _explain(out, run.attempts, methods, source, args, engine)
     return run.segments, run.attempts

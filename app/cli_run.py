@@ -1,15 +1,17 @@
 """ffinit-run: one initialization attempt on a sequence, as a report or one JSON object.
 
     ffinit-run --seq room1 --t 12.5 [--method ff] [--model vggt] [--seed 0]
-               [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json]
+               [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json] [--track]
                [--explain]
 
 A thin shell over one ``InitializerSession.attempt``; every option of the table is a flag
 (``--describe`` lists them). The launcher's error boundary: a known problem is one line on
 stderr and exit code 2; the attempt's own refusals (obs/lin/nl/cov) are results, printed
-with exit code 1. ``--explain`` re-runs the attempt with each ingredient replaced by its
-ideal (ffinit_core.explain) and prints the table and the verdict (``--json``: under
-"explanation").
+with exit code 1. ``--track`` also runs the VIO from a successful attempt over track_window
+(10 s from the window start; docs/tracking.md) and reports Traj. ATE and the track's failure;
+the exit code is then 0 only for the paper's success (initialized and tracked). ``--explain``
+re-runs the attempt with each ingredient replaced by its ideal (ffinit_core.explain) and
+prints the table and the verdict (``--json``: under "explanation").
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from app.cli_common import OneLineParser, add_option_arguments, launch, option_overrides
 from app.result_json import result_to_json
@@ -33,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t", type=float, help="seconds from the first camera frame")
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument(
+        "--track", action="store_true", help="track a success over track_window (Traj. ATE)"
+    )
     p.add_argument(
         "--explain",
         action="store_true",
@@ -53,12 +60,11 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
         seq, base=option_overrides(args), config_file=args.config, cache_dir=args.cache
     )
     cfg = session.config()
-    if not 0.0 <= args.t <= seq.duration_s:
-        raise ConfigError("t", args.t, f"a time in [0, {seq.duration_s:.2f}] s of {seq.name}")
     if cfg.window.window_s > seq.duration_s:
         raise ConfigError(
             "window", cfg.window.window_s, f"no longer than the sequence ({seq.duration_s:.2f} s)"
         )
+    check_time(args.t, session, cfg.window.window_s)
     if cfg.bias == "truth" and (seq.gt is None or seq.gt.biases(seq.t0_ns) is None):
         raise ConfigError("bias", "truth", f"ground-truth biases, which {seq.name} has not")
     if args.cache is None and cfg.model.removeprefix("emulator:") not in EMULATOR_PROFILES:
@@ -70,11 +76,51 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
     t_new_ns = seq.t0_ns + int(round(args.t * NS_PER_S))
     result = session.attempt(t_new_ns, cfg)
     out = result_to_json(result)
+    if getattr(args, "track", False):
+        out["track"] = track_json(seq, result, cfg) if result.failure is None else None
     if getattr(args, "explain", False):
         from ffinit_core.explain import explain_attempt
 
         out["explanation"] = explain_attempt(session, t_new_ns, cfg, original=result).to_dict()
     return out, result
+
+
+def track_json(seq: object, result: object, cfg: object) -> dict:
+    """The tracked outcome of a successful attempt as plain JSON (track.evaluate)."""
+    from ffinit_core.track.evaluate import track_result
+
+    o = track_result(seq, result, cfg)
+    f = o.failure
+    return {
+        "tracked": o.tracked,
+        "failure": None if f is None else f.to_dict(),
+        "win_ate_m": o.win_ate_m,
+        "traj_ate_m": o.traj_ate_m,
+        "traj_ate_deg": o.traj_ate_deg,
+        "frames": int(o.result.tracked.sum()),
+        "duration_s": o.result.duration_s,
+        "ms": o.ms,
+    }
+
+
+def check_time(t_s: float, session: object, window_s: float) -> None:
+    """``--t`` must end a full window: from the first full window's frame to the last frame
+    (seconds from the first frame); ConfigError naming that range otherwise."""
+    seq = session.sequence
+    ends = session.attempt_times(window_s)
+    t0 = int(seq.frames.t_ns[0])
+    if len(ends) == 0:
+        raise ConfigError("window", window_s, f"a window shorter than {seq.name}")
+    lo = (int(ends[0]) - t0) / NS_PER_S
+    hi = (int(ends[-1]) - t0) / NS_PER_S
+    half_frame = 0.5 * float(np.median(np.diff(seq.frames.t_ns))) / NS_PER_S if len(ends) > 1 else 0
+    if not lo - half_frame <= t_s <= hi + half_frame:
+        raise ConfigError(
+            "t",
+            t_s,
+            f"a time in [{lo:.2f}, {hi:.2f}] s of {seq.name} (the first full {window_s:g} s "
+            "window .. the last frame)",
+        )
 
 
 def report(out: dict) -> str:
@@ -110,6 +156,15 @@ def report(out: dict) -> str:
         v, s = err.get(f"velocity_mps_{stage}"), err.get(f"scale_pct_{stage}")
         s_txt = f"  scale {s:.2f} %" if s is not None else ""
         lines.append(f"errors {stage}: gravity {g:.3f} deg  velocity {v:.3f} m/s{s_txt}")
+    tr = out.get("track")
+    if tr is not None:
+        f = tr["failure"]
+        ate = "–" if tr["traj_ate_m"] is None else f"{tr['traj_ate_m']:.3f} m"
+        lines.append(
+            f"track: {tr['frames']} frames over {tr['duration_s']:.1f} s  Traj. ATE {ate}"
+            f"  Win. ATE {tr['win_ate_m']:.3f} m  "
+            + ("ok" if f is None else f"FAILED {f['reason']}: {f['message']}")
+        )
     t = out["timing_ms"]
     lines.append("timing ms: " + "  ".join(f"{k} {v:.1f}" for k, v in t.items() if v is not None))
     return "\n".join(lines)
@@ -134,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
         print(report(out))
         if "explanation" in out:
             print("\n" + explanation_report(out["explanation"]))
-    return 0 if out["success"] else 1
+    ok = out["success"] and (not args.track or out["track"]["tracked"])
+    return 0 if ok else 1
 
 
 def main(argv: list[str] | None = None) -> int:

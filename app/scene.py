@@ -48,8 +48,9 @@ class AttemptScene:
     ``stride``); grid_strips [n*n] closed 5-point outlines with grid_labels; gravity
     {linear, refined, truth}: -g/|g| in W (1 m) or None; cameras {estimate, truth}:
     (R_W_C [N,3,3], p_W_C [N,3]); compare {method: -g/|g| in W or None} in compare mode;
-    image_hw: the keyframe images' size when the window carried them; aligned [N,3]: LC's
-    aligned camera trajectory (the model's camera centres times its scale) in W.
+    image_hw: the keyframe images' size when the window carried them; truth_path [P,3]: the
+    true IMU positions over the window in W (placed like the truth cameras); aligned [N,3]:
+    LC's aligned camera trajectory (the model's camera centres times its scale) in W.
     """
 
     R_W_I0: np.ndarray
@@ -71,6 +72,7 @@ class AttemptScene:
     cameras: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     compare: dict[str, np.ndarray | None] | None = None
     image_hw: tuple[int, int] | None = None
+    truth_path: np.ndarray | None = None
     aligned: np.ndarray | None = None
 
     def points_all_every(self, stride: int) -> tuple[np.ndarray, np.ndarray]:
@@ -187,6 +189,8 @@ def attempt_scene(
         )  # truth seen from I0, placed like the estimate
         R = np.einsum("ab,nbc->nac", R_W_G, np.asarray(truth.R_G_Ii))
         scene.cameras["truth"] = cams(R, np.asarray(truth.p_G_Ii) @ R_W_G.T)
+        if truth.path_G is not None:
+            scene.truth_path = np.asarray(truth.path_G, float) @ R_W_G.T
     return scene
 
 

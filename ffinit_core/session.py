@@ -191,9 +191,11 @@ class InitializerSession:
         observers: Sequence[Any] = (),
         model: Any = None,
         sequence: Any = None,
+        cancel: Any = None,
     ) -> InitResult:
         """One attempt at the camera frame nearest t_new_ns; never raises for a bad attempt
         (a model that cannot be built is an ``error`` failure of the attempts that need it).
+        cancel: a methods.base.CancelToken that stops the attempt when set.
 
         model / sequence: substituted ingredients (``ffinit_core.explain``): a point-map model
         used instead of config.model's (e.g. the model's depths with the true poses), a
@@ -209,7 +211,9 @@ class InitializerSession:
         memo = None if error is not None else model
         if isinstance(memo, PredictionMemo):
             memo.last = (False, 0.0)
-        kw = {"model_error": error} if error is not None else {}
+        kw: dict[str, Any] = {"model_error": error} if error is not None else {}
+        if cancel is not None:
+            kw["cancel"] = cancel
         result = self._initialize(
             self.sequence if sequence is None else sequence, int(t_new_ns), config,
             model=memo, observers=tuple(observers), **kw,

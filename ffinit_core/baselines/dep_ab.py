@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.linear import linear_solution, solve_constrained_normal
 from ffinit_core.init.records import Failure, LinearSolution, Preintegration
 from ffinit_core.options import InitConfig
@@ -119,39 +120,44 @@ def solve_dep_ab(
     A, b, anchor, frames = dep_ab_system(uv, depth, preint, calib)
     n_used = int(np.sum(anchor >= 0))
     n_min = config.baselines.min_features
-    if n_used < n_min or len(frames) == 0:
-        return Failure(
-            "obs", "obs.too_few_tracks",
-            f"{n_used} tracks anchored on a depth and seen twice < {n_min}",
-            float(n_used), float(n_min),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_tracks", n_used, n_min,
+        f"{n_used} tracks anchored on a depth and seen twice < {n_min}",
+        passed=n_used >= n_min and len(frames) > 0, note="anchored on a depth",
+        option="baseline_min_features",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     n = A.shape[1]
-    if A.shape[0] < n:
-        return Failure(
-            "lin", "lin.rank_deficient", f"{A.shape[0]} rows < {n} unknowns",
-            float(A.shape[0]), float(n),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.rank_deficient", A.shape[0], n, f"{A.shape[0]} rows < {n} unknowns", note="rows"
+    )
+    if fail is not None:
+        return fail
     norms = np.linalg.norm(A, axis=0)
     sv = np.linalg.svd(A / np.maximum(norms, 1e-300), compute_uv=False)
     rank = int(np.sum(sv > config.linear.rank_rtol * sv[0]))
-    if rank < n:
-        return Failure(
-            "lin", "lin.rank_deficient", f"rank {rank} < {n} unknowns",
-            float(rank), float(n),
-        )  # fmt: skip
+    fail = checks.gate("lin.rank_deficient", rank, n, f"rank {rank} < {n} unknowns")
+    if fail is not None:
+        return fail
     cond = float(sv[0] / sv[-1])
-    if not cond <= config.accept.max_cond_block:
-        return Failure(
-            "lin", "lin.ill_conditioned",
-            f"condition number {cond:.3g} of the column-normalized system > "
-            f"{config.accept.max_cond_block:.3g}", cond, float(config.accept.max_cond_block),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.ill_conditioned", cond, config.accept.max_cond_block,
+        f"condition number {cond:.3g} of the column-normalized system > "
+        f"{config.accept.max_cond_block:.3g}",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     s = np.where(norms > 0, norms, 1.0)
     s[n - 3 :] = 1.0  # |g| = 9.81 holds for the unscaled g
     As = A / s
     x = solve_constrained_normal(As.T @ As, As.T @ b, config.gravity) / s
-    if not np.all(np.isfinite(x)):
-        return Failure("lin", "lin.nonfinite", "the constrained Dep.(AB) solve is not finite")
+    fail = checks.gate(
+        "lin.nonfinite", None, None, "the constrained Dep.(AB) solve is not finite",
+        passed=bool(np.all(np.isfinite(x))),
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     ab = x[: 2 * len(frames)].reshape(-1, 2)
     residual = float(np.sqrt(np.mean((A @ x - b) ** 2)))
     aff = AffineSolution(frames, ab[:, 0], ab[:, 1], anchor, sv, cond, residual)

@@ -29,7 +29,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from ffinit_core.init import viba
+from ffinit_core.init import checks, viba
 from ffinit_core.init.landmarks import outlier_tracks
 from ffinit_core.init.records import Failure, Preintegration, RefinedSolution
 from ffinit_core.options import InitConfig
@@ -194,6 +194,7 @@ def refine_features(
     scale_px: np.ndarray,
     depth: DepthFactors | None = None,
     metric: bool = True,
+    on_iteration: viba.IterationHook | None = None,
 ) -> FeatureBA | Failure:
     """Levenberg-Marquardt over the states, landmarks (and depth parameters).
 
@@ -202,28 +203,32 @@ def refine_features(
     landmarks_G [T,3] their starting positions (NaN rows are left out); scale_px [T,N] the
     tracker camera's pixels per normalized unit at every observation (``pixel_scale``): the
     residuals, the outlier test and the reported mean residual are in the tracker's pixels
-    (where its measurement noise lives; raw pixels by default). The RefinedSolution's
-    scales are [1] (the depth methods fill in theirs).
+    (where its measurement noise lives; raw pixels by default); on_iteration: the solver's
+    cost per iteration (viba.solve_lm: the trace, and the cancellation checkpoint). The
+    RefinedSolution's scales are [1] (the depth methods fill in theirs).
     """
     valid = np.isfinite(uv[..., 0]) & np.all(np.isfinite(landmarks_G), axis=1)[:, None]
     valid &= np.isfinite(scale_px) & (scale_px > 0)
     valid &= valid.sum(axis=1, keepdims=True) >= 2
     n_min = config.baselines.min_features
-    if int(valid.any(axis=1).sum()) < n_min:
-        n = int(valid.any(axis=1).sum())
-        why = f"{n} triangulated features seen twice < {n_min}"
-        return Failure("obs", "obs.too_few_tracks", why, float(n), float(n_min))
+    n = int(valid.any(axis=1).sum())
+    why = f"{n} triangulated features seen twice < {n_min}"
+    fail = checks.gate(
+        "obs.too_few_tracks", n, n_min, why, note="for the VI-BA", option="baseline_min_features"
+    )
+    if fail is not None:
+        return fail
     try:
         graph, values, n_kf = _build(uv, valid, preint, start, landmarks_G, calib, config,
                                      scale_px, depth, None)  # fmt: skip
-        outcome = viba.solve_lm(graph, values, config)
+        outcome = viba.solve_lm(graph, values, config, on_iteration)
         err = observation_errors(outcome.values, uv, valid, calib) * scale_px
         bad = outlier_tracks(err, config)
         if np.any(bad) and int((valid.any(axis=1) & ~bad).sum()) >= n_min:
             valid = valid & ~bad[:, None]
             graph, values, n_kf = _build(uv, valid, preint, start, landmarks_G, calib, config,
                                          scale_px, depth, outcome.values)  # fmt: skip
-            outcome = viba.solve_lm(graph, values, config)
+            outcome = viba.solve_lm(graph, values, config, on_iteration)
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
     err = observation_errors(outcome.values, uv, valid, calib) * scale_px

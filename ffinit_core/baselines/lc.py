@@ -34,6 +34,7 @@ import numpy as np
 
 from ffinit_core.baselines.records import AlignedTrajectory
 from ffinit_core.imu import preintegrate_window
+from ffinit_core.init import checks
 from ffinit_core.init.linear import gravity_aligned_rotation
 from ffinit_core.init.records import Failure, LinearSolution, Preintegration
 from ffinit_core.options import InitConfig
@@ -166,31 +167,34 @@ def align(
     R_C0_I = R_C0_Ck @ calib.R_I_C.T
     N = R_C0_I.shape[0]
     A, b = alignment_rows(R_C0_I, p_C0_Ck, preint, calib.p_I_C)
-    if A.shape[0] < A.shape[1]:
-        return Failure(
-            "lin", "lin.rank_deficient",
-            f"{A.shape[0]} alignment rows < {A.shape[1]} unknowns ({N} keyframes)",
-            float(A.shape[0]), float(A.shape[1]),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.rank_deficient", A.shape[0], A.shape[1],
+        f"{A.shape[0]} alignment rows < {A.shape[1]} unknowns ({N} keyframes)", note="rows",
+        option=None,
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     x, sv = _lstsq(A, b)
     rank = int(np.sum(sv > config.linear.rank_rtol * sv[0]))
-    if rank < A.shape[1]:
-        return Failure(
-            "lin", "lin.rank_deficient", f"alignment rank {rank} < {A.shape[1]} unknowns",
-            float(rank), float(A.shape[1]),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.rank_deficient", rank, A.shape[1],
+        f"alignment rank {rank} < {A.shape[1]} unknowns", note="alignment",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     g, s = x[3 * N : 3 * N + 3], float(x[-1])
     g_norm = float(np.linalg.norm(g))
     tol = config.baselines.lc_gravity_tol
-    if not abs(g_norm - config.gravity) <= tol:
-        return Failure(
-            "lin", "lin.alignment",
-            f"| |g| - {config.gravity:g} | = {abs(g_norm - config.gravity):.3g} m/s^2 of the "
-            f"free alignment > {tol:g} (VINS-Mono's check)",
-            abs(g_norm - config.gravity), float(tol),
-        )  # fmt: skip
-    if not s > 0:
-        return Failure("lin", "lin.negative_scale", f"alignment scale {s:.3g} <= 0", s, 0.0)
+    fail = checks.gate(
+        "lin.alignment", abs(g_norm - config.gravity), tol,
+        f"| |g| - {config.gravity:g} | = {abs(g_norm - config.gravity):.3g} m/s^2 of the "
+        f"free alignment > {tol:g} (VINS-Mono's check)",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
+    fail = checks.gate("lin.negative_scale", s, 0.0, f"alignment scale {s:.3g} <= 0")
+    if fail is not None:
+        return fail
     g0 = g / g_norm * config.gravity
     for _ in range(REFINE_ITERATIONS):
         B = tangent_basis(g0)
@@ -199,9 +203,12 @@ def align(
         g0 = g0 + B @ x[3 * N : 3 * N + 2]
         g0 = g0 / np.linalg.norm(g0) * config.gravity
     s = float(x[-1])
-    if not s > 0:
-        return Failure("lin", "lin.negative_scale", f"refined alignment scale {s:.3g} <= 0",
-                       s, 0.0)  # fmt: skip
+    fail = checks.gate(
+        "lin.negative_scale", s, 0.0, f"refined alignment scale {s:.3g} <= 0",
+        note="gravity refined",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     residual = float(np.sqrt(np.mean((A2 @ x - b2) ** 2)))
     return Alignment(g0, calib.R_I_C @ g0, x[: 3 * N].reshape(N, 3), s, sv, g_norm, residual)
 

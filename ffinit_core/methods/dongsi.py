@@ -12,7 +12,7 @@ from ffinit_core.baselines.dongsi import dongsi_linear, in_front, min_measuremen
 from ffinit_core.baselines.feature_ba import refine_features
 from ffinit_core.baselines.records import PoseSelection
 from ffinit_core.imu import rotation_angle_deg
-from ffinit_core.init.records import Failure
+from ffinit_core.init.checks import REFINED_CHECKS, gate
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import finish_refined
 
@@ -22,12 +22,11 @@ def run(ctx: AttemptContext) -> None:
     res.model = "none"
     tracks = ctx.frame_tracks("sampling")
     need_db = opts.dongsi_min_db_ratio * cfg.tracker.max_features
-    if tracks.num_tracks < need_db:
-        ctx.check(Failure(
-            "obs", "obs.too_few_tracks",
-            f"{tracks.num_tracks} features tracked in the window < {need_db:g}",
-            float(tracks.num_tracks), float(need_db),
-        ))  # fmt: skip
+    ctx.check(gate(
+        "obs.too_few_tracks", tracks.num_tracks, need_db,
+        f"{tracks.num_tracks} features tracked in the window < {need_db:g}", note="tracked",
+        option=None,  # dongsi_min_db_ratio x tracker_max_features
+    ))  # fmt: skip
     L = cfg.window.window_s
     cols, used, counts = ctx.timed("sampling", select_poses, tracks, L, opts.dongsi_poses)
     frame_index, t_ns = tracks.frame_index[cols], tracks.t_ns[cols]
@@ -35,23 +34,20 @@ def run(ctx: AttemptContext) -> None:
                                   ctx.preint.bias_gyro)  # fmt: skip
     ctx.report("pose_selection", PoseSelection(frame_index, t_ns, used, counts,
                                                min_measurements(L), rotation))  # fmt: skip
-    if cols.size < opts.dongsi_poses:
-        ctx.check(Failure(
-            "obs", "obs.too_few_poses", f"{cols.size} pose times < {opts.dongsi_poses}",
-            float(cols.size), float(opts.dongsi_poses),
-        ))  # fmt: skip
-    if used.size < opts.min_features:
-        ctx.check(Failure(
-            "obs", "obs.too_few_tracks",
-            f"{used.size} features seen at >= {min_measurements(L)} pose times "
-            f"< {opts.min_features}", float(used.size), float(opts.min_features),
-        ))  # fmt: skip
-    if not rotation >= opts.dongsi_min_rotation_deg:
-        ctx.check(Failure(
-            "obs", "obs.low_rotation",
-            f"rotation over the poses {rotation:.1f} deg < {opts.dongsi_min_rotation_deg:g} deg",
-            float(rotation), float(opts.dongsi_min_rotation_deg),
-        ))  # fmt: skip
+    ctx.check(gate(
+        "obs.too_few_poses", cols.size, opts.dongsi_poses,
+        f"{cols.size} pose times < {opts.dongsi_poses}",
+    ))  # fmt: skip
+    ctx.check(gate(
+        "obs.too_few_tracks", used.size, opts.min_features,
+        f"{used.size} features seen at >= {min_measurements(L)} pose times "
+        f"< {opts.min_features}", note="at the pose times", option="baseline_min_features",
+    ))  # fmt: skip
+    ctx.check(gate(
+        "obs.low_rotation", rotation, opts.dongsi_min_rotation_deg,
+        f"rotation over the poses {rotation:.1f} deg < {opts.dongsi_min_rotation_deg:g} deg",
+        note="over the selected poses", option="dongsi_min_rotation",
+    ))  # fmt: skip
     preint = ctx.use_poses(frame_index, rotation)
     uv = tracks.uv[used][:, cols]
     sol, info = ctx.check(ctx.timed("linear", dongsi_linear, uv, preint, ctx.calib, cfg))
@@ -70,7 +66,8 @@ def run(ctx: AttemptContext) -> None:
     L_G = info["landmarks_I0"][front] @ sol.R_G_I0.T
     uv = uv[front]
     args = ("dongsi", uv, preint, sol, L_G, ctx.calib, cfg, ctx.pixel_scale(uv))
-    ba = ctx.check(ctx.timed("refine", refine_features, *args))
+    hook = ctx.iteration_hook("refine")
+    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
     finish_refined(ctx, ba.refined)
 
 
@@ -78,4 +75,9 @@ METHOD = Method(
     "dongsi", "Dong-Si", run, uses_prediction=False, uses_tracks=True,
     doc="Dong-Si closed form on the tracker's features at OpenVINS's pose times + feature "
     "VI-BA (OpenVINS default); no model",
+    checks=(
+        "obs.too_few_tracks", "obs.too_few_poses", "obs.low_rotation",
+        "obs.too_few_measurements", "lin.ill_conditioned", "lin.nonfinite",
+        "lin.gravity_norm", "lin.features_behind", *REFINED_CHECKS,
+    ),
 )  # fmt: skip
