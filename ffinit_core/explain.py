@@ -29,8 +29,9 @@ ground truth, no spec, a method that samples no point maps) is listed with the r
 the others still run.
 
 Nothing here imports a UI; the result (``Explanation``) is plain data (``to_dict``). The
-checks are read from ``InitResult.failure`` (category, reason, measured, threshold); an
-``InitResult.checks`` list, where present, is copied into ``Outcome.checks`` as it is.
+failing check is read from ``InitResult.failure`` (category, reason, measured, threshold);
+every check of the attempt (``InitResult.checks``, ``Check.to_dict``) goes to
+``Outcome.checks``.
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ class Outcome:
     threshold: float | None = None
     errors: dict = field(default_factory=dict)
     time_ms: float | None = None
-    checks: list = field(default_factory=list)  # InitResult.checks where the branch has it
+    checks: list = field(default_factory=list)  # InitResult.checks, as Check.to_dict()
 
     @property
     def gravity_deg(self) -> float | None:
