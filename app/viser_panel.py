@@ -315,6 +315,7 @@ class VizPanel:
         self._saved: set[Path] = set()  # files this session wrote (updated in place)
         self._running: Running | None = None
         self._shown: AttemptOutcome | None = None  # the outcome the status shows
+        self.why: Any = None  # the last "why?" (explain_view.ExplainOutcome)
         self._status_key: tuple = ()
         self._valid: dict[str, Any] = {}  # the last value of every control within its range
         self._fixing: set[str] = set()  # controls being set back into range
@@ -345,6 +346,10 @@ class VizPanel:
         with gui.add_folder("Status"):  # pinned at the top (PIN_CSS)
             self.h_status = gui.add_html(status_html(None))
             self.h_cancel = gui.add_button("Cancel", color="red", hint="stop the running attempt")
+            self.h_why = gui.add_button(
+                "why?", hint="re-run this window with each ingredient ideal (docs/explain.md)"
+            )
+            self.h_why_table = gui.add_html("")
         with gui.add_folder("Checks"):
             self.h_checks = gui.add_html("")
             self.h_compare_table = gui.add_html("")
@@ -383,6 +388,7 @@ class VizPanel:
         self.h_compare.on_update(lambda _e: self._changed(config_changed=False))
         self.h_run.on_click(lambda _e: self.request_run())
         self.h_cancel.on_click(lambda _e: self.cancel())
+        self.h_why.on_click(lambda _e: self.request_explain())
         self.h_save.on_click(lambda _e: threading.Thread(target=self.save, daemon=True).start())
         self.h_next_fail.on_click(lambda _e: self.jump_to_next_failure())
         self.h_failures.on_update(lambda _e: self._jump_to_selected())
@@ -480,6 +486,33 @@ class VizPanel:
             self.worker.submit(request)
         return rid
 
+    def request_explain(self) -> int:
+        """Post "why?" for the current window and options (runs on the worker thread, like
+        every attempt: the session is never used from two threads); returns its id."""
+        with self._lock:
+            self._request_id += 1
+            rid = self._request_id
+            self.h_why_table.content = "<p>why? explaining this window…</p>"
+            self.worker.submit(Request(rid, int(self.h_window.value), self.params(), explain=True))
+        return rid
+
+    def _explain(self, request: Request) -> None:
+        """The explanation's table under the status (the shown attempt is reused when it is
+        the same window with the same options)."""
+        from app.explain_view import run_explain, table_html
+
+        shown = self._shown
+        same = (shown is not None and shown.result is not None
+                and shown.window_index == request.window_index
+                and all(shown.params.get(k) == v for k, v in request.params.items()))  # fmt: skip
+        out = run_explain(self.session, request.window_index, request.params,
+                          original=shown.result if same else None)  # fmt: skip
+        self.why = out
+        if out.explanation is not None:
+            self.h_why_table.content = table_html(out.explanation)
+        else:
+            self.h_why_table.content = f"<p>why? {html.escape(str(out.error))}</p>"
+
     def cancel(self) -> bool:
         """Stop the running attempt (and forget the waiting request); True if one ran."""
         self.worker.drop_pending()
@@ -521,6 +554,9 @@ class VizPanel:
 
     # ------------------------------------------------------------------ worker side
     def _handle(self, request: Request) -> None:
+        if request.explain:
+            self._explain(request)
+            return
         attempt, self._attempts = self._attempts, self._attempts + 1
         token = CancelToken()
         self._running = Running(attempt, request, token, time.perf_counter())

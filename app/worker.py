@@ -26,12 +26,14 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Request:
     """Run the attempt ending at window ``window_index`` with option overrides ``params``;
-    compare=True also runs every method on the same window."""
+    compare=True also runs every method on the same window; explain=True explains the
+    window's attempt instead (app/explain_view.py: each ingredient ideal in turn)."""
 
     request_id: int
     window_index: int
     params: dict[str, Any]
     compare: bool = False
+    explain: bool = False
     submitted: float = field(default_factory=time.perf_counter)
 
 

@@ -541,8 +541,8 @@ def explain_attempt(
                     tried += 1
     cause, names, verdict = decide(base, trials)
     seq = session.sequence
-    frames = getattr(seq, "frames", None)
-    t0 = int(frames.t_ns[0]) if frames is not None and len(frames) else t_window
+    t_frames = getattr(getattr(seq, "frames", None), "t_ns", None)
+    t0 = int(t_frames[0]) if t_frames is not None and len(t_frames) else t_window
     return Explanation(
         seq=str(getattr(seq, "name", "")),
         t_new_ns=t_window,

@@ -270,3 +270,21 @@ def test_scene_computed_once_per_attempt_and_history_bounded(panel, monkeypatch)
     assert panel.history.current.records == {}  # no stage records kept
     assert [s.window_index for s in panel.history.summaries] == [4, 5, 6, 7, 8]
     assert all(s.outcome == "success" and s.reason == "ok" for s in panel.history.summaries)
+
+
+def test_why_button_explains_the_window(panel):
+    """The fake fails below K = 30 (too few samples): "why?" re-runs the window with each
+    ingredient ideal on the worker thread, and the table under the status names the samples
+    (the most samples the option table allows succeed)."""
+    panel.h_auto.value = False
+    panel.h_K.value = 20
+    panel.h_run.value = True
+    assert panel.wait_idle(20)
+    assert panel.history.current.result.failure.reason == "obs.few_samples"
+    panel.h_why.value = True  # a click
+    assert panel.wait_idle(60)
+    e = panel.why.explanation
+    assert e is not None, panel.why.error
+    assert e.original.reason == "obs.few_samples" and e.cause == "samples", e.table()
+    assert 'data-cause="samples"' in panel.h_why_table.content
+    assert "why?" in panel.h_why_table.content
