@@ -199,12 +199,22 @@ def _evaluate(
         f"{len(run.segments)} segments, {len(run.attempts)} attempts"
         + ("." if args.no_track else "; each success tracked to its segment's end.")
     ]
-    bound = source.config(seqs[0], methods[0]).track.ate_bound_m
+    bound = _ate_bound(source, seqs[0], methods[0])
     write_tables(out, run.segments, run.attempts, methods, notes=notes, ate_bound_m=bound)
     write_figures(out, run.segments, run.attempts, methods, bound)
     if args.explain:
         _explain(out, run.attempts, methods, source, args, engine)
     return run.segments, run.attempts
+
+
+def _ate_bound(source: Any, seq: Any, method: str) -> float:
+    """The Traj. ATE bound of the run's configuration (a source without configurations,
+    e.g. a scripted one in the tests, has the option table's default)."""
+    from ffinit_core.options import InitConfig
+
+    config_of = getattr(source, "config", None)
+    config = config_of(seq, method) if config_of is not None else InitConfig()
+    return config.track.ate_bound_m
 
 
 def _explain(out: Path, attempts: list, methods: list[str], source: Any, args: Any,
