@@ -182,8 +182,14 @@ def run_overview(session: Any, params: dict[str, Any], sink: Any = None) -> list
     return job.snapshot()
 
 
-def strip_html(entries: list[OverviewEntry], total: int, current: int | None = None) -> str:
-    """The outcome strip and the gravity error curve as inline SVG (for gui.add_html)."""
+def strip_html(
+    entries: list[OverviewEntry],
+    total: int,
+    current: int | None = None,
+    notes: dict[int, str] | None = None,
+) -> str:
+    """The outcome strip and the gravity error curve as inline SVG (for gui.add_html);
+    notes: window index -> a line added to its tooltip (the verdict of its "why?")."""
     width, strip_h, curve_h = 300.0, 18.0, 60.0
     n = max(total, 1)
     cell = width / n
@@ -194,7 +200,9 @@ def strip_html(entries: list[OverviewEntry], total: int, current: int | None = N
     ]
     for e in entries:
         color = OUTCOME_COLORS.get(e.outcome, "#000")
-        title = html.escape(f"window {e.window_index}: {e.outcome} ({e.reason})")
+        note = (notes or {}).get(e.window_index)
+        text = f"window {e.window_index}: {e.outcome} ({e.reason})"
+        title = html.escape(text if note is None else f"{text}\n{note}")
         parts.append(
             f'<rect x="{e.window_index * cell:.2f}" y="0" width="{max(cell, 0.6):.2f}" '
             f'height="{strip_h:.0f}" fill="{color}"><title>{title}</title></rect>'

@@ -157,6 +157,8 @@ class RerunSink:
         window = params.get("window_index")
         where = f" · window {window}" if window is not None else ""
         self._head = f"attempt {self.attempt}{where} · t = {self.sensor_time_s(t_new_ns):.2f} s"
+        if params.get("why"):  # a substituted attempt of a "why?" (app.viser_panel.WhyRecorder)
+            self._head += f" · why: {params['why']}"
         text = json.dumps(_jsonable(params), sort_keys=True)
         self._emit(
             E.PARAMS,

@@ -304,6 +304,28 @@ class Running:
     started: float
 
 
+class WhyRecorder:
+    """observers_for of a "why?" (explain_view.run_explain): opens one Rerun attempt per
+    substituted attempt and closes the previous one; ``close()`` ends the last."""
+
+    def __init__(self, panel: VizPanel, t_new_ns: int, params: dict[str, Any]):
+        self.panel, self.t_new_ns, self.params = panel, int(t_new_ns), params
+        self.open = False
+
+    def __call__(self, label: str) -> tuple[Any, ...]:
+        sink = self.panel.sink
+        self.close()
+        attempt = self.panel.next_attempt_index()
+        sink.begin_attempt(attempt, self.t_new_ns, {**self.params, "why": label})
+        self.open = True
+        return (sink,)
+
+    def close(self) -> None:
+        if self.open:
+            self.panel.sink.end_attempt()
+            self.open = False
+
+
 class VizPanel:
     """The controls, scene and status of one ``ffinit-viz`` session."""
 
@@ -344,6 +366,9 @@ class VizPanel:
         self._running: Running | None = None
         self._shown: AttemptOutcome | None = None  # the outcome the status shows
         self.why: Any = None  # the last "why?" (explain_view.ExplainOutcome)
+        #: window index -> the verdict of its "why?" under the overview's configuration (the
+        #: strip's tooltip); emptied when the configuration changes, at most one per window
+        self._verdicts: dict[int, str] = {}
         self._status_key: tuple = ()
         self._valid: dict[str, Any] = {}  # the last value of every control within its range
         self._fixing: set[str] = set()  # controls being set back into range
@@ -544,19 +569,46 @@ class VizPanel:
     def _explain(self, request: Request) -> None:
         """The explanation's table under the status (the shown attempt is reused when it is
         the same window with the same options)."""
-        from app.explain_view import run_explain, table_html
+        from app.explain_view import run_explain, table_html, tooltip
 
         shown = self._shown
         same = (shown is not None and shown.result is not None
                 and shown.window_index == request.window_index
                 and all(shown.params.get(k) == v for k, v in request.params.items()))  # fmt: skip
-        out = run_explain(self.session, request.window_index, request.params,
-                          original=shown.result if same else None)  # fmt: skip
+        recorder = self._why_recorder(request)
+        try:
+            out = run_explain(self.session, request.window_index, request.params,
+                              original=shown.result if same else None,
+                              observers_for=recorder)  # fmt: skip
+        finally:
+            if recorder is not None:
+                recorder.close()
         self.why = out
         if out.explanation is not None:
             self.h_why_table.content = table_html(out.explanation)
+            self._verdicts[int(request.window_index)] = tooltip(out.explanation)
+            if self._overview is not None:
+                self._draw_overview(force=True)
         else:
             self.h_why_table.content = f"<p>why? {html.escape(str(out.error))}</p>"
+
+    def _why_recorder(self, request: Request) -> WhyRecorder | None:
+        """With a Rerun sink: every substituted attempt of a "why?" recorded as its own
+        attempt (its own index on the ``attempt`` timeline, titled ``why: <substitution>``),
+        so a user flips between the original and, e.g., "with the true biases"."""
+        if self.sink is None:
+            return None
+        try:
+            config = self.session.config(request.params)
+            t_new = self.session.t_new_at(request.window_index, config.window.window_s)
+        except Exception:  # noqa: BLE001 - run_explain reports the bad parameter
+            return None
+        params = {**config.to_dict(), "window_index": int(request.window_index)}
+        return WhyRecorder(self, t_new, params)
+
+    def next_attempt_index(self) -> int:
+        attempt, self._attempts = self._attempts, self._attempts + 1
+        return attempt
 
     def cancel(self) -> bool:
         """Stop the running attempt (and forget the waiting request); True if one ran."""
@@ -699,6 +751,7 @@ class VizPanel:
     # ------------------------------------------------------------------ overview
     def restart_overview(self) -> None:
         """Start the overview of the current configuration (cancels the previous one)."""
+        self._verdicts = {}  # they were for the old configuration
         if self._overview is not None:
             self._overview.cancel()
         if not self.h_overview_on.value:
@@ -732,7 +785,9 @@ class VizPanel:
             return
         self._overview_drawn = time.monotonic()
         entries = job.snapshot()
-        self.h_overview.content = strip_html(entries, job.total, int(self.h_window.value))
+        self.h_overview.content = strip_html(
+            entries, job.total, int(self.h_window.value), notes=self._verdicts
+        )
         fails = [f"{e.window_index}: {e.reason}" for e in entries if e.outcome != "success"]
         options = (NO_JUMP, *fails[:MAX_JUMP_OPTIONS])
         if tuple(self.h_failures.options) != options:

@@ -8,7 +8,7 @@ import time
 import pytest
 import viser
 
-from app.overview import counts, run_overview
+from app.overview import counts, run_overview, strip_html
 from app.recording import RecordingBook, column, new_stream, read_rrd
 from app.rerun_sink import RerunSink
 from app.viser_panel import VizPanel, status_html
@@ -281,6 +281,7 @@ def test_why_button_explains_the_window(panel):
     panel.h_run.value = True
     assert panel.wait_idle(20)
     assert panel.history.current.result.failure.reason == "obs.few_samples"
+    before = panel._attempts
     panel.h_why.value = True  # a click
     assert panel.wait_idle(60)
     e = panel.why.explanation
@@ -288,3 +289,15 @@ def test_why_button_explains_the_window(panel):
     assert e.original.reason == "obs.few_samples" and e.cause == "samples", e.table()
     assert 'data-cause="samples"' in panel.h_why_table.content
     assert "why?" in panel.h_why_table.content
+    # every substituted attempt is its own attempt of the recording, titled with its label
+    assert panel._attempts - before == len(e.trials) > 0
+    assert f"why: {e.trials[-1].label}" in panel.sink._head
+    # and the verdict goes into the overview strip's tooltip of that window
+    from app.overview import entry_of
+
+    k = panel.history.current.window_index
+    assert panel._verdicts[k] == f"why? {e.verdict}"
+    entry = entry_of(k, 0, panel.history.current.result)
+    assert f"why? {e.verdict}" in strip_html([entry], k + 1, notes=panel._verdicts).replace(
+        "&#x27;", "'"
+    )
