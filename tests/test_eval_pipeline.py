@@ -137,7 +137,9 @@ def test_rrd_holds_every_attempt(sim_dir, tmp_path):
     ent = read_rrd(out / "attempts.rrd")
     params = [json.loads(p[0]) for p in column(ent["diagnostics/params"], "params_json")]
     assert [p["method"] for p in params] == ["ff", "ff"]  # the two attempts of the run
-    assert len(column(ent["overview/success"], "Scalars:scalars")) == 2
+    # one configuration: its overview entity is overview/<config id>/success (app.overview)
+    (success,) = [k for k in ent if k.startswith("overview/") and k.endswith("/success")]
+    assert len(column(ent[success], "Scalars:scalars")) == 2
 
 
 def test_sweep_writes_one_table_and_plot_per_parameter(sim_dir, tmp_path):
