@@ -478,7 +478,11 @@ def test_fuzz_calibration_yaml(c, flavour, mutation, data):
             else:
                 expect_error(read, path)
         elif mutation == "truncate":
-            cut = data.draw(st.integers(0, len(text) - 2))
+            # A cut inside the file's last token shortens its last value into another valid
+            # one (Kalibr's "rate_hz: 20" -> "rate_hz: 2"): no reader can tell that file from
+            # a real one (no checksum), so the cuts end before the last token.
+            last_token = text.rstrip().rfind(" ") + 1
+            cut = data.draw(st.integers(0, last_token - 1))
             path.write_text(text[:cut])
             reject_or_truth(read, path, _calib_truth(c, T_expected))
         elif mutation == "garbage":
