@@ -30,14 +30,27 @@ _ORDER = np.r_[0:9, 12:15, 9:12]
 PIVOT_RTOL = 1e-12
 
 
-def _dense_marginal(refined: RefinedSolution, keys: list[int]) -> np.ndarray | str:
-    """Joint marginal covariance of keys (in their order), or why it does not exist."""
+def _information(refined: RefinedSolution, keys: list[int]) -> np.ndarray | str:
+    """Dense information matrix with keys last (in their order), or why there is none.
+
+    The solver's own (refined.information, FF) while the solution still carries the graph
+    and values it belongs to; otherwise one linearization of the graph."""
+    info = refined.information
+    if info is not None and info.graph is refined.graph and info.values is refined.values:
+        return np.asarray(info.hessian())
     linear = refined.graph.linearize(refined.values)
     present = set(linear.keyVector())
     if not all(k in present for k in keys):
         return "the factor graph does not constrain the newest state"
     order = [k for k in linear.keyVector() if k not in keys] + list(keys)
-    H = np.asarray(linear.hessian(gtsam.Ordering(order))[0])
+    return np.asarray(linear.hessian(gtsam.Ordering(order))[0])
+
+
+def _dense_marginal(refined: RefinedSolution, keys: list[int]) -> np.ndarray | str:
+    """Joint marginal covariance of keys (in their order), or why it does not exist."""
+    H = _information(refined, keys)
+    if isinstance(H, str):
+        return H
     try:
         L = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:

@@ -185,7 +185,8 @@ class RefinedSolution:
     scales [n*n] (one for dongsi: 1.0 metric); keyframe states in G (origin at I0):
     R_G_Ii [N,3,3], p_G_Ii [N,3], v_G_Ii [N,3]; b_g, b_a [3] (newest keyframe);
     v_I0, g_I0 [3] expressed in I0 for comparison with the linear stage.
-    graph / values: the solver's problem (opaque) for the covariance stage.
+    graph / values: the solver's problem (opaque) for the covariance stage; information:
+    optionally the solver's dense information at values (init/ff_problem.DenseInformation).
     """
 
     method: str
@@ -202,6 +203,7 @@ class RefinedSolution:
     mean_residual_px: float
     graph: Any = None
     values: Any = None
+    information: Any = None
 
     @property
     def scale(self) -> float:

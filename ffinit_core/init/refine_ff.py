@@ -23,6 +23,9 @@ import gtsam
 import numpy as np
 
 from ffinit_core.init import viba
+from ffinit_core.init.dense_lm import LMSettings, levenberg_marquardt
+from ffinit_core.init.ff_problem import DenseInformation, FFProblem, ScaleRows
+from ffinit_core.init.ff_rows import ReprojectionRows
 from ffinit_core.init.records import (
     Failure,
     LinearSolution,
@@ -62,100 +65,37 @@ class Reprojection:
         calib: Calibration,
         camera: Any,
     ):
+        self.core = ReprojectionRows(points_C0, pixel, region, frame, n_regions, calib, camera)
         frame = np.asarray(frame, dtype=np.int64).reshape(-1)
-        order = np.argsort(frame, kind="stable")
-        self.order = order
-        self.frames = np.unique(frame)
-        counts = np.bincount(np.searchsorted(self.frames, frame), minlength=self.frames.size)
-        ends = np.cumsum(counts)
-        self.rows = [slice(int(e - c), int(e)) for c, e in zip(counts, ends, strict=True)]
+        self.order = order = self.core.order
+        self.frames = self.core.frames
+        ends = np.cumsum(self.core.counts)
+        self.rows = [slice(int(e - c), int(e)) for c, e in zip(self.core.counts, ends, strict=True)]
         self.rows2 = [slice(2 * r.start, 2 * r.stop) for r in self.rows]
-        self.R_I_C = np.asarray(calib.R_I_C, float)
-        self.R_C_I = np.ascontiguousarray(self.R_I_C.T)
-        self.p_I_C = np.asarray(calib.p_I_C, float)
-        self.q = np.asarray(points_C0, float)[order] @ self.R_I_C.T  # R_I_C p̄, [M,3]
-        self.z = np.asarray(pixel, float)[order]
-        self.region = np.asarray(region, dtype=np.int64)[order]
         self.n_regions = int(n_regions)
-        self.f = np.array([camera.fx, camera.fy], float)
-        self.c = np.array([camera.cx, camera.cy], float)
-        m = self.q.shape[0]
-        self._c_minus_z = self.c - self.z  # [M,2]
-        self._counts = counts
-        self._rows = np.arange(m)
         self._cache: tuple | None = None
         # sorted inputs and the rest of the constructor's arguments, for _single
-        self._inputs = (np.asarray(points_C0, float)[order], self.z, self.region, frame[order])
+        self._inputs = tuple(np.asarray(a)[order] for a in (points_C0, pixel, region, frame))
         self._setup = (self.n_regions, calib, camera)
         self._subsets: dict[int, Reprojection] = {}
 
     def __len__(self) -> int:
-        return int(self.q.shape[0])
+        return len(self.core)
 
     def evaluate_all(
         self, T0: np.ndarray, Ti: np.ndarray, s_tilde: np.ndarray, jacobians: bool = False
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
         """Residuals [M,2] and, on request, Jacobians [2M,6] (pose 0), [2M,6] (own pose),
         [2M,n²] (s~) of all rows, from 4x4 pose matrices T0 = T_G_I0 and Ti [F,4,4] (T_G_Ii of
-        every frame in ``frames``) and the vector s~."""
-        F = self.frames.size
-        Ti = np.asarray(Ti, float).reshape(F, 4, 4)
-        R0, p0 = T0[:3, :3], T0[:3, 3]
-        RiT = Ti[:, :3, :3].transpose(0, 2, 1)  # R_Ii_G
+        every frame in ``frames``) and the vector s~ (init/ff_rows.py)."""
+        Ti = np.asarray(Ti, float).reshape(self.frames.size, 4, 4)
+        T = np.zeros((int(self.frames.max()) + 1, 4, 4))
+        T[0] = T0
+        T[self.frames] = Ti
         s, ds = viba.softplus_scale(s_tilde)
-        s_k = s[self.region]
-        # p_Ii = R_Ii_I0 p_I0 + d with d = Ri^T (p0 - pi); p_C = R_C_I (p_Ii - p_I_C) and
-        # p_I0 = s_k q + p_I_C give p_C = s_k M0 q + t (M0 = R_C_I R_Ii_I0).
-        R = RiT @ R0  # R_Ii_I0 [F,3,3]
-        d = np.einsum("fij,fj->fi", RiT, p0 - Ti[:, :3, 3])
-        M0 = self.R_C_I @ R
-        t = (R @ self.p_I_C + d - self.p_I_C) @ self.R_I_C  # R_C_I (...), [F,3]
-        qc = np.empty_like(self.q)  # M0 q of every row, with its own frame's M0
-        for j, rows in enumerate(self.rows):
-            np.matmul(self.q[rows], M0[j].T, out=qc[rows])
-        p_C = s_k[:, None] * qc + (t[0] if F == 1 else np.repeat(t, self._counts, axis=0))
-        inv_z = 1.0 / p_C[:, 2]
-        x = p_C[:, 0] * inv_z
-        y = p_C[:, 1] * inv_z
-        r = np.empty((x.shape[0], 2))
-        r[:, 0] = self.f[0] * x + self._c_minus_z[:, 0]
-        r[:, 1] = self.f[1] * y + self._c_minus_z[:, 1]
-        if not jacobians:
-            return r, None
-        m = r.shape[0]
-        # d pixel / d p_C = diag(f) / z [[1, 0, -x], [0, 1, -y]]; G = d pixel / d p_Ii
-        # = (d pixel / d p_C) R_C_I, [m,2,3].
-        fz0 = self.f[0] * inv_z
-        fz1 = self.f[1] * inv_z
-        M1 = self.R_C_I
-        G = np.empty((m, 2, 3))
-        G[:, 0, :] = fz0[:, None] * (M1[0] - x[:, None] * M1[2])
-        G[:, 1, :] = fz1[:, None] * (M1[1] - y[:, None] * M1[2])
-        # Tangents T Exp(xi): p_Ii moves by -(omega_i x p_Ii) - v_i, so with a [b]x = (a x b)^T
-        # for a row a: d/d omega_i = G x p_Ii, d/d v_i = -G. p_G moves by R0 (omega_0 x p_I0 +
-        # v_0), p_Ii by R_Ii_I0 (...): d/d v_0 = G R_Ii_I0 and, as R_Ii_I0 p_I0 = p_Ii - d
-        # and R [p]x = [R p]x R, d/d omega_0 = (G [d]x - G x p_Ii) R_Ii_I0.
-        p_Ii = (p_C @ M1) + self.p_I_C  # R_I_C p_C + p_I_C
-        P0, P1, P2 = p_Ii[:, None, 0], p_Ii[:, None, 1], p_Ii[:, None, 2]
-        G0, G1, G2 = G[:, :, 0], G[:, :, 1], G[:, :, 2]
-        C = np.empty((m, 2, 3))  # G x p_Ii
-        C[:, :, 0] = G1 * P2 - G2 * P1
-        C[:, :, 1] = G2 * P0 - G0 * P2
-        C[:, :, 2] = G0 * P1 - G1 * P0
-        Gf, Cf = G.reshape(2 * m, 3), C.reshape(2 * m, 3)
-        H0 = np.empty((2 * m, 6))
-        for j, rr in enumerate(self.rows2):
-            H0[rr, 0:3] = (Gf[rr] @ viba.skew(d[j]) - Cf[rr]) @ R[j]
-            np.matmul(Gf[rr], R[j], out=H0[rr, 3:6])
-        Hi = np.empty((2 * m, 6))
-        Hi[:, 0:3] = Cf
-        np.negative(Gf, out=Hi[:, 3:6])
-        # d p_C / d s~ = M0 q ds: d pixel / d s~ from the rows of d pixel / d p_C.
-        dsk = ds[self.region]
-        HS = np.zeros((m, 2, self.n_regions))
-        HS[self._rows, 0, self.region] = fz0 * (qc[:, 0] - x * qc[:, 2]) * dsk
-        HS[self._rows, 1, self.region] = fz1 * (qc[:, 1] - y * qc[:, 2]) * dsk
-        return r, [H0, Hi, HS.reshape(2 * m, self.n_regions)]
+        at = self.core.evaluate(T[:, :3, :3], T[:, :3, 3], s)
+        r = self.core.sorted_residuals(at)
+        return r, (self.core.full_jacobians(at, ds) if jacobians else None)
 
     def _frame_result(
         self, values: gtsam.Values, keys: list[int], j: int, jacobians: bool
@@ -250,58 +190,45 @@ class FrameReprojection(Reprojection):
         )
 
 
-def smoothness_factor(n: int, weight: float) -> gtsam.CustomFactor | None:
+def smoothness_rows(n: int, weight: float) -> ScaleRows | None:
     """w (s_j - s_l) for every 4-neighbour pair of the n x n grid (None for n = 1)."""
     pairs = neighbour_pairs(n)
     if pairs.shape[0] == 0 or weight <= 0:
         return None
-    rows = np.arange(pairs.shape[0])
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        s, ds = viba.softplus_scale(values.atVector(this.keys()[0]))
-        if H is not None:
-            J = np.zeros((pairs.shape[0], n * n))
-            J[rows, pairs[:, 0]] = ds[pairs[:, 0]]
-            J[rows, pairs[:, 1]] = -ds[pairs[:, 1]]
-            H[0] = J
-        return s[pairs[:, 0]] - s[pairs[:, 1]]
-
-    noise = gtsam.noiseModel.Isotropic.Sigma(pairs.shape[0], 1.0 / weight)
-    return gtsam.CustomFactor(noise, [viba.S], error)
+    return ScaleRows(n * n, pairs[:, 0], pairs[:, 1], np.zeros(pairs.shape[0]), 1.0 / weight)
 
 
-def scale_prior_factor(s_start: np.ndarray, sigma: float) -> gtsam.CustomFactor:
+def scale_prior_rows(s_start: np.ndarray, sigma: float) -> ScaleRows:
     """Optional prior s_j - s_start,j of every region."""
     s0 = np.asarray(s_start, float)
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        s, ds = viba.softplus_scale(values.atVector(this.keys()[0]))
-        if H is not None:
-            H[0] = np.diag(ds)
-        return s - s0
-
-    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(s0.size, sigma), [viba.S], error)
+    return ScaleRows(s0.size, np.arange(s0.size), np.full(s0.size, -1), s0, sigma)
 
 
-def empty_region_prior(s_start: np.ndarray, used: np.ndarray) -> gtsam.CustomFactor | None:
+def empty_region_rows(s_start: np.ndarray, used: np.ndarray) -> ScaleRows | None:
     """Weak prior (sigma = the start value) on regions that no sample falls in: their scale
     is otherwise set only by the smoothness, and with weight 0 not at all (singular)."""
     empty = np.flatnonzero(~np.asarray(used, dtype=bool))
     if empty.size == 0:
         return None
     s0 = np.asarray(s_start, float)[empty]
-    n = len(s_start)
+    return ScaleRows(len(s_start), empty, np.full(empty.size, -1), s0, np.maximum(s0, 1e-3))
 
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        s, ds = viba.softplus_scale(values.atVector(this.keys()[0]))
-        if H is not None:
-            J = np.zeros((empty.size, n))
-            J[np.arange(empty.size), empty] = ds[empty]
-            H[0] = J
-        return s[empty] - s0
 
-    noise = gtsam.noiseModel.Diagonal.Sigmas(np.maximum(s0, 1e-3))
-    return gtsam.CustomFactor(noise, [viba.S], error)
+def smoothness_factor(n: int, weight: float) -> gtsam.CustomFactor | None:
+    """smoothness_rows as a gtsam factor (whitened residual w (s_j - s_l))."""
+    rows = smoothness_rows(n, weight)
+    return None if rows is None else rows.factor(isotropic=True)
+
+
+def scale_prior_factor(s_start: np.ndarray, sigma: float) -> gtsam.CustomFactor:
+    """scale_prior_rows as a gtsam factor."""
+    return scale_prior_rows(s_start, sigma).factor(isotropic=True)
+
+
+def empty_region_prior(s_start: np.ndarray, used: np.ndarray) -> gtsam.CustomFactor | None:
+    """empty_region_rows as a gtsam factor."""
+    rows = empty_region_rows(s_start, used)
+    return None if rows is None else rows.factor(isotropic=False)
 
 
 def initial_scales(linear: LinearSolution, n_regions: int, config: InitConfig) -> np.ndarray:
@@ -321,11 +248,18 @@ def refine_ff(
     config: InitConfig,
     calib: Calibration,
     camera: Any,
+    solver: str = "dense",
 ) -> RefinedSolution | Failure:
     """FF VI-BA from the linear solution; Failure only when the solver cannot run.
 
+    solver "dense" (default): init/dense_lm.py on init/ff_problem.py, gtsam's LM step for
+    step; "gtsam": gtsam's LevenbergMarquardtOptimizer on the graph (the reference, ~5x
+    slower, docs/refinement.md). Either way the result carries the gtsam graph and values
+    (the covariance stage and gtsam.Marginals use them).
     The nl.* acceptance checks (convergence, residual, scale spread) are in refine_checks.
     """
+    if solver not in ("dense", "gtsam"):
+        raise ValueError(f"refine_ff: solver must be 'dense' or 'gtsam', got {solver!r}")
     n_regions = regions.n * regions.n
     s_start = initial_scales(linear, n_regions, config)
     if not np.all(np.isfinite(s_start)) or np.any(s_start <= viba.SCALE_EPS):
@@ -339,7 +273,11 @@ def refine_ff(
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
     n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
-    values.insert(viba.S, viba.inverse_softplus_scale(s_start))
+    # add_inertial adds the gauge prior first, then the inertial factors
+    inertial = gtsam.NonlinearFactorGraph()
+    for k in range(1, graph.size()):
+        inertial.add(graph.at(k))
+    s_tilde0 = viba.inverse_softplus_scale(s_start)
     frames = np.asarray(samples.frame, dtype=np.int64)
     sel = (frames >= 1) & (frames < n_kf)
     if not np.any(sel):
@@ -353,27 +291,63 @@ def refine_ff(
         calib,
         camera,
     )
-    for factor in rep.factors(samples.conf[sel], config):
+    conf = samples.conf[sel]
+    for factor in rep.factors(conf, config):
         graph.add(factor)
-    smooth = smoothness_factor(regions.n, config.refine.smoothness_weight)
+    scale_rows = []
+    smooth = smoothness_rows(regions.n, config.refine.smoothness_weight)
     if smooth is not None:
-        graph.add(smooth)
+        scale_rows.append(smooth)
+        graph.add(smooth.factor(isotropic=True))
     if config.refine.scale_prior_sigma is not None:
-        graph.add(scale_prior_factor(s_start, config.refine.scale_prior_sigma))
+        prior = scale_prior_rows(s_start, config.refine.scale_prior_sigma)
+        scale_rows.append(prior)
+        graph.add(prior.factor(isotropic=True))
     used = np.bincount(regions.index[frames > 0], minlength=n_regions)[:n_regions] > 0
-    weak = empty_region_prior(s_start, used)
+    weak = empty_region_rows(s_start, used)
     if weak is not None:
-        graph.add(weak)
-    try:
-        outcome = viba.solve_lm(graph, values, config)
-    except RuntimeError as exc:  # gtsam: indeterminant system, cheirality, ...
-        return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
-    vals = outcome.values
-    s_tilde = vals.atVector(viba.S)
-    poses = np.stack([vals.atPose3(viba.X(int(i))).matrix() for i in rep.frames])
-    r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
-    mean_px = float(np.mean(np.linalg.norm(r, axis=1)))
+        scale_rows.append(weak)
+        graph.add(weak.factor(isotropic=False))
+    information = None
+    if solver == "gtsam":
+        values.insert(viba.S, s_tilde0)
+        try:
+            outcome = viba.solve_lm(graph, values, config)
+        except RuntimeError as exc:  # gtsam: indeterminant system, cheirality, ...
+            return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
+        vals = outcome.values
+        s_tilde = vals.atVector(viba.S)
+        poses = np.stack([vals.atPose3(viba.X(int(i))).matrix() for i in rep.frames])
+        r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
+        mean_px = float(np.mean(np.linalg.norm(r, axis=1)))
+    else:
+        gauge = (
+            viba.orthonormal(linear.R_G_Ii[0]),
+            np.asarray(linear.p_G_Ii[0], float),
+            config.refine.prior_yaw_pos_sigma,
+        )
+        rc = config.refine
+        problem = FFProblem(
+            inertial, n_kf, rep.core, conf, rc.sigma_px, rc.robust_loss, rc.robust_k, gauge,
+            scale_rows,
+        )  # fmt: skip
+        settings = LMSettings(rel_tol=rc.lm_rel_tol, max_iterations=rc.lm_max_iterations)
+        try:
+            res = levenberg_marquardt(problem, problem.initial_state(values, s_tilde0), settings)
+        except RuntimeError as exc:  # gtsam: cheirality, ...
+            return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
+        state = res.state
+        vals = state.values
+        s_tilde = state.s_tilde
+        vals.insert(viba.S, s_tilde)
+        outcome = viba.LMOutcome(
+            vals, res.iterations, res.iterations < rc.lm_max_iterations, res.error
+        )
+        mean_px = problem.mean_residual_px(state)
+        information = DenseInformation(graph, vals, problem, state)
     scales = viba.softplus_scale(s_tilde)[0]
     if not (np.isfinite(mean_px) and np.all(np.isfinite(scales))):
         return Failure("nl", "nl.not_converged", "the refinement diverged (non-finite state)")
-    return viba.refined_solution("ff", outcome, n_kf, scales, mean_px, graph, config.gravity)
+    out = viba.refined_solution("ff", outcome, n_kf, scales, mean_px, graph, config.gravity)
+    out.information = information
+    return out
