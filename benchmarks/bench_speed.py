@@ -8,8 +8,10 @@ old one with PYTHONPATH at the worktree). The driver then asks both for the same
 alternation (old, new, new, old, ...: drift of a loaded machine falls on both), each worker
 running ``initialize`` on its own code with its model built once and the keyframe images of
 the window already decoded (the attempt is run once untimed first). It prints the median of
-every timing key per method, old and new, the ratio new / old, and the attempt without the
-model's prediction ("attempt - prediction"). Machines differ ~3x: only the ratio carries over.
+every timing key per method, old and new, the ratio new / old, the attempt without the
+model's prediction ("attempt - prediction") and the refinement with its covariance ("refine +
+covariance"), then the ratios the targets of DESIGN.md §10 / issue 16 name, with the target
+and whether it holds. Machines differ ~3x: only the ratio carries over.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # ---------------------------------------------------------------------- worker (either tree)
 def _worker(seq_name: str, model_name: str) -> None:
     """Answer {"method", "t_ns"} lines with {"timing_ms", "success", "reason"} lines."""
+
     # Only this tree's code: an editable install's finder would otherwise supply modules that
     # exist in the installed tree but not in this one (and mix the two versions).
     def editable(finder: object) -> bool:
@@ -99,6 +102,27 @@ def _median(v: list[float]) -> float:
     return statistics.median(v) if v else float("nan")
 
 
+DERIVED = ("refine + covariance", "attempt - prediction")
+
+#: (method, timing key, target of new / old): issue 16 and DESIGN.md §10
+TARGETS = (
+    ("ff", "refine + covariance", 0.25),
+    ("ff", "attempt - prediction", 0.33),
+    ("sc", "attempt - prediction", 1.0),
+    ("dongsi", "attempt - prediction", 1.0),
+    ("sc", "total", 1.0),
+    ("dongsi", "total", 1.0),
+)
+
+
+def derived_timings(tm: dict) -> dict[str, float]:
+    """The sums the targets are stated in, from one attempt's timing_ms."""
+    out = {"attempt - prediction": float(tm["total"]) - float(tm.get("prediction", 0.0))}
+    if "refine" in tm:
+        out["refine + covariance"] = float(tm["refine"]) + float(tm.get("covariance", 0.0))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--against", help="git revision of the old code (tag, commit)")
@@ -139,8 +163,8 @@ def main() -> int:
                         tm = out["timing_ms"]
                         for key, v in tm.items():
                             timing[name][m][key].append(float(v))
-                        no_pred = float(tm["total"]) - float(tm.get("prediction", 0.0))
-                        timing[name][m]["attempt - prediction"].append(no_pred)
+                        for key, v in derived_timings(tm).items():
+                            timing[name][m][key].append(v)
         old.close()
         new.close()
     finally:
@@ -150,12 +174,20 @@ def main() -> int:
           f"old = {args.against}, new = working tree; medians in ms")  # fmt: skip
     for m in methods:
         keys = sorted(set(timing["old"][m]) | set(timing["new"][m]),
-                      key=lambda k: (k in ("total", "attempt - prediction"), k))  # fmt: skip
+                      key=lambda k: (k in ("total",) + DERIVED, k))  # fmt: skip
         print(f"\n{m}: successes old {ok['old'][m]}/{len(times)}, new {ok['new'][m]}/{len(times)}")
         print(f"  {'stage':<22}{'old':>10}{'new':>10}{'new/old':>10}")
         for key in keys:
             a, b = _median(timing["old"][m][key]), _median(timing["new"][m][key])
             print(f"  {key:<22}{a:>10.2f}{b:>10.2f}{b / a if a else float('nan'):>10.2f}")
+    print("\ntargets (new / old, medians over the same attempts):")
+    for m, key, target in TARGETS:
+        if m not in methods:
+            continue
+        a, b = _median(timing["old"][m][key]), _median(timing["new"][m][key])
+        ratio = b / a if a else float("nan")
+        verdict = "holds" if ratio <= target else "MISSED"
+        print(f"  {m:<7}{key:<22}{ratio:>6.2f}  (target <= {target:.2f}: {verdict})")
     return 0
 
 

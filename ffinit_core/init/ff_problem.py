@@ -31,7 +31,7 @@ import gtsam
 import numpy as np
 
 from ffinit_core.init import viba
-from ffinit_core.init.ff_rows import ReprojectionRows, RowsAt
+from ffinit_core.init.ff_rows import JacobianBuffer, ReprojectionRows, RowsAt
 
 POSE, VEL, BIAS = 6, 3, 6
 KF_DIM = POSE + VEL + BIAS
@@ -125,9 +125,9 @@ class FFProblem:
     """The FF VI-BA in the dense layout of the module doc; see dense_lm.DenseProblem.
 
     inertial: the gtsam factors of viba.add_inertial except its gauge prior (a graph);
-    rows: the reprojection rows (ff_rows.ReprojectionRows); conf: per-sample confidence in
-    the order the samples were given to rows; scale_rows: ScaleRows objects; gauge (R_p,
-    p_p, sigma): the keyframe-0 prior of viba.gauge_prior_factor.
+    rows: the reprojection rows (ff_rows.ReprojectionRows) with weights conf / sigma_px
+    (gtsam's 1 / sigma); scale_rows: ScaleRows objects; gauge (R_p, p_p, sigma): the
+    keyframe-0 prior of viba.gauge_prior_factor.
     """
 
     def __init__(
@@ -135,8 +135,6 @@ class FFProblem:
         inertial: gtsam.NonlinearFactorGraph,
         n_kf: int,
         rows: ReprojectionRows,
-        conf: np.ndarray,
-        sigma_px: float,
         robust_loss: str,
         robust_k: float,
         gauge: tuple[np.ndarray, np.ndarray, float],
@@ -153,34 +151,32 @@ class FFProblem:
         self.gauge_w = 1.0 / float(gauge[2])
         # all rows on the scales as one matrix: whitened r = Dw s - cw
         self.scale_Dw, self.scale_cw = _stack_scale_rows(scale_rows, ns)
-        # whitening of the reprojection rows, conf / sigma_px as gtsam's 1 / sigma; 0 on
-        # the padding, which therefore adds nothing to any sum
+        self.keys, self.ordering, self._slices = _layout(ns, self.n_kf)
+        # Linearization buffers and index maps (the maps shared by problems of the same
+        # structure). Per frame, reduced columns [6 pose | 1 scratch | n² scales | b] (the
+        # scratch holds the scale derivative before it goes to its region's column) -> dense
+        # columns [X(0) 6 | X(i) 6 | s~ n² | b] through Pmap = blockdiag(P_i, 0, I, 1). Rows
+        # on X(0) and s~ alone (gauge prior, scale rows): one small Jacobian Jx [4 + R,
+        # 6 + n² + 1]. The frame and Jx Grams are summed into the augmented [H g; g' b'b]
+        # by one bincount over precomputed bins, gtsam's inertial part is added as a block.
         F, m = rows.shape
-        c = np.asarray(conf, float)[rows.order]
-        wc = np.zeros(F * m)
-        wc[rows.flat] = 1.0 / (sigma_px / np.maximum(c, 1e-9))
-        self.wc = wc.reshape(F, 1, m)
-        self.keys = [k for i in range(self.n_kf) for k in (viba.X(i), viba.V(i), viba.B(i))]
-        self.ordering = gtsam.Ordering(self.keys)
-        dims = np.tile([POSE, VEL, BIAS], self.n_kf)
-        ends = ns + np.cumsum(dims)
-        self._slices = [slice(int(e - d), int(e)) for e, d in zip(ends, dims, strict=True)]
-        # Linearization buffers and index maps (shared by problems of the same structure).
-        # Per frame, reduced columns [6 pose | 1 scratch | n² scales | b] (the scratch holds
-        # the scale derivative before it goes to its region's column) -> dense columns
-        # [X(0) 6 | X(i) 6 | s~ n² | b] through Pmap = blockdiag(P_i, 0, I, 1). Rows on X(0)
-        # and s~ alone (gauge prior, scale rows): one small Jacobian Jx [4 + R, 6 + n² + 1].
-        # Every Gram (frames, Jx, gtsam's augmented inertial Hessian) is summed into
-        # [H (D*D) | g (D) | b'b | unused] by one bincount over precomputed bins.
         W = 8 + ns
-        self._A = np.zeros((F, W, 2, m))  # column-major rows: A[f, column, pixel row, sample]
-        fi, ti, ii = np.meshgrid(np.arange(F), np.arange(2), np.arange(m), indexing="ij")
-        self._scale_pos = (((fi * W + 7 + rows.region[:, None, :]) * 2 + ti) * m + ii).ravel()
-        R_s = self.scale_Dw.shape[0]
-        self._Jx = np.zeros((4 + R_s, 7 + ns))
-        self._Jx[4:, 6 : 6 + ns] = self.scale_Dw
-        Pmap, self._bins = _linear_maps(tuple(int(f) for f in rows.frames), ns, self.n_kf)
+        self._buf = JacobianBuffer(F, m, W)  # A[f, column, pixel row, sample]
+        A = self._buf.A
+        self._A3 = A.reshape(F, W, 2 * m)
+        self._A3T = self._A3.transpose(0, 2, 1)
+        self._A6 = A[:, 6]
+        self._Ab = A[:, -1]
+        Pmap, self._bins, base = _linear_maps(tuple(int(f) for f in rows.frames), ns, self.n_kf, m)
         self._Pmap = Pmap.copy()  # its P_i blocks are written by every linearization
+        self._P6 = rows.constant_pose_maps(self._Pmap[:, :6, :12])
+        self._PmapT = self._Pmap.transpose(0, 2, 1)
+        self._scale_pos = (base + (rows.region[:, None, :] + 7) * (2 * m)).reshape(-1)
+        Jx = self._Jx = np.zeros((4 + self.scale_Dw.shape[0], 7 + ns))
+        Jx[4:, 6 : 6 + ns] = self.scale_Dw
+        self._Jx_views = (Jx[0, :3], Jx[1:4, 3:6], Jx[1:4, -1], Jx[4:, 6:-1], Jx[4:, -1])
+        self._JxT = Jx.T
+        self._D1 = (self.dim + 1) ** 2
 
     # ------------------------------------------------------------------ states
     def initial_state(self, values: gtsam.Values, s_tilde: np.ndarray) -> FFState:
@@ -199,19 +195,18 @@ class FFProblem:
     def _evaluate(self, state: FFState) -> _Eval:
         if state.cache is not None:
             return state.cache
-        s = viba.SCALE_EPS + np.logaddexp(0.0, state.s_tilde)  # as viba.softplus_scale
+        s = np.logaddexp(0.0, state.s_tilde)
+        s += viba.SCALE_EPS  # as viba.softplus_scale
         at = self.rows.evaluate(state.R, state.p, s)
-        e = at.r * self.wc
-        rho, weight_of = robust_cost(e, self.loss, self.k)
+        rho, weight_of = robust_cost(at.ne, self.loss, self.k)
         # gauge prior (viba.gauge_prior_factor): [e_z . Log(R R_p^T), p - p_p] / sigma
         phi = gtsam.Rot3.Logmap(gtsam.Rot3(state.R[0] @ self.R_pT))
         dp = state.p[0] - self.p_p
         f_gauge = 0.5 * self.gauge_w**2 * (phi[2] * phi[2] + float(dp @ dp))
         r_s = self.scale_Dw @ s
         r_s -= self.scale_cw
-        f_in = self.inertial.error(state.values)
-        f = f_in + f_gauge + rho + 0.5 * float(r_s @ r_s)
-        state.cache = _Eval(at, e, weight_of, phi, dp, r_s, float(f))
+        f = self.inertial.error(state.values) + f_gauge + rho + 0.5 * float(r_s @ r_s)
+        state.cache = _Eval(at, weight_of, phi, dp, r_s, float(f))
         return state.cache
 
     def error(self, state: FFState) -> float:
@@ -222,34 +217,29 @@ class FFProblem:
         if ev.linear is not None:
             return ev.linear
         D = self.dim
-        F, m = self.rows.shape
         ds = 0.5 * (1.0 + np.tanh(0.5 * state.s_tilde))  # as viba.softplus_scale
         # reprojection rows: robust-weighted reduced Jacobian and b, one Gram per frame
-        A = self._A
         sw = np.sqrt(ev.weight_of())
-        self.rows.reduced_jacobian(ev.at, ds, out=A, row_scale=sw * self.wc)
-        A.reshape(-1)[self._scale_pos] = A[:, 6].reshape(-1)
-        np.multiply(sw, ev.e, out=A[:, -1])
-        np.negative(A[:, -1], out=A[:, -1])
-        A3 = A.reshape(F, A.shape[1], 2 * m)
-        P = self._Pmap
-        self.rows.pose_maps(ev.at, out=P[:, :6, :12])
-        blocks = P.transpose(0, 2, 1) @ (A3 @ A3.transpose(0, 2, 1)) @ P
+        self.rows.reduced_jacobian(ev.at, ds, self._buf, row_scale=sw)
+        self._buf.A.reshape(-1)[self._scale_pos] = self._A6.reshape(-1)
+        np.multiply(sw, ev.at.ne, out=self._Ab)  # b = -sqrt(w) c r
+        self.rows.pose_maps(ev.at, out=self._P6)
+        blocks = self._PmapT @ (self._A3 @ self._A3T) @ self._Pmap
         # gauge prior and scale rows
-        Jx, w = self._Jx, self.gauge_w
-        np.multiply(gtsam.Rot3.LogmapDerivative(ev.phi)[2] @ self.R_p, w, out=Jx[0, :3])
-        np.multiply(state.R[0], w, out=Jx[1:4, 3:6])
-        Jx[0, -1] = -w * ev.phi[2]
-        np.multiply(ev.dp, -w, out=Jx[1:4, -1])
-        np.multiply(self.scale_Dw, ds, out=Jx[4:, 6:-1])
-        np.negative(ev.r_s, out=Jx[4:, -1])
-        weights = np.concatenate([blocks.reshape(-1), (Jx.T @ Jx).reshape(-1)])
-        aug = np.bincount(self._bins, weights, minlength=(D + 1) ** 2).reshape(D + 1, D + 1)
+        w = self.gauge_w
+        j_rot, j_pos, b_pos, j_s, b_s = self._Jx_views
+        np.multiply(gtsam.Rot3.LogmapDerivative(ev.phi)[2] @ self.R_p, w, out=j_rot)
+        np.multiply(state.R[0], w, out=j_pos)
+        self._Jx[0, -1] = -w * ev.phi[2]
+        np.multiply(ev.dp, -w, out=b_pos)
+        np.multiply(self.scale_Dw, ds, out=j_s)
+        np.negative(ev.r_s, out=b_s)
+        weights = np.concatenate([blocks.reshape(-1), (self._JxT @ self._Jx).reshape(-1)])
+        aug = np.bincount(self._bins, weights, minlength=self._D1).reshape(D + 1, D + 1)
         # inertial factors: gtsam's own linearization [H g; g' b'b] in the same layout
         # (gtsam's ordering X(0), V(0), B(0), ...; its b is ours: ns + 15 N = D)
-        aug[self.n_s :, self.n_s :] += self.inertial.linearize(state.values).augmentedHessian(
-            self.ordering
-        )
+        lin = self.inertial.linearize(state.values)
+        aug[self.n_s :, self.n_s :] += lin.augmentedHessian(self.ordering)
         ev.linear = (aug[:D, :D], aug[:D, D], 0.5 * float(aug[D, D]))
         return ev.linear
 
@@ -263,8 +253,7 @@ class FFProblem:
 class _Eval:
     """One evaluation at a state, and what its linearization reuses."""
 
-    at: RowsAt
-    e: np.ndarray  # [F,2,m] whitened reprojection residuals
+    at: RowsAt  # its ne: the whitened reprojection residuals, negated
     weight_of: Any  # () -> robust weights w(e) [F,2,m]
     phi: np.ndarray  # Log(R_G_I0 R_p^T) of the gauge prior
     dp: np.ndarray  # p_G_I0 - p_p
@@ -273,11 +262,22 @@ class _Eval:
     linear: tuple | None = None  # (H, g, 0.5 b'b) once linearized
 
 
+@lru_cache(maxsize=16)
+def _layout(ns: int, n_kf: int) -> tuple[list[int], gtsam.Ordering, list[slice]]:
+    """Keys X(0), V(0), B(0), X(1), ... (gtsam's ordering) and their dense slices."""
+    keys = [k for i in range(n_kf) for k in (viba.X(i), viba.V(i), viba.B(i))]
+    dims = [POSE, VEL, BIAS] * n_kf
+    ends = ns + np.cumsum(dims)
+    slices = [slice(int(e - d), int(e)) for e, d in zip(ends, dims, strict=True)]
+    return keys, gtsam.Ordering(keys), slices
+
+
 @lru_cache(maxsize=32)
-def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int):
-    """Pmap [F, 8+ns, 13+ns] (its P_i block left zero) and the bins of FFProblem.linearize
-    (frame Grams, then the Jx Gram) into the augmented [H g; g' b'b] (D+1)², for one
-    structure."""
+def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int, m: int):
+    """For one structure: Pmap [F, 8+ns, 13+ns] (its P_i block left zero); the bins of
+    FFProblem.linearize (frame Grams, then the Jx Gram) in the augmented [H g; g' b'b]
+    (D+1)²; the flat index in the A buffer [F, 8+ns, 2, m] of column 0 of every row
+    (add 2m x column for another column)."""
     F, W, E = len(frames), 8 + ns, 13 + ns
     D = ns + KF_DIM * n_kf
     Pmap = np.zeros((F, W, E))
@@ -287,9 +287,10 @@ def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int):
     cols = [np.r_[x0, ns + KF_DIM * f + np.arange(POSE), s_cols, D] for f in frames]
     cols.append(np.r_[x0, s_cols, D])  # Jx
     bins = np.concatenate([(c[:, None] * (D + 1) + c[None, :]).reshape(-1) for c in cols])
-    bins.flags.writeable = False
-    Pmap.flags.writeable = False
-    return Pmap, bins
+    base = np.arange(F)[:, None, None] * (W * 2 * m) + np.arange(2 * m).reshape(1, 2, m)
+    for a in (bins, Pmap, base):
+        a.flags.writeable = False
+    return Pmap, bins, base
 
 
 def _stack_scale_rows(scale_rows: list[ScaleRows], n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -23,6 +23,9 @@ so per row only the six numbers of ``[G_c [w]x | G_c]`` are computed (closed for
 number per row (its region's column). Dense problems form normal equations in this reduced
 space (6 + n² columns per frame) and map them with P_i; gtsam factors get the full [2m, 6]
 blocks from ``full_jacobians``.
+
+Optional per-sample weights c_k (the dense problem's whitening conf / sigma_px) are folded
+into the constants: the evaluation gives ``ne = -c_k r_k`` directly (two products per row).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
 class RowsAt:
     """The rows evaluated at one point: residuals and what their Jacobians need."""
 
-    r: np.ndarray  # [F,2,m] residuals in pixels (padding: the repeated sample's)
+    ne: np.ndarray  # [F,2,m] -c r: the weighted residual, negated (padding: weight 0)
     xy: np.ndarray  # [F,2,m] π(p_C)
     inv_z: np.ndarray  # [F,1,m] 1 / p_C,z
     p_C: np.ndarray  # [F,3,m]
@@ -53,12 +56,23 @@ class RowsAt:
     dC: np.ndarray  # [F,3] R_C_I d
 
 
+class JacobianBuffer:
+    """A reduced-Jacobian buffer [F, width >= 7, 2, m] and views of its columns (made once:
+    the per-iteration writes then create no views). Entries [:, 4, 0] and [:, 3, 1] stay 0."""
+
+    def __init__(self, F: int, m: int, width: int = 7):
+        self.A = A = np.zeros((F, width, 2, m))
+        self.c0, self.c0v, self.c1, self.c1u = A[:, 0], A[:, 0, 1], A[:, 1], A[:, 1, 0]
+        self.c2u, self.c2v, self.c3u, self.c4v = A[:, 2, 0], A[:, 2, 1], A[:, 3, 0], A[:, 4, 1]
+        self.c5, self.c6, self.c7 = A[:, 5], A[:, 6], A[:, :7]
+
+
 class ReprojectionRows:
     """All samples of frames >= 1, padded per frame (module doc).
 
     frames [F]: the keyframe index of each slot (increasing); order: the sorted order of the
     given samples (by frame, stable); ``flat`` [M]: where each sorted sample sits in the
-    flattened [F*m] padding (slot * m + position).
+    flattened [F*m] padding (slot * m + position); weights [M] (given order, default 1).
     """
 
     def __init__(
@@ -70,32 +84,45 @@ class ReprojectionRows:
         n_regions: int,
         calib: Calibration,
         camera: Any,
+        weights: np.ndarray | None = None,
     ):
         frame = np.asarray(frame, dtype=np.int64).reshape(-1)
         self.order = np.argsort(frame, kind="stable")
         fs = frame[self.order]
-        self.frames, slot, counts = np.unique(fs, return_inverse=True, return_counts=True)
-        starts = np.cumsum(counts) - counts
+        per_frame = np.bincount(fs) if fs.size else np.zeros(0, np.int64)
+        self.frames = np.flatnonzero(per_frame)
+        counts = per_frame[self.frames]
         F, m = int(self.frames.size), int(counts.max()) if counts.size else 0
+        slot = np.repeat(np.arange(F), counts)
+        starts = np.cumsum(counts) - counts
         self.flat = slot * m + (np.arange(fs.size) - starts[slot])
         self.counts = counts
-        self.valid = np.zeros((F, m), dtype=bool)
-        self.valid.reshape(-1)[self.flat] = True
-        src = np.repeat(starts, m)  # padding: the frame's first sample
-        src[self.flat] = np.arange(fs.size)
+        self.valid = np.zeros(F * m, dtype=bool)
+        self.valid[self.flat] = True
+        self.valid = self.valid.reshape(F, m)
+        src = np.repeat(self.order[starts], m)  # padding: the frame's first sample
+        src[self.flat] = self.order  # the given index of every padded slot
         self.n_regions = int(n_regions)
         self.R_I_C = np.asarray(calib.R_I_C, float)
         self.R_C_I = np.ascontiguousarray(self.R_I_C.T)
         self.p_I_C = np.asarray(calib.p_I_C, float)
         self.t_IC = self.R_C_I @ self.p_I_C
-        self.f = np.array([camera.fx, camera.fy], float)
-        self.f2 = self.f.reshape(1, 2, 1)
-        self.c = np.array([camera.cx, camera.cy], float)
-        q = np.asarray(points_C0, float)[self.order] @ self.R_I_C.T  # R_I_C p̄
-        self.q = np.ascontiguousarray(q[src].reshape(F, m, 3).transpose(0, 2, 1))  # [F,3,m]
-        cz = (self.c - np.asarray(pixel, float)[self.order])[src].reshape(F, m, 2)
-        self.c_minus_z = np.ascontiguousarray(cz.transpose(0, 2, 1))  # [F,2,m]
-        self.region = np.asarray(region, dtype=np.int64)[self.order][src].reshape(F, m)
+        self.t_IC3 = self.t_IC.reshape(1, 3, 1)
+        self.f2 = np.array([camera.fx, camera.fy], float).reshape(1, 2, 1)
+        c = np.array([camera.cx, camera.cy], float)
+        # R_I_C p̄ and c - z, coordinate-major [F,3,m] / [F,2,m]
+        q = np.asarray(points_C0, float)[src] @ self.R_I_C.T
+        self.q = np.ascontiguousarray(q.reshape(F, m, 3).transpose(0, 2, 1))
+        cz = c - np.asarray(pixel, float)[src]
+        self.c_minus_z = np.ascontiguousarray(cz.reshape(F, m, 2).transpose(0, 2, 1))
+        self.region = np.asarray(region, dtype=np.int64)[src].reshape(F, m)
+        # weights: c f and c (c - z) with a minus sign, 0 on the padding
+        wc = np.zeros(F * m)
+        wc[self.flat] = 1.0 if weights is None else np.asarray(weights, float)[self.order]
+        self.weight = wc.reshape(F, 1, m)
+        self.fw = self.f2 * self.weight  # [F,2,m]
+        self.neg_fw = -self.fw
+        self.neg_czw = -self.c_minus_z * self.weight
         # a contiguous run of keyframes (the usual 1..N-1) is read as a slice
         f0 = int(self.frames[0]) if F else 0
         contiguous = F and np.array_equal(self.frames, np.arange(f0, f0 + F))
@@ -109,7 +136,7 @@ class ReprojectionRows:
         return self.valid.shape
 
     def evaluate(self, R: np.ndarray, p: np.ndarray, s: np.ndarray) -> RowsAt:
-        """Residuals at keyframe rotations R [N,3,3] = R_G_Ii, positions p [N,3] = p_G_Ii
+        """The rows at keyframe rotations R [N,3,3] = R_G_Ii, positions p [N,3] = p_G_Ii
         (N >= every frame index; row 0 is keyframe 0) and scales s [n²]."""
         fi = self.frame_index
         B = self.R_C_I @ R[fi].transpose(0, 2, 1)  # R_C_I R_Ii_G
@@ -121,60 +148,72 @@ class ReprojectionRows:
         p_C += t[:, :, None]
         inv_z = 1.0 / p_C[:, 2:3]
         xy = p_C[:, :2] * inv_z
-        r = xy * self.f2
+        ne = xy * self.neg_fw
+        ne += self.neg_czw
+        return RowsAt(ne, xy, inv_z, p_C, qc, M, dC)
+
+    def pixel_residuals(self, at: RowsAt) -> np.ndarray:
+        """[F,2,m] residuals in pixels (unweighted)."""
+        r = at.xy * self.f2
         r += self.c_minus_z
-        return RowsAt(r, xy, inv_z, p_C, qc, M, dC)
+        return r
 
     def reduced_jacobian(
         self,
         at: RowsAt,
         ds: np.ndarray,
-        out: np.ndarray | None = None,
+        buf: JacobianBuffer | None = None,
         row_scale: np.ndarray | None = None,
     ) -> np.ndarray:
-        """[F,7,2,m]: per row [G_c [w]x (3) | G_c (3) | d r / d s~ of its region (1)] with
-        ds = ds/ds~ [n²], each row times row_scale [F,2,m] if given. out: a buffer
-        [F,>=7,2,m] whose entries [:, 4, 0] and [:, 3, 1] are zero (they are not written).
+        """[F,7,2,m] (buf.A): per row [G_c [w]x (3) | G_c (3) | d r / d s~ of its region],
+        ds = ds/ds~ [n²]; unweighted, or times the weights and row_scale [F,2,m] if given.
 
         Both pixel rows of a sample are f/z times [π_t w1 + (v: w2), -π_t w0 - (u: w2),
         (u: w1, v: -w0), (u: 1), (v: 1), -π_t, qc_t - π_t qc_z (times ds)], π = (x, y)."""
         F, m = self.shape
-        J = np.zeros((F, 7, 2, m)) if out is None else out
-        fz = self.f2 * at.inv_z  # [F,2,m]: f_x / z, f_y / z
-        if row_scale is not None:
+        b = JacobianBuffer(F, m) if buf is None else buf
+        if row_scale is None:
+            fz = self.f2 * at.inv_z  # [F,2,m]: f_x / z, f_y / z
+        else:
+            fz = self.fw * at.inv_z  # c f / z
             fz *= row_scale
-        w = at.p_C + self.t_IC[:, None]  # p_C + R_C_I p_I_C
+        w = at.p_C + self.t_IC3  # p_C + R_C_I p_I_C
         pw = at.xy[:, :, None, :] * w[:, None, 0:2, :]  # [F,2,2,m]: π_t w_j
-        J[:, 0] = pw[:, :, 1]
-        J[:, 0, 1] += w[:, 2]
-        np.negative(pw[:, :, 0], out=J[:, 1])
-        J[:, 1, 0] -= w[:, 2]
-        J[:, 2, 0] = w[:, 1]
-        np.negative(w[:, 0], out=J[:, 2, 1])
-        J[:, 3, 0] = 1.0
-        J[:, 4, 1] = 1.0
-        np.negative(at.xy, out=J[:, 5])
-        np.multiply(at.xy, at.qc[:, 2:3], out=J[:, 6])
-        np.subtract(at.qc[:, :2], J[:, 6], out=J[:, 6])
-        J[:, 6] *= ds[self.region][:, None, :]
-        J[:, :7] *= fz[:, None]
-        return J
+        np.copyto(b.c0, pw[:, :, 1])
+        np.add(b.c0v, w[:, 2], out=b.c0v)
+        np.negative(pw[:, :, 0], out=b.c1)
+        np.subtract(b.c1u, w[:, 2], out=b.c1u)
+        np.copyto(b.c2u, w[:, 1])
+        np.negative(w[:, 0], out=b.c2v)
+        b.c3u.fill(1.0)
+        b.c4v.fill(1.0)
+        np.negative(at.xy, out=b.c5)
+        np.multiply(at.xy, at.qc[:, 2:3], out=b.c6)
+        np.subtract(at.qc[:, :2], b.c6, out=b.c6)
+        np.multiply(b.c6, ds[self.region][:, None, :], out=b.c6)
+        np.multiply(b.c7, fz[:, None], out=b.c7)
+        return b.A
 
     def pose_maps(self, at: RowsAt, out: np.ndarray | None = None) -> np.ndarray:
         """P_i [F,6,12] of the module doc (rows: reduced columns, cols: X(0), X(i)), using
-        R_C_I [d]x R = [R_C_I d]x M. out: a buffer [F,6,12] whose blocks [0:3, 3:6],
-        [0:3, 9:12], [3:6, 6:9] are zero (they are not written)."""
+        R_C_I [d]x R = [R_C_I d]x M. out: a buffer [F,6,12] holding the constant blocks
+        (``constant_pose_maps``) and zero blocks [0:3, 3:6], [0:3, 9:12], [3:6, 6:9]."""
         F = self.frames.size
-        P = np.zeros((F, 6, 12)) if out is None else out
+        P = self.constant_pose_maps(np.zeros((F, 6, 12))) if out is None else out
         np.negative(at.M, out=P[:, 0:3, 0:3])
-        P[:, 0:3, 6:9] = self.R_C_I
         np.matmul((at.dC @ _SKEW).reshape(F, 3, 3), at.M, out=P[:, 3:6, 0:3])
         P[:, 3:6, 3:6] = at.M
-        P[:, 3:6, 9:12] = -self.R_C_I
         return P
 
+    def constant_pose_maps(self, out: np.ndarray) -> np.ndarray:
+        """Write the state-independent blocks of P_i (R_C_I, -R_C_I) into out [F,6,12]."""
+        out[:, 0:3, 6:9] = self.R_C_I
+        out[:, 3:6, 9:12] = -self.R_C_I
+        return out
+
     def full_jacobians(self, at: RowsAt, ds: np.ndarray) -> list[np.ndarray]:
-        """[2M,6] (X(0)), [2M,6] (own pose), [2M,n²] (s~) of the valid rows, sorted order."""
+        """[2M,6] (X(0)), [2M,6] (own pose), [2M,n²] (s~) of the valid rows, sorted order,
+        unweighted."""
         Jr = self.reduced_jacobian(at, ds)  # [F,7,2,m]
         F, m = self.shape
         rows = Jr.transpose(0, 3, 2, 1)  # [F,m,2,7]: sample, pixel row, column
@@ -187,6 +226,6 @@ class ReprojectionRows:
         return [Jp[:, :6], Jp[:, 6:], JS.reshape(2 * M, self.n_regions)]
 
     def sorted_residuals(self, at: RowsAt) -> np.ndarray:
-        """[M,2] residuals of the valid rows in sorted order."""
+        """[M,2] residuals in pixels of the valid rows in sorted order."""
         F, m = self.shape
-        return at.r.transpose(0, 2, 1).reshape(F * m, 2)[self.flat]
+        return self.pixel_residuals(at).transpose(0, 2, 1).reshape(F * m, 2)[self.flat]

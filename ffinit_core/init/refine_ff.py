@@ -64,10 +64,12 @@ class Reprojection:
         n_regions: int,
         calib: Calibration,
         camera: Any,
+        weights: np.ndarray | None = None,
     ):
-        self.core = ReprojectionRows(points_C0, pixel, region, frame, n_regions, calib, camera)
-        frame = np.asarray(frame, dtype=np.int64).reshape(-1)
-        self.order = order = self.core.order
+        self.core = ReprojectionRows(
+            points_C0, pixel, region, frame, n_regions, calib, camera, weights
+        )
+        self.order = self.core.order
         self.frames = self.core.frames
         ends = np.cumsum(self.core.counts)
         self.rows = [slice(int(e - c), int(e)) for c, e in zip(self.core.counts, ends, strict=True)]
@@ -75,7 +77,7 @@ class Reprojection:
         self.n_regions = int(n_regions)
         self._cache: tuple | None = None
         # sorted inputs and the rest of the constructor's arguments, for _single
-        self._inputs = tuple(np.asarray(a)[order] for a in (points_C0, pixel, region, frame))
+        self._inputs = (points_C0, pixel, region, frame)  # sorted on demand
         self._setup = (self.n_regions, calib, camera)
         self._subsets: dict[int, Reprojection] = {}
 
@@ -94,7 +96,7 @@ class Reprojection:
         T[self.frames] = Ti
         s, ds = viba.softplus_scale(s_tilde)
         at = self.core.evaluate(T[:, :3, :3], T[:, :3, 3], s)
-        r = self.core.sorted_residuals(at)
+        r = self.core.sorted_residuals(at)  # pixels, unweighted (gtsam whitens)
         return r, (self.core.full_jacobians(at, ds) if jacobians else None)
 
     def _frame_result(
@@ -150,7 +152,10 @@ class Reprojection:
         """Frame slot j alone, for values holding only this factor's keys."""
         if j not in self._subsets:
             rows = self.rows[j]
-            self._subsets[j] = Reprojection(*(a[rows] for a in self._inputs), *self._setup)
+            idx = self.order[rows]
+            self._subsets[j] = Reprojection(
+                *(np.asarray(a)[idx] for a in self._inputs), *self._setup
+            )
         k0, ki, ks = this.keys()
         T0, Ti = values.atPose3(k0).matrix(), values.atPose3(ki).matrix()
         r, J = self._subsets[j].evaluate_all(T0, Ti[None], values.atVector(ks), H is not None)
@@ -282,6 +287,7 @@ def refine_ff(
     sel = (frames >= 1) & (frames < n_kf)
     if not np.any(sel):
         return Failure("nl", "nl.no_samples", "no inlier samples outside keyframe 0", 0.0, 1.0)
+    conf = samples.conf[sel]
     rep = Reprojection(
         samples.points_C0[sel],
         samples.pixel[sel],
@@ -290,8 +296,8 @@ def refine_ff(
         n_regions,
         calib,
         camera,
+        weights=1.0 / (config.refine.sigma_px / np.maximum(conf, 1e-9)),  # gtsam's 1 / sigma
     )
-    conf = samples.conf[sel]
     for factor in rep.factors(conf, config):
         graph.add(factor)
     scale_rows = []
@@ -328,9 +334,8 @@ def refine_ff(
         )
         rc = config.refine
         problem = FFProblem(
-            inertial, n_kf, rep.core, conf, rc.sigma_px, rc.robust_loss, rc.robust_k, gauge,
-            scale_rows,
-        )  # fmt: skip
+            inertial, n_kf, rep.core, rc.robust_loss, rc.robust_k, gauge, scale_rows
+        )
         settings = LMSettings(rel_tol=rc.lm_rel_tol, max_iterations=rc.lm_max_iterations)
         try:
             res = levenberg_marquardt(problem, problem.initial_state(values, s_tilde0), settings)

@@ -14,6 +14,7 @@ R' = R Exp(omega) and p' = p + R v. The custom factors' analytic Jacobians use t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import gtsam
 import numpy as np
@@ -74,6 +75,33 @@ def orthonormal(R: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
+def orthonormal_batch(R: np.ndarray) -> np.ndarray:
+    """orthonormal of every R [N,3,3] (one batched SVD; the same numbers)."""
+    U, _, Vt = np.linalg.svd(R)
+    d = np.ones(R.shape[:-2] + (3,))
+    d[..., 2] = np.sign(np.linalg.det(U @ Vt))
+    return (U * d[..., None, :]) @ Vt
+
+
+@lru_cache(maxsize=16)
+def _zero_biases(n_kf: int) -> gtsam.Values:
+    """B(0..N-1) all zero (a template: never modified)."""
+    values = gtsam.Values()
+    for i in range(n_kf):
+        values.insert(B(i), gtsam.imuBias.ConstantBias())
+    return values
+
+
+def _bias_values(n_kf: int, bias: np.ndarray) -> gtsam.Values:
+    """B(0..N-1) = bias ([b_a, b_g]) as Values: the zero template retracted by bias, which
+    is exact (0 + b) and avoids Values.insert's slow overload resolution for ConstantBias
+    (~40 us each)."""
+    delta = gtsam.VectorValues()
+    for i in range(n_kf):
+        delta.insert(B(i), bias)
+    return _zero_biases(n_kf).retract(delta)
+
+
 def robust_model(base: gtsam.noiseModel.Base, config: InitConfig) -> gtsam.noiseModel.Base:
     """Per-row robust loss: the Scalar reweight scheme weights each residual row on its own
     (the default Block scheme would weight a whole frame's factor at once, DESIGN.md §5)."""
@@ -130,30 +158,30 @@ def add_inertial(
     the preintegration's linearization point.
     """
     n_kf = int(np.asarray(linear.R_G_Ii).shape[0])
-    bias0 = gtsam.imuBias.ConstantBias(
-        np.asarray(preint.bias_accel, float), np.asarray(preint.bias_gyro, float)
-    )
+    b_a = np.asarray(preint.bias_accel, float)
+    b_g = np.asarray(preint.bias_gyro, float)
+    bias0 = gtsam.imuBias.ConstantBias(b_a, b_g)
+    R = orthonormal_batch(np.asarray(linear.R_G_Ii, float))
     for i in range(n_kf):
-        values.insert(
-            X(i), gtsam.Pose3(gtsam.Rot3(orthonormal(linear.R_G_Ii[i])), linear.p_G_Ii[i])
-        )
+        values.insert(X(i), gtsam.Pose3(gtsam.Rot3(R[i]), linear.p_G_Ii[i]))
         values.insert(V(i), np.asarray(linear.v_G_Ii[i], dtype=np.float64))
-        values.insert(B(i), bias0)
+    values.insert(_bias_values(n_kf, np.concatenate([b_a, b_g])))
     graph.add(
         gauge_prior_factor(linear.R_G_Ii[0], linear.p_G_Ii[0], config.refine.prior_yaw_pos_sigma)
     )
-    bias_sigmas = np.r_[[config.refine.prior_ba_sigma] * 3, [config.refine.prior_bg_sigma] * 3]
+    bias_sigmas = np.array([config.refine.prior_ba_sigma] * 3 + [config.refine.prior_bg_sigma] * 3)
     graph.add(
         gtsam.PriorFactorConstantBias(B(0), bias0, gtsam.noiseModel.Diagonal.Sigmas(bias_sigmas))
     )
     noise = calib.imu_noise
+    zero = gtsam.imuBias.ConstantBias()
     for i, seg in enumerate(preint.segments[: n_kf - 1]):
         graph.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), seg))
         sq = np.sqrt(max(seg.deltaTij(), 1e-9))
-        walk = np.r_[[noise.accel_walk * sq] * 3, [noise.gyro_walk * sq] * 3]
+        walk = np.array([noise.accel_walk * sq] * 3 + [noise.gyro_walk * sq] * 3)
         graph.add(
             gtsam.BetweenFactorConstantBias(
-                B(i), B(i + 1), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(walk)
+                B(i), B(i + 1), zero, gtsam.noiseModel.Diagonal.Sigmas(walk)
             )
         )
     return n_kf
