@@ -9,7 +9,8 @@ import pytest
 import viser
 
 from app.overview import counts, run_overview
-from app.rerun_sink import RecordingBook, RerunSink, column, new_stream, read_rrd
+from app.recording import RecordingBook, column, new_stream, read_rrd
+from app.rerun_sink import RerunSink
 from app.viser_panel import VizPanel, status_html
 from app.worker import LatestWorker, Request, run_request
 from ffinit_core.session import InitializerSession
@@ -37,7 +38,7 @@ def test_handle_change_runs_attempt_with_new_params(panel, tmp_path):
     panel.h_grid_n.value = 4
     panel.h_keyframes.value = 3
     assert panel.wait_idle(20)
-    last = panel.outcomes[-1]
+    last = panel.history.current
     assert last.params["grid"] == 4 and last.params["keyframes"] == 3
     assert last.result.success
     assert 'data-outcome="success"' in panel.h_status.content
@@ -49,12 +50,12 @@ def test_handle_change_runs_attempt_with_new_params(panel, tmp_path):
     )
     # Run with auto-run off: only the button starts the attempt, with the handles' values
     panel.h_auto.value = False
-    n_before = len(panel.outcomes)
+    n_before = panel.history.count
     panel.h_K.value = 20  # the fake fails like too few samples below K = 30
-    assert panel.wait_idle(20) and len(panel.outcomes) == n_before
+    assert panel.wait_idle(20) and panel.history.count == n_before
     panel.h_run.value = True  # a click
     assert panel.wait_idle(20)
-    last = panel.outcomes[-1]
+    last = panel.history.current
     assert last.params["K"] == 20 and last.result.failure.reason == "obs.few_samples"
     assert "obs.few_samples" in panel.h_status.content and "FAILED" in panel.h_status.content
     ent = read_rrd(panel.save(tmp_path / "p.rrd"))
@@ -67,7 +68,7 @@ def test_fifty_rapid_changes_last_applied_none_lost(panel, tmp_path):
     for k in range(1, 51):
         panel.h_seed.value = k
     assert panel.wait_idle(60)
-    assert panel.outcomes[-1].params["seed"] == 50
+    assert panel.history.current.params["seed"] == 50
     ent = read_rrd(panel.save(tmp_path / "r.rrd"))
     batches = ent["diagnostics/requests"]
     rid = column(batches, "request_id")
@@ -133,20 +134,23 @@ def test_overview_counts_agree_with_one_by_one():
     assert c["obs"] == outcome.count("obs") == 50 and sum(c.values()) == 50
 
 
-def test_compare_runs_three_methods_on_the_same_window(panel, tmp_path):
+def test_compare_runs_every_registered_method_on_the_same_window(panel, tmp_path):
+    from ffinit_core.methods import method_names
+
+    methods = method_names()  # ff, sc, dongsi, lc, dep_ab, dep_const
     panel.h_window.value = 7
     assert panel.wait_idle(20)
     panel.h_compare.value = True
     assert panel.wait_idle(20)
-    out = panel.outcomes[-1]
-    assert sorted(out.compare) == ["dongsi", "ff", "sc"]
+    out = panel.history.current
+    assert sorted(out.compare) == sorted(methods) and len(methods) == 6
     assert {r.t_new_ns for r in out.compare.values()} == {out.t_new_ns}
-    assert {r.method for r in out.compare.values()} == {"ff", "sc", "dongsi"}
-    assert {f"/attempt/compare/{m}" for m in ("ff", "sc", "dongsi")} <= set(panel._nodes)
-    for m in ("ff", "sc", "dongsi"):
+    assert {r.method for r in out.compare.values()} == set(methods)
+    assert {f"/attempt/compare/{m}" for m in methods} <= set(panel._nodes)
+    for m in methods:
         assert f">{m}</td>" in panel.h_status.content
     ent = read_rrd(panel.save(tmp_path / "c.rrd"))
-    for m in ("ff", "sc", "dongsi"):
+    for m in methods:
         assert len(column(ent[f"world/compare/{m}"], "Arrows3D:vectors")[0]) == 1
         assert column(ent[f"diagnostics/compare/{m}/gravity_deg"], "Scalars:scalars")[0] == [1.16]
 
@@ -195,7 +199,7 @@ def test_window_length_change_resizes_the_slider(panel):
     panel.h_window_s.value = 1.0
     assert panel.wait_idle(20)
     assert panel.h_window.max == 39 and panel.h_window.value == 39
-    last = panel.outcomes[-1]
+    last = panel.history.current
     assert last.params["window"] == 1.0 and last.window_index == 39
     assert last.t_new_ns == fake_sequence().frames.t_ns[-1]
 
@@ -222,3 +226,32 @@ def test_overview_in_the_panel_lists_failures_and_jumps(tmp_path):
     finally:
         p.close()
         server.stop()
+
+
+def test_scene_computed_once_per_attempt_and_history_bounded(panel, monkeypatch):
+    import app.rerun_sink
+    import app.viser_panel
+    from app.scene import attempt_scene
+
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(args[0].t_new_ns)
+        return attempt_scene(*args, **kwargs)
+
+    monkeypatch.setattr(app.rerun_sink, "attempt_scene", counted)
+    monkeypatch.setattr(app.viser_panel, "attempt_scene", counted)
+    assert panel.wait_idle(20)
+    panel.history.summaries = type(panel.history.summaries)(maxlen=5)
+    start = panel.history.count
+    for w in range(1, 9):
+        panel.h_window.value = w
+        assert panel.wait_idle(20)
+    ran = panel.history.count - start
+    assert ran == 8 and len(calls) == 8  # one scene per attempt, for both views
+    assert panel.history.scene is panel.sink.scene_for(panel.history.current.attempt)
+    # the viser scene shows that object: 5 frusta each (keyframes default) + 3 gravity arrows
+    assert sum("/keyframes/estimate/" in n for n in panel._nodes) == panel.history.scene.n_keyframes
+    assert panel.history.current.records == {}  # no stage records kept
+    assert [s.window_index for s in panel.history.summaries] == [4, 5, 6, 7, 8]
+    assert all(s.outcome == "success" and s.reason == "ok" for s in panel.history.summaries)

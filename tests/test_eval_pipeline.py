@@ -106,7 +106,7 @@ def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, ca
 def test_rrd_holds_every_attempt(sim_dir, tmp_path):
     import json
 
-    from app.rerun_sink import column, read_rrd
+    from app.recording import column, read_rrd
 
     seq_dir = sim_dir(imu_noise=False, bias=False)
     out = tmp_path / "rec"

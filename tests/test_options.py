@@ -170,12 +170,12 @@ def test_panel_shows_an_out_of_range_value_and_keeps_running():
         panel.h_ransac_iterations.value = 999999  # a number field: no slider bounds it
         panel.request_run()
         assert panel.wait_idle(20)
-        out = panel.outcomes[-1]
+        out = panel.history.current
         assert out.result is None and "ransac_iterations=999999" in out.error
         assert "[1, 5000]" in panel.h_status.content
         panel.h_ransac_iterations.value = 300
         panel.request_run()
-        assert panel.wait_idle(20) and panel.outcomes[-1].result.success
+        assert panel.wait_idle(20) and panel.history.current.result.success
     finally:
         panel.close()
         server.stop()
