@@ -176,8 +176,9 @@ def make_cached_model(args: argparse.Namespace, sequence: Any, lazy: bool) -> An
 
 def window_images(window: Any, sequence: Any, grid: Any) -> np.ndarray:
     """The window's keyframe images on the model grid (loaded here if the window has none)."""
-    if window.images is not None:
-        return np.asarray(window.images)
+    images = window.keyframe_images()
+    if isinstance(images, np.ndarray):
+        return images
     raw = sequence.calib.camera
     return np.stack(
         [grid.remap(sequence.frames.load_image(int(i)), raw) for i in window.frame_index]

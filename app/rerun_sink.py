@@ -273,9 +273,10 @@ class RerunSink:
             self._emit(path, rr.BarChart(bars))
 
     def _log_images(self, window: Window) -> None:
-        if window.images is None:
+        images = window.keyframe_images()  # the display reads them: loaded here if not yet
+        if not isinstance(images, np.ndarray):
             return
-        for i, img in enumerate(window.images):
+        for i, img in enumerate(images):
             image = rr.Image(np.ascontiguousarray(img), color_model="L")
             if self.jpeg_quality:
                 image = image.compress(self.jpeg_quality)

@@ -1,7 +1,8 @@
 """Old code vs new code on the same windows, in one run: per-stage medians and ratios.
 
     python benchmarks/bench_speed.py --against pre-arch [--seq room1] [--windows 15]
-           [--methods ff,sc,dongsi] [--rounds 3] [--model vggt]
+           [--methods ff,sc,dongsi] [--rounds 3] [--model vggt] [--clock wall|cpu]
+           [--prediction model|cached]
 
 Checks REV out in a temporary git worktree and starts one worker process on each tree (the
 old one with PYTHONPATH at the worktree). The driver then asks both for the same attempts in
@@ -12,6 +13,14 @@ every timing key per method, old and new, the ratio new / old, the attempt witho
 model's prediction ("attempt - prediction") and the refinement with its covariance ("refine +
 covariance"), then the ratios the targets of DESIGN.md §10 / issue 16 name, with the target
 and whether it holds. Machines differ ~3x: only the ratio carries over.
+
+--clock cpu times every stage in process CPU time (robust on a machine shared with other
+jobs, where the wall clock also counts waiting for a core); --prediction cached hands each
+window's prediction back from the untimed warm-up attempt (what a prediction cache gives:
+"the attempt without the prediction" then really runs without it, image decoding included
+only where the code still does it). An old commit whose renderer differs renders the sample
+once in its worktree; that render is kept in $TMPDIR/ffinit-bench-renders/<sha> for the next
+run against the same commit.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -30,8 +40,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # ---------------------------------------------------------------------- worker (either tree)
-def _worker(seq_name: str, model_name: str) -> None:
-    """Answer {"method", "t_ns"} lines with {"timing_ms", "success", "reason"} lines."""
+def _worker(seq_name: str, model_name: str, clock: str, prediction: str) -> None:
+    """Answer {"method", "t_ns"} lines with {"timing_ms", "success", "reason"} lines.
+
+    clock "cpu": every stage timer reads the process's CPU time (all threads) instead of
+    the wall clock (``time.perf_counter`` is replaced before the code is imported): on a
+    machine shared with other jobs the wall clock also counts the time spent waiting for a
+    core. prediction "cached": the model predicts each window once (the warm-up attempt)
+    and hands that prediction back afterwards, as a prediction cache would.
+    """
+    if clock == "cpu":
+        import time
+
+        time.perf_counter = time.process_time
 
     # Only this tree's code: an editable install's finder would otherwise supply modules that
     # exist in the installed tree but not in this one (and mix the two versions).
@@ -60,6 +81,8 @@ def _worker(seq_name: str, model_name: str) -> None:
         cfg = InitConfig.for_dataset(seq.dataset, method=req["method"], model=model_name)
         if model_name not in models:
             models[model_name] = make_model(cfg.model, seq, cfg.seed)
+            if prediction == "cached":
+                models[model_name] = _Cached(models[model_name])
         model = models[model_name]
         if req.get("warm"):
             initialize(seq, int(req["t_ns"]), cfg, model=model)
@@ -69,12 +92,29 @@ def _worker(seq_name: str, model_name: str) -> None:
         print(json.dumps(out), flush=True)
 
 
+class _Cached:
+    """A model that predicts each window (its keyframe times) once."""
+
+    def __init__(self, model: object):
+        self.model, self.name, self._memo = model, model.name, {}
+
+    def key(self) -> str:
+        return self.model.key()
+
+    def predict(self, images, camera, t_ns):
+        key = tuple(int(t) for t in t_ns)
+        if key not in self._memo:
+            self._memo = {key: self.model.predict(images, camera, t_ns)}  # the last window
+        return self._memo[key]
+
+
 # ---------------------------------------------------------------------- driver
 class Worker:
-    def __init__(self, tree: Path, seq: str, model: str):
+    def __init__(self, tree: Path, seq: str, model: str, clock: str, prediction: str):
         env = {**os.environ, "PYTHONPATH": str(tree)}
         cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_speed.py"), "--worker",
-               "--seq", seq, "--model", model]  # fmt: skip
+               "--seq", seq, "--model", model, "--clock", clock,
+               "--prediction", prediction]  # fmt: skip
         self.proc = subprocess.Popen(
             cmd, cwd=tree, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
@@ -90,12 +130,32 @@ class Worker:
         self.proc.wait(timeout=30)
 
 
-def _link_renders(tree: Path) -> None:
-    """Reuse this tree's rendered samples in the worktree (same spec: same render)."""
+def _renders_cache(rev: str) -> Path:
+    """Where the old tree's own renders are kept between runs (per commit)."""
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", rev], check=True,
+                         capture_output=True, text=True).stdout.strip()  # fmt: skip
+    return Path(tempfile.gettempdir()) / "ffinit-bench-renders" / sha
+
+
+def _link_renders(tree: Path, kept: Path) -> None:
+    """Give the worktree rendered samples: the ones an earlier run of the same commit made
+    (kept), else this tree's (the renderer re-renders them if the old code's spec hash
+    differs, atomically, without touching this tree's copy)."""
     for render in (ROOT / "sample_data").glob("*/render"):
         target = tree / "sample_data" / render.parent.name / "render"
+        own = kept / render.parent.name
         if target.parent.is_dir() and not target.exists():
-            target.symlink_to(render, target_is_directory=True)
+            target.symlink_to(own if own.is_dir() else render, target_is_directory=True)
+
+
+def _keep_renders(tree: Path, kept: Path) -> None:
+    """Move the renders the old code made itself (real folders) to kept for the next run."""
+    for render in (tree / "sample_data").glob("*/render"):
+        if render.is_dir() and not render.is_symlink():
+            dest = kept / render.parent.name
+            if not dest.exists():
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                shutil.move(str(render), str(dest))
 
 
 def _median(v: list[float]) -> float:
@@ -131,10 +191,19 @@ def main() -> int:
     ap.add_argument("--methods", default="ff,sc,dongsi")
     ap.add_argument("--windows", type=int, default=15)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="stage timers: wall clock, or the process's CPU time (loaded machine)",
+    )
+    ap.add_argument("--prediction", choices=("model", "cached"), default="model",
+                    help="cached: each window's prediction made once (untimed warm-up), as "
+                    "with a prediction cache")  # fmt: skip
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        _worker(args.seq, args.model)
+        _worker(args.seq, args.model, args.clock, args.prediction)
         return 0
     if not args.against:
         ap.error("--against REV is required")
@@ -143,9 +212,11 @@ def main() -> int:
     tree = tmp / "old"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree),
                     args.against], check=True)  # fmt: skip
+    kept = _renders_cache(args.against)
     try:
-        _link_renders(tree)
-        old, new = Worker(tree, args.seq, args.model), Worker(ROOT, args.seq, args.model)
+        _link_renders(tree, kept)
+        setup = (args.seq, args.model, args.clock, args.prediction)
+        old, new = Worker(tree, *setup), Worker(ROOT, *setup)
         t_all = new.t_ns
         step = max(1, (len(t_all) - 20) // args.windows)
         times = t_all[20::step][: args.windows]  # past the first full window
@@ -168,10 +239,12 @@ def main() -> int:
         old.close()
         new.close()
     finally:
+        _keep_renders(tree, kept)
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                        check=False)  # fmt: skip
     print(f"{args.seq}, model {args.model}: {len(times)} windows x {args.rounds} rounds, "
-          f"old = {args.against}, new = working tree; medians in ms")  # fmt: skip
+          f"old = {args.against}, new = working tree; medians in ms ({args.clock} clock, "
+          f"prediction: {args.prediction})")  # fmt: skip
     for m in methods:
         keys = sorted(set(timing["old"][m]) | set(timing["new"][m]),
                       key=lambda k: (k in ("total",) + DERIVED, k))  # fmt: skip

@@ -104,7 +104,7 @@ def _prepare(sequence, t_new_ns, config, model, observers, result, t_stage) -> A
     observers = tuple(observers or ())
     t0 = time.perf_counter()
     try:
-        win = window.select_window(sequence, t_new_ns, config)
+        win = window.select_window(sequence, t_new_ns, config, load_images="lazy")
     finally:
         t_stage["window"] = 1e3 * (time.perf_counter() - t0)
     if isinstance(win, Failure):

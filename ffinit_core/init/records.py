@@ -75,8 +75,11 @@ class Window:
     """The attempt's window [t_start, t_new] and its N keyframes (always first and last).
 
     frame_index [N]: indices into sequence.frames; t_ns [N] int64 keyframe times;
-    images [N,H,W] uint8 on the model grid (may be None until loaded);
-    rotation_deg: integrated gyro rotation over the window (the excitation gate).
+    images [N,H,W] uint8 on the model grid (None until loaded); load: () -> images or the
+    Failure refusing them, called by the first ``keyframe_images()`` (decoding and remapping
+    costs more than the rest of the window stage, and only a model that reads images, KLT
+    or the display need them); rotation_deg: integrated gyro rotation over the window (the
+    excitation gate).
     """
 
     t_new_ns: int
@@ -85,6 +88,17 @@ class Window:
     t_ns: np.ndarray
     rotation_deg: float
     images: np.ndarray | None = None
+    load: Any = field(default=None, repr=False, compare=False)
+
+    def keyframe_images(self) -> np.ndarray | Failure | None:
+        """The keyframe images, loaded on the first call (then kept); the loader's Failure
+        (obs.missing_image) if they cannot be read; None for a window without images."""
+        if self.images is None and self.load is not None:
+            images = self.load()
+            if isinstance(images, Failure):
+                return images
+            self.images, self.load = images, None
+        return self.images
 
 
 @dataclass

@@ -9,6 +9,9 @@ the gyro shows too little rotation for gravity and scale to be observable.
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
+
 import numpy as np
 
 from ffinit_core.errors import DataError
@@ -50,11 +53,15 @@ def window_frames(frame_t_ns: np.ndarray, t_start_ns: int, t_new_ns: int) -> np.
     return np.flatnonzero((t >= int(t_start_ns) - START_TOLERANCE_NS) & (t <= int(t_new_ns)))
 
 
-def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> Window | Failure:
+def select_window(
+    sequence, t_new_ns: int, config, load_images: bool | str = True
+) -> Window | Failure:
     """Window ending at the camera frame nearest t_new_ns, or the obs.* failure refusing it.
 
-    With load_images the keyframe images are loaded and resampled onto the model grid
-    (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images.
+    load_images True: the keyframe images are loaded and resampled onto the model grid
+    (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images; "lazy": only a
+    keyframe image file that does not exist refuses the window here, and the images are
+    loaded by the first ``window.keyframe_images()`` (the attempt's consumers); False: none.
     """
     from ffinit_core import imu as imu_mod
 
@@ -107,12 +114,31 @@ def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> 
             float(rotation),
             float(config.accept.min_rotation_deg),
         )
-    if load_images:
+    if load_images == "lazy":
+        missing = _missing_file(sequence, frame_index)
+        if missing is not None:
+            return missing
+        window.load = functools.partial(load_keyframe_images, sequence, frame_index)
+    elif load_images:
         images = load_keyframe_images(sequence, frame_index)
         if isinstance(images, Failure):
             return images
         window.images = images
     return window
+
+
+def _missing_file(sequence, frame_index: np.ndarray) -> Failure | None:
+    """obs.missing_image for the first keyframe image file that does not exist (the message
+    load_keyframe_images gives), None when all exist or the frames are not files."""
+    paths = getattr(sequence.frames, "image_paths", None)
+    if paths is None:
+        return None
+    for i in frame_index:
+        path = Path(paths[int(i)])
+        if not path.is_file():
+            exc = DataError(path, None, "a readable image file")
+            return Failure("obs", "obs.missing_image", f"keyframe image: {exc}")
+    return None
 
 
 def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Failure:

@@ -110,6 +110,13 @@ class AttemptContext:
         return value
 
     # ------------------------------------------------------------------ inputs on demand
+    def images(self) -> Any:
+        """The keyframe images on the model grid [N,H,W] uint8, decoded and remapped on the
+        first call (timed as "window"); a missing or unreadable one ends the attempt with
+        obs.missing_image. A window without images (use_poses) gives None."""
+        images = self.timed("window", self.window.keyframe_images)
+        return self.check(images)
+
     def prediction(self) -> Prediction:
         """The model's point maps of the keyframes (computed once, timed, reported)."""
         if self._prediction is None:
@@ -118,8 +125,9 @@ class AttemptContext:
 
                 self.model = make_model(self.config.model, self.sequence, seed=self.config.seed)
                 self.result.model = str(self.model.name)
+            images = self.images()
             pred = self.timed(
-                "prediction", self.model.predict, self.window.images, self.camera, self.window.t_ns
+                "prediction", self.model.predict, images, self.camera, self.window.t_ns
             )
             check_prediction(pred, len(self.window.t_ns), self.camera)
             self._prediction = pred
@@ -130,7 +138,7 @@ class AttemptContext:
     def tracks(self, timing_key: str) -> Tracks:
         """KLT tracks over the keyframe images (computed once; time charged to timing_key)."""
         if self._tracks is None:
-            self._tracks = self.timed(timing_key, track_klt, self.window.images, self.config.klt)
+            self._tracks = self.timed(timing_key, track_klt, self.images(), self.config.klt)
             self.report("tracks", self._tracks)
         return self._tracks
 
