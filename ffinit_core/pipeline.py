@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -51,12 +52,14 @@ def initialize(
     model: Any = None,
     observers: Any = (),
     model_error: BaseException | None = None,
+    windows: WindowMemo | None = None,
 ) -> InitResult:
     """One attempt ending at the camera frame nearest t_new_ns (see module doc).
 
     model: the point-map model (None: made from config.model when the method needs it).
     model_error: the model could not be built (the session passes it): the attempt fails
     with it as an ``error`` once it reaches the prediction, like any other exception.
+    windows: a WindowMemo shared by attempts on the same sequence (the session's).
     """
     t_all = time.perf_counter()
     t_new_ns = int(t_new_ns)
@@ -76,7 +79,7 @@ def initialize(
     t_stage: dict[str, float] = {}
     try:
         method = get_method(config.method)
-        ctx = _prepare(sequence, t_new_ns, config, model, observers, result, t_stage)
+        ctx = _prepare(sequence, t_new_ns, config, model, observers, result, t_stage, windows)
         if model_error is not None and method.uses_prediction:
             raise model_error
         method.run(ctx)
@@ -99,27 +102,81 @@ def initialize(
     return result
 
 
-def _prepare(sequence, t_new_ns, config, model, observers, result, t_stage) -> AttemptContext:
+def _prepare(
+    sequence, t_new_ns, config, model, observers, result, t_stage, windows=None
+) -> AttemptContext:
     """Window and preintegration: what every method starts from (refusals raise Stop)."""
     observers = tuple(observers or ())
+    key = WindowMemo.key(t_new_ns, config)
     t0 = time.perf_counter()
-    try:
-        win = window.select_window(sequence, t_new_ns, config, load_images="lazy")
-    finally:
-        t_stage["window"] = 1e3 * (time.perf_counter() - t0)
+    got = windows.get(key) if windows is not None else None
+    if got is None:
+        try:
+            win, preint = _window_stage(sequence, t_new_ns, config)
+        finally:
+            ms = 1e3 * (time.perf_counter() - t0)
+        truth = None if isinstance(win, Failure) else metrics.window_truth(sequence, win, None)
+        got = (win, preint, truth, ms)
+        if windows is not None:
+            windows.put(key, got)
+    win, preint, truth, ms = got
+    if windows is None or windows.charge_hits:
+        t_stage["window"] = ms
+    else:  # the lookup (or the computation just made)
+        t_stage["window"] = min(ms, 1e3 * (time.perf_counter() - t0))
     if isinstance(win, Failure):
         raise Stop(win)
     result.window = win
     notify(observers, "window", win)
-    camera = model_grid_for(sequence)
-    calib = sequence.calib
     ctx = AttemptContext(
-        sequence, config, win, None, calib, camera, result, observers, model,
-        t_stage,
+        sequence, config, win, preint, sequence.calib, model_grid_for(sequence), result,
+        observers, model, t_stage,
     )  # fmt: skip
-    b_g, b_a = _bias(sequence, win, config)
-    args = (sequence.imu, win.t_ns, b_g, b_a, calib.imu_noise, config.gravity)
-    ctx.preint = ctx.timed("window", preintegrate_window, *args)  # data preparation too
-    ctx.report("preintegration", ctx.preint)
-    result.truth = metrics.window_truth(sequence, win, None)
+    ctx.report("preintegration", preint)
+    result.truth = truth
     return ctx
+
+
+def _window_stage(sequence, t_new_ns, config) -> tuple[Any, Any]:
+    """(window or the Failure refusing it, its preintegration): the timed window stage."""
+    win = window.select_window(sequence, t_new_ns, config, load_images="lazy")
+    if isinstance(win, Failure):
+        return win, None
+    b_g, b_a = _bias(sequence, win, config)
+    args = (sequence.imu, win.t_ns, b_g, b_a, sequence.calib.imu_noise, config.gravity)
+    return win, preintegrate_window(*args)
+
+
+class WindowMemo:
+    """The last windows of a sequence with their preintegration and truth, for attempts of
+    several methods (a compare, an evaluation segment) or parameter sets on one window:
+    the window stage runs once per window. The records are shared (read-only by contract;
+    the keyframe images, loaded on first use, then serve every method).
+
+    Keyed by the attempt time and the options the window stage reads; ``charge_hits``: a
+    hit is charged the window stage's time when it was computed (each method's runtime as
+    if it ran alone, as session.PredictionMemo does for the prediction).
+    """
+
+    def __init__(self, size: int = 4, charge_hits: bool = False):
+        self.size, self.charge_hits = int(size), bool(charge_hits)
+        self.hits = 0
+        self._memo: OrderedDict[tuple, tuple] = OrderedDict()
+
+    @staticmethod
+    def key(t_new_ns: int, config: InitConfig) -> tuple:
+        w, a = config.window, config.accept
+        return (int(t_new_ns), float(w.window_s), int(w.keyframes), float(a.max_imu_gap_s),
+                float(a.min_rotation_deg), str(config.bias), float(config.gravity))  # fmt: skip
+
+    def get(self, key: tuple) -> tuple | None:
+        got = self._memo.get(key)
+        if got is not None:
+            self.hits += 1
+            self._memo.move_to_end(key)
+        return got
+
+    def put(self, key: tuple, value: tuple) -> None:
+        self._memo[key] = value
+        while len(self._memo) > self.size:
+            self._memo.popitem(last=False)

@@ -2,9 +2,11 @@
 
 OpenVINS's ``InertialInitializer`` is the model: ``InitializerSession(sequence, base=...)``
 owns the sequence, its point-map models (one per name and seed, built on first use), one
-prediction memo per model, and the attempt times of every window length (the one place they
-are computed); ``attempt(t_new_ns, config, observers)`` runs one attempt of the registered
-method and never raises for a bad attempt. The app's worker and the evaluation both use it.
+prediction memo per model, a window memo (pipeline.WindowMemo: window, preintegration and
+truth once per window for every method of a compare or an evaluation segment), and the
+attempt times of every window length (the one place they are computed);
+``attempt(t_new_ns, config, observers)`` runs one attempt of the registered method and never
+raises for a bad attempt. The app's worker and the evaluation both use it.
 
     from ffinit_core.session import open_session
     session = open_session("room1")
@@ -31,7 +33,8 @@ from ffinit_core.init.window import attempt_times
 from ffinit_core.io import catalog
 from ffinit_core.methods import get_method, method_names
 from ffinit_core.options import InitConfig, resolve_config
-from ffinit_core.pipeline import initialize
+from ffinit_core.pipeline import WindowMemo, initialize
+from ffinit_core.pipeline import initialize as pipeline_initialize
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +129,10 @@ class InitializerSession:
         self.charge_memo_hits = charge_memo_hits
         self._models: dict[tuple[str, int], PredictionMemo | BaseException] = {}
         self._times: dict[int, np.ndarray] = {}
+        # the window stage once per window for every method and parameter set (only the
+        # pipeline's initialize takes it; a constructed attempt function does not)
+        self._windows = WindowMemo(max(memo_size, 1), charge_memo_hits)
+        self._window_kw = {"windows": self._windows} if initialize is pipeline_initialize else {}
         self.config()  # every starting value is checked now
 
     # ------------------------------------------------------------------ options
@@ -201,6 +208,7 @@ class InitializerSession:
         if memo is not None:
             memo.last = (False, 0.0)
         kw = {"model_error": error} if error is not None else {}
+        kw.update(self._window_kw)
         result = self._initialize(
             self.sequence, int(t_new_ns), config, model=memo, observers=tuple(observers), **kw
         )

@@ -1,0 +1,54 @@
+"""The session's window memo: a compare runs the window stage once, and every method's
+result is the one it gives alone (the truth: attempts without the memo)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ffinit_core.options import InitConfig
+from ffinit_core.pipeline import WindowMemo, initialize
+from ffinit_core.session import InitializerSession
+from ffinit_core.types import NS_PER_S
+
+
+@pytest.fixture(scope="module")
+def room1():
+    from ffinit_core.session import load_sequence
+
+    return load_sequence("room1")
+
+
+def _summary(res) -> tuple:
+    out = [res.success, None if res.failure is None else res.failure.reason]
+    for est in (res.linear, res.refined):
+        out.append(None if est is None else np.asarray(est.g_I0).tolist())
+    return tuple(out)
+
+
+def test_compare_shares_one_window_stage_and_changes_no_result(room1):
+    session = InitializerSession(room1, base={"model": "perfect"})
+    t = int(session.attempt_times()[200])
+    methods = ("ff", "sc", "dongsi")
+    shared = session.compare(t, methods=methods)
+    assert session._windows.hits == len(methods) - 1
+    # the same window and preintegration objects for all methods (one window stage) ...
+    windows = {id(r.window) for m, r in shared.items() if m != "dongsi"}  # dongsi: own poses
+    assert len(windows) == 1
+    # ... and results equal to attempts without any memo
+    for m in methods:
+        cfg = session.config({"method": m})
+        alone = initialize(room1, t, cfg, model=session.model(cfg))
+        assert _summary(shared[m]) == _summary(alone), m
+
+
+def test_the_memo_keys_on_the_options_the_window_stage_reads(room1):
+    cfg = InitConfig.for_dataset(room1.dataset)
+    t = room1.t0_ns + int(12.5 * NS_PER_S)
+    base = WindowMemo.key(t, cfg)
+    assert WindowMemo.key(t, cfg.replace(method="sc")) == base
+    assert WindowMemo.key(t, cfg.replace(K=5)) == base  # sampling is not the window stage
+    for change in ({"keyframes": 6}, {"window_s": 1.0}, {"bias": "truth"},
+                   {"min_rotation_deg": 1.0}, {"max_imu_gap_s": 0.5}):  # fmt: skip
+        assert WindowMemo.key(t, cfg.replace(**change)) != base, change
+    assert WindowMemo.key(t + 1, cfg) != base
