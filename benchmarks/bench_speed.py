@@ -101,6 +101,10 @@ class _Cached:
     def key(self) -> str:
         return self.model.key()
 
+    def recall(self, camera, t_ns):
+        """The prediction without images when it is held (code that asks: since issue 16)."""
+        return self._memo.get(tuple(int(t) for t in t_ns))
+
     def predict(self, images, camera, t_ns):
         key = tuple(int(t) for t in t_ns)
         if key not in self._memo:

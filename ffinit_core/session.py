@@ -68,20 +68,33 @@ class PredictionMemo:
     def __getattr__(self, attr: str) -> Any:  # everything else is the inner model's
         return getattr(self.inner, attr)
 
-    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+    @staticmethod
+    def _key(camera: Any, t_ns: np.ndarray) -> tuple:
         K = getattr(camera, "K", None)
-        key = (
+        return (
             tuple(int(t) for t in np.asarray(t_ns).ravel()),
             getattr(camera, "width", None),
             getattr(camera, "height", None),
             None if K is None else tuple(np.asarray(K, float).ravel()),
         )
-        if key in self._memo:
-            self.hits += 1
-            self._memo.move_to_end(key)
-            pred, ms = self._memo[key]
-            self.last = (True, ms)
+
+    def recall(self, camera: Any, t_ns: np.ndarray) -> Any:
+        """The memoized prediction of these keyframes, or None (a hit needs no images, so
+        the attempt does not decode them: AttemptContext.prediction)."""
+        key = self._key(camera, t_ns)
+        if key not in self._memo:
+            return None
+        self.hits += 1
+        self._memo.move_to_end(key)
+        pred, ms = self._memo[key]
+        self.last = (True, ms)
+        return pred
+
+    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+        pred = self.recall(camera, t_ns)
+        if pred is not None:
             return pred
+        key = self._key(camera, t_ns)
         t0 = time.perf_counter()
         pred = self.inner.predict(images, camera, t_ns)
         ms = 1e3 * (time.perf_counter() - t0)

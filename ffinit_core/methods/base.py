@@ -125,15 +125,22 @@ class AttemptContext:
 
                 self.model = make_model(self.config.model, self.sequence, seed=self.config.seed)
                 self.result.model = str(self.model.name)
-            images = self.images()
-            pred = self.timed(
-                "prediction", self.model.predict, images, self.camera, self.window.t_ns
-            )
+            pred = self.timed("prediction", self._predict)
             check_prediction(pred, len(self.window.t_ns), self.camera)
             self._prediction = pred
             self.report("prediction", pred)
             self.result.truth = metrics.window_truth(self.sequence, self.window, pred)
         return self._prediction
+
+    def _predict(self) -> Prediction:
+        """A model that already holds this window's prediction (``recall(camera, t_ns)``:
+        session.PredictionMemo) gives it without the images; otherwise they are loaded."""
+        recall = getattr(self.model, "recall", None)
+        pred = recall(self.camera, self.window.t_ns) if callable(recall) else None
+        if pred is None:
+            images = self.images()
+            pred = self.model.predict(images, self.camera, self.window.t_ns)
+        return pred
 
     def tracks(self, timing_key: str) -> Tracks:
         """KLT tracks over the keyframe images (computed once; time charged to timing_key)."""
