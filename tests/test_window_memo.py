@@ -1,5 +1,6 @@
-"""The session's window memo: a compare runs the window stage once, and every method's
-result is the one it gives alone (the truth: attempts without the memo)."""
+"""The window stage shared and lazy: a compare runs it once (the session's window memo),
+keyframe images are decoded only when something reads them, and every method's result is
+the one it gives alone (the truth: attempts without the memo)."""
 
 from __future__ import annotations
 
@@ -52,3 +53,31 @@ def test_the_memo_keys_on_the_options_the_window_stage_reads(room1):
                    {"min_rotation_deg": 1.0}, {"max_imu_gap_s": 0.5}):  # fmt: skip
         assert WindowMemo.key(t, cfg.replace(**change)) != base, change
     assert WindowMemo.key(t + 1, cfg) != base
+
+
+class _Windows:
+    def __init__(self):
+        self.window = None
+
+    def on_stage(self, stage, record):
+        if stage == "window":
+            self.window = record
+
+
+def test_keyframe_images_are_decoded_only_when_something_reads_them(room1):
+    session = InitializerSession(room1, base={"model": "perfect"})
+    t = int(session.attempt_times()[120])
+    ff = session.config({"method": "ff"})
+    first = session.attempt(t, ff)  # the model reads the images: decoded
+    assert first.window.images is not None and first.window.images.shape[0] == 5
+    # the prediction held by the memo: an FF attempt decodes no image, same result
+    seen = _Windows()
+    again = initialize(room1, t, ff, model=session.model(ff), observers=(seen,))
+    assert seen.window.images is None and seen.window.load is not None
+    assert _summary(again) == _summary(first)
+    # Dong-Si tracks the raw frames itself: the keyframe images are never decoded
+    seen = _Windows()
+    ds = initialize(room1, t, session.config({"method": "dongsi"}), observers=(seen,))
+    assert seen.window.images is None, ds.failure
+    # and a reader gets them on demand: the same pixels the attempt's model saw
+    assert np.array_equal(seen.window.keyframe_images(), first.window.images)
