@@ -59,13 +59,12 @@ def main() -> int:
     args = ap.parse_args()
 
     import ffinit_core.methods.ff as ff_method
-    import ffinit_core.sim  # noqa: F401 - registers the sample renderer
     from ffinit_core.init.refine_ff import refine_ff
     from ffinit_core.init.window import attempt_times
-    from ffinit_core.io.catalog import load_sequence
     from ffinit_core.models.factory import make_model
     from ffinit_core.options import InitConfig
     from ffinit_core.pipeline import initialize
+    from ffinit_core.session import load_sequence  # renders shipped samples on demand
 
     seq = load_sequence(args.seq)
     cfg = InitConfig.for_dataset(seq.dataset, method="ff", model=args.model)

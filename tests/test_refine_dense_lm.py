@@ -54,8 +54,7 @@ def _close(a, b, what: str) -> None:
 
 @pytest.fixture(scope="module")
 def room1():
-    import ffinit_core.sim  # noqa: F401 - the sample renderer
-    from ffinit_core.io.catalog import load_sequence
+    from ffinit_core.session import load_sequence
 
     return load_sequence("room1")
 
