@@ -9,6 +9,12 @@ ends the attempt with its Failure; an exception inside a stage becomes
 ``Failure("error", "error.<ExceptionType>")``, so initialize never raises for data-dependent
 problems. Each attempt is a stateless function of its window.
 
+Every acceptance check evaluated is recorded (``init.checks``) into ``result.checks`` with
+its measured value, in pipeline order, followed by the declared checks never reached. The
+window's IMU signal (``result.excitation``) and truth are computed right after its frames are
+chosen, also when its gates refuse it (the evidence of an obs failure). ``cancel``: a
+``CancelToken``; once set, the attempt ends at the next checkpoint as ``cancelled``.
+
 Here the only ``InitResult`` is assembled (a session turns a model that cannot even be built
 into a failed attempt through this same function).
 """
@@ -18,17 +24,18 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ffinit_core.camera import model_grid_for
-from ffinit_core.errors import ConfigError
+from ffinit_core.errors import ConfigError, DataError
 from ffinit_core.imu import preintegrate_window
-from ffinit_core.init import metrics, window
-from ffinit_core.init.records import Failure, InitResult
+from ffinit_core.init import checks, metrics, window
+from ffinit_core.init.records import Failure, InitResult, Window
 from ffinit_core.methods import AttemptContext, Stop, get_method
-from ffinit_core.methods.base import notify
+from ffinit_core.methods.base import CancelToken, notify
 from ffinit_core.options import InitConfig
 from ffinit_core.types import NS_PER_S
 
@@ -52,6 +59,7 @@ def initialize(
     model: Any = None,
     observers: Any = (),
     model_error: BaseException | None = None,
+    cancel: CancelToken | None = None,
     windows: WindowMemo | None = None,
 ) -> InitResult:
     """One attempt ending at the camera frame nearest t_new_ns (see module doc).
@@ -59,6 +67,7 @@ def initialize(
     model: the point-map model (None: made from config.model when the method needs it).
     model_error: the model could not be built (the session passes it): the attempt fails
     with it as an ``error`` once it reaches the prediction, like any other exception.
+    cancel: set from another thread to stop the attempt at its next checkpoint.
     windows: a WindowMemo shared by attempts on the same sequence (the session's).
     """
     t_all = time.perf_counter()
@@ -75,22 +84,31 @@ def initialize(
         failure=None,
         params=config.to_dict(),
     )
-    ctx: AttemptContext | None = None
     t_stage: dict[str, float] = {}
+    log_checks = checks.CheckLog()
+    order = checks.WINDOW_CHECKS
     try:
-        method = get_method(config.method)
-        ctx = _prepare(sequence, t_new_ns, config, model, observers, result, t_stage, windows)
-        if model_error is not None and method.uses_prediction:
-            raise model_error
-        method.run(ctx)
+        with checks.recording(log_checks):
+            method = get_method(config.method)
+            order = checks.WINDOW_CHECKS + tuple(method.checks)
+            ctx = _prepare(
+                sequence, t_new_ns, config, model, observers, result, t_stage, cancel, windows
+            )
+            if model_error is not None and method.uses_prediction:
+                raise model_error
+            method.run(ctx)
         result.success = True
     except Stop as stop:
         result.failure = stop.failure
+        if stop.failure.category != "cancelled":  # a refusal the stage did not gate itself
+            log_checks.add_failure(stop.failure)
     except Exception as exc:  # noqa: BLE001 - data-dependent problems become failures
         log.debug("attempt at %d failed with an exception", t_new_ns, exc_info=True)
         result.failure = Failure("error", f"error.{type(exc).__name__}", str(exc) or repr(exc))
-    if result.window is not None:
-        result.t_new_ns = int(result.window.t_new_ns)
+    result.checks = log_checks.close(order, failed=not result.success)
+    end = result.window or result.excitation
+    if end is not None:
+        result.t_new_ns = int(end.t_new_ns)
         result.t_new_s = (result.t_new_ns - t0_seq) / NS_PER_S
     try:
         result.errors = metrics.errors_for(result.truth, result.linear, result.refined)
@@ -103,55 +121,118 @@ def initialize(
 
 
 def _prepare(
-    sequence, t_new_ns, config, model, observers, result, t_stage, windows=None
+    sequence, t_new_ns, config, model, observers, result, t_stage, cancel=None, windows=None
 ) -> AttemptContext:
-    """Window and preintegration: what every method starts from (refusals raise Stop)."""
+    """Window and preintegration: what every method starts from (refusals raise Stop).
+
+    The window stage's outcome (a WindowMemo's entry when ``windows`` has it) is put on this
+    attempt's result: its evidence (also of a refused window), its checks into the attempt's
+    log, then the window or the refusal."""
     observers = tuple(observers or ())
+    if cancel is not None and cancel.cancelled:
+        from ffinit_core.methods.base import Cancelled
+
+        raise Cancelled(cancel, "window", 0.0)
     key = WindowMemo.key(t_new_ns, config)
     t0 = time.perf_counter()
-    got = windows.get(key) if windows is not None else None
-    if got is None:
-        try:
-            win, preint = _window_stage(sequence, t_new_ns, config)
-        finally:
-            ms = 1e3 * (time.perf_counter() - t0)
-        truth = None if isinstance(win, Failure) else metrics.window_truth(sequence, win, None)
-        got = (win, preint, truth, ms)
-        if windows is not None:
-            windows.put(key, got)
-    win, preint, truth, ms = got
+    stage = windows.get(key) if windows is not None else None
+    if stage is None:
+        stage = _window_stage(sequence, t_new_ns, config)
+        if windows is not None and stage.error is None:
+            windows.put(key, stage)
     if windows is None or windows.charge_hits:
-        t_stage["window"] = ms
+        t_stage["window"] = stage.ms
     else:  # the lookup (or the computation just made)
-        t_stage["window"] = min(ms, 1e3 * (time.perf_counter() - t0))
-    if isinstance(win, Failure):
-        raise Stop(win)
+        t_stage["window"] = min(stage.ms, 1e3 * (time.perf_counter() - t0))
+    result.excitation, result.truth = stage.excitation, stage.truth
+    checks.replay(stage.checks)
+    if stage.failure is not None:
+        raise Stop(stage.failure)
+    win = stage.window
     result.window = win
     notify(observers, "window", win)
+    if stage.error is not None:
+        raise stage.error
     ctx = AttemptContext(
-        sequence, config, win, preint, sequence.calib, model_grid_for(sequence), result,
-        observers, model, t_stage,
+        sequence, config, win, stage.preint, sequence.calib, model_grid_for(sequence), result,
+        observers, model, t_stage, cancel,
     )  # fmt: skip
-    ctx.report("preintegration", preint)
-    result.truth = truth
+    ctx.checkpoint("window")  # the UI's running stage; a token set meanwhile stops here
+    ctx.report("preintegration", stage.preint)
     return ctx
 
 
-def _window_stage(sequence, t_new_ns, config) -> tuple[Any, Any]:
-    """(window or the Failure refusing it, its preintegration): the timed window stage."""
-    win = window.select_window(sequence, t_new_ns, config, load_images="lazy")
-    if isinstance(win, Failure):
-        return win, None
-    b_g, b_a = _bias(sequence, win, config)
-    args = (sequence.imu, win.t_ns, b_g, b_a, sequence.calib.imu_noise, config.gravity)
-    return win, preintegrate_window(*args)
+@dataclass(frozen=True)
+class WindowStage:
+    """What the window stage gives an attempt (plain data, shared through a WindowMemo):
+    the window (keyframe images lazy) and its preintegration, or the failure refusing it;
+    the evidence (IMU signal, truth; None when unknown); the checks the stage evaluated
+    (records.Check, in order); its wall time ms (preintegration included); error: what the
+    preintegration raised (e.g. bias "truth" without true biases; such a stage is not kept)."""
+
+    window: Window | None
+    failure: Failure | None
+    preint: Any
+    excitation: Any
+    truth: Any
+    checks: tuple
+    ms: float
+    error: Exception | None = None
+
+
+def _window_stage(sequence, t_new_ns, config) -> WindowStage:
+    """The window, its evidence computed before its gates (so that a refused window shows
+    what they measured), the gates, then the preintegration of an accepted window."""
+    t0 = time.perf_counter()
+    log_checks = checks.CheckLog()
+    with checks.recording(log_checks):
+        win = window.keyframe_window(sequence, t_new_ns, config)
+        excitation, truth = _window_evidence(sequence, t_new_ns, config, win)
+        if isinstance(win, Window):
+            fail = window.accept_window(sequence, win, config, load_images="lazy")
+        else:
+            win, fail = None, win
+    preint = error = None
+    if fail is None:
+        try:
+            b_g, b_a = _bias(sequence, win, config)
+            args = (sequence.imu, win.t_ns, b_g, b_a, sequence.calib.imu_noise, config.gravity)
+            preint = preintegrate_window(*args)  # data preparation too
+        except Exception as exc:  # noqa: BLE001 - raised by the attempt, after the evidence
+            error = exc
+    ms = 1e3 * (time.perf_counter() - t0)
+    win = win if fail is None else None
+    return WindowStage(win, fail, preint, excitation, truth, tuple(log_checks.checks), ms, error)
+
+
+def _window_evidence(sequence, t_new_ns, config, win) -> tuple[Any, Any]:
+    """(excitation, truth) of the window: its IMU signal (records.Excitation; None for a
+    window the IMU does not cover) and its truth (None unless its keyframes are chosen)."""
+    frames = getattr(sequence, "frames", None)
+    if frames is None or len(frames) == 0:
+        return None, None
+    if isinstance(win, Window):
+        t_start, t_new = win.t_start_ns, win.t_new_ns
+    else:
+        t_start, t_new = window.window_span(frames, t_new_ns, config.window.window_s)
+    try:
+        excitation = window.excitation(sequence, t_start, t_new, _as_window(win))
+    except DataError:
+        excitation = None
+    truth = metrics.window_truth(sequence, win, None) if isinstance(win, Window) else None
+    return excitation, truth
+
+
+def _as_window(win: Any) -> Window | None:
+    return win if isinstance(win, Window) else None
 
 
 class WindowMemo:
-    """The last windows of a sequence with their preintegration and truth, for attempts of
-    several methods (a compare, an evaluation segment) or parameter sets on one window:
-    the window stage runs once per window. The records are shared (read-only by contract;
-    the keyframe images, loaded on first use, then serve every method).
+    """The last windows of a sequence with their preintegration, evidence and checks
+    (``WindowStage``), for attempts of several methods (a compare, an evaluation segment) or
+    parameter sets on one window: the window stage runs once per window. The records are
+    shared (read-only by contract; the keyframe images, loaded on first use, then serve
+    every method). A refused window is kept too: each attempt still gets its evidence.
 
     Keyed by the attempt time and the options the window stage reads; ``charge_hits``: a
     hit is charged the window stage's time when it was computed (each method's runtime as
@@ -161,7 +242,7 @@ class WindowMemo:
     def __init__(self, size: int = 4, charge_hits: bool = False):
         self.size, self.charge_hits = int(size), bool(charge_hits)
         self.hits = 0
-        self._memo: OrderedDict[tuple, tuple] = OrderedDict()
+        self._memo: OrderedDict[tuple, WindowStage] = OrderedDict()
 
     @staticmethod
     def key(t_new_ns: int, config: InitConfig) -> tuple:
@@ -169,14 +250,14 @@ class WindowMemo:
         return (int(t_new_ns), float(w.window_s), int(w.keyframes), float(a.max_imu_gap_s),
                 float(a.min_rotation_deg), str(config.bias), float(config.gravity))  # fmt: skip
 
-    def get(self, key: tuple) -> tuple | None:
+    def get(self, key: tuple) -> WindowStage | None:
         got = self._memo.get(key)
         if got is not None:
             self.hits += 1
             self._memo.move_to_end(key)
         return got
 
-    def put(self, key: tuple, value: tuple) -> None:
+    def put(self, key: tuple, value: WindowStage) -> None:
         self._memo[key] = value
         while len(self._memo) > self.size:
             self._memo.popitem(last=False)

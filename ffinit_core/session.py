@@ -2,8 +2,8 @@
 
 OpenVINS's ``InertialInitializer`` is the model: ``InitializerSession(sequence, base=...)``
 owns the sequence, its point-map models (one per name and seed, built on first use), one
-prediction memo per model, a window memo (pipeline.WindowMemo: window, preintegration and
-truth once per window for every method of a compare or an evaluation segment), and the
+prediction memo per model, a window memo (pipeline.WindowMemo: window, preintegration,
+evidence and checks once per window for every method of a compare or an evaluation segment), and the
 attempt times of every window length (the one place they are computed);
 ``attempt(t_new_ns, config, observers)`` runs one attempt of the registered method and never
 raises for a bad attempt. The app's worker and the evaluation both use it.
@@ -209,9 +209,11 @@ class InitializerSession:
         *,
         method: str | None = None,
         observers: Sequence[Any] = (),
+        cancel: Any = None,
     ) -> InitResult:
         """One attempt at the camera frame nearest t_new_ns; never raises for a bad attempt
-        (a model that cannot be built is an ``error`` failure of the attempts that need it)."""
+        (a model that cannot be built is an ``error`` failure of the attempts that need it).
+        cancel: a methods.base.CancelToken that stops the attempt when set."""
         config = config or self.config()
         if method is not None and method != config.method:
             config = config.replace(method=method)
@@ -220,8 +222,10 @@ class InitializerSession:
         memo = None if error is not None else model
         if memo is not None:
             memo.last = (False, 0.0)
-        kw = {"model_error": error} if error is not None else {}
+        kw: dict[str, Any] = {"model_error": error} if error is not None else {}
         kw.update(self._window_kw)
+        if cancel is not None:
+            kw["cancel"] = cancel
         result = self._initialize(
             self.sequence, int(t_new_ns), config, model=memo, observers=tuple(observers), **kw
         )

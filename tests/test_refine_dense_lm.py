@@ -63,14 +63,23 @@ def room1():
 def test_dense_lm_reaches_gtsams_optimum_at_the_same_iteration(room1, t_s):
     cfg = InitConfig.for_dataset(room1.dataset, method="ff", model="vggt")
     args = _refine_inputs(room1, t_s, cfg)
-    dense = refine_ff(*args, solver="dense")
-    ref = refine_ff(*args, solver="gtsam")
+    trace_dense, trace_ref = [], []
+    dense = refine_ff(*args, solver="dense", on_iteration=lambda i, c: trace_dense.append((i, c)))
+    ref = refine_ff(*args, solver="gtsam", on_iteration=lambda i, c: trace_ref.append((i, c)))
     assert isinstance(dense, RefinedSolution) and isinstance(ref, RefinedSolution)
     assert dense.iterations == ref.iterations
     assert dense.converged == ref.converged
     for name in ("g_I0", "v_I0", "scales", "b_g", "b_a", "R_G_Ii", "p_G_Ii", "v_G_Ii"):
         _close(getattr(dense, name), getattr(ref, name), name)
     _close(dense.mean_residual_px, ref.mean_residual_px, "mean_residual_px")
+    # the debugger's evidence: the cost per iteration (gtsam's iterationHook) and the mean
+    # residual of every keyframe and region
+    assert [i for i, _ in trace_dense] == [i for i, _ in trace_ref] and len(trace_ref) > 1
+    _close([c for _, c in trace_dense], [c for _, c in trace_ref], "cost per iteration")
+    for name in ("residual_px_frame", "residual_px_region"):
+        a, b = getattr(dense, name), getattr(ref, name)
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        _close(a[~np.isnan(a)], b[~np.isnan(b)], name)
     # the covariance from the dense solver's information = gtsam's linearization of its graph
     c_dense, c_ref = newest_covariance(dense, cfg), newest_covariance(ref, cfg)
     _close(c_dense.matrix, c_ref.matrix, "covariance")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ffinit_core.init.checks import WINDOW_CHECKS
 from ffinit_core.options import InitConfig
 from ffinit_core.pipeline import WindowMemo, initialize
 from ffinit_core.session import InitializerSession
@@ -24,6 +25,8 @@ def _summary(res) -> tuple:
     out = [res.success, None if res.failure is None else res.failure.reason]
     for est in (res.linear, res.refined):
         out.append(None if est is None else np.asarray(est.g_I0).tolist())
+    # every check with its margin, the window's (memoized) ones included
+    out.append(tuple((c.name, c.status, c.measured, c.threshold) for c in res.checks))
     return tuple(out)
 
 
@@ -33,6 +36,9 @@ def test_compare_shares_one_window_stage_and_changes_no_result(room1):
     methods = ("ff", "sc", "dongsi")
     shared = session.compare(t, methods=methods)
     assert session._windows.hits == len(methods) - 1
+    for m, res in shared.items():  # every attempt shows the window's gates it passed
+        window = [(c.name, c.status) for c in res.checks[:4]]
+        assert window == [(name, "pass") for name in WINDOW_CHECKS], m
     # the same window and preintegration objects for all methods (one window stage) ...
     windows = {id(r.window) for m, r in shared.items() if m != "dongsi"}  # dongsi: own poses
     assert len(windows) == 1
@@ -41,6 +47,28 @@ def test_compare_shares_one_window_stage_and_changes_no_result(room1):
         cfg = session.config({"method": m})
         alone = initialize(room1, t, cfg, model=session.model(cfg))
         assert _summary(shared[m]) == _summary(alone), m
+
+
+def test_a_refused_window_gives_every_method_its_evidence_and_checks(room1):
+    """With the memo, the second method's attempt at a window the rotation gate refuses
+    still carries the IMU signal, the truth and the window checks (those of an attempt
+    without the memo; the gate's measured value is the signal's integrated rotation)."""
+    session = InitializerSession(room1, base={"model": "perfect", "min_rotation_deg": 360.0})
+    t = int(session.attempt_times()[200])
+    shared = session.compare(t, methods=("ff", "sc"))
+    assert session._windows.hits == 1
+    for m, res in shared.items():
+        alone = initialize(room1, t, session.config({"method": m}))
+        assert res.failure.reason == alone.failure.reason == "obs.low_rotation", m
+        assert _summary(res) == _summary(alone), m
+        assert res.window is None and res.truth is not None and alone.truth is not None
+        assert res.excitation.rotation_deg[-1] == pytest.approx(res.failure.measured, rel=1e-9)
+        assert np.array_equal(res.excitation.t_ns, alone.excitation.t_ns)
+        # the window's gates as evaluated, with their measured values: 3 pass, rotation fails
+        window = [(c.name, c.status) for c in res.checks[:4]]
+        assert window == list(zip(WINDOW_CHECKS, ("pass", "pass", "pass", "fail"), strict=True))
+        assert all(c.measured is not None for c in res.checks[:4])
+        assert res.checks[3].threshold == 360.0
 
 
 def test_the_memo_keys_on_the_options_the_window_stage_reads(room1):

@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from ffinit_core.features.tracker import FrameTracks
+from ffinit_core.init import checks
 from ffinit_core.init.linear import linear_solution, solve_constrained_normal
 from ffinit_core.init.records import Failure, LinearSolution, Preintegration
 from ffinit_core.options import InitConfig
@@ -92,12 +93,12 @@ def dongsi_linear(
     valid = np.isfinite(uv[..., 0])
     valid &= valid.sum(axis=1, keepdims=True) >= 2  # seen once: nothing to triangulate
     n_rows, n_unknowns = 2 * int(valid.sum()), 3 * int(valid.any(axis=1).sum()) + 6
-    if n_rows < n_unknowns:
-        return Failure(
-            "obs", "obs.too_few_measurements",
-            f"{n_rows} rows < {n_unknowns} unknowns (3 per feature + v, g)",
-            float(n_rows), float(n_unknowns),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_measurements", n_rows, n_unknowns,
+        f"{n_rows} rows < {n_unknowns} unknowns (3 per feature + v, g)",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     Nff = np.zeros((T, 3, 3))
     Nfx = np.zeros((T, 3, 6))
     rf = np.zeros((T, 3))
@@ -125,12 +126,13 @@ def dongsi_linear(
     ev = np.linalg.eigvalsh(Nff)
     ok = ev[:, 0] > MIN_FEATURE_RATIO * np.maximum(ev[:, 2], 1e-300)
     n_min = config.baselines.min_features
-    if ok.sum() < n_min:
-        return Failure(
-            "obs", "obs.too_few_tracks",
-            f"{int(ok.sum())} features that can be triangulated < {n_min}",
-            float(ok.sum()), float(n_min),
-        )  # fmt: skip
+    fail = checks.gate(
+        "obs.too_few_tracks", int(ok.sum()), n_min,
+        f"{int(ok.sum())} features that can be triangulated < {n_min}", note="triangulable",
+        option="baseline_min_features",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     for idx, _, Ax, b in rows:  # features that cannot be eliminated leave with their rows
         bad = ~ok[idx]
         if np.any(bad):
@@ -144,21 +146,28 @@ def dongsi_linear(
     eig = np.linalg.eigvalsh(N6)
     cond = float(np.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else float("inf")
     max_cond = config.accept.max_cond_block
-    if not np.isfinite(cond) or cond > max_cond:
-        return Failure(
-            "lin", "lin.rank_deficient",
-            f"condition number {cond:.3g} of the [v, g] system > {max_cond:.3g}",
-            cond if np.isfinite(cond) else None, float(max_cond),
-        )  # fmt: skip
+    # an infinite condition number (rank below 6) fails with its number: no NaN to hide it
+    fail = checks.gate(
+        "lin.ill_conditioned", cond, max_cond,
+        f"condition number {cond:.3g} of the [v, g] system > {max_cond:.3g}",
+        passed=bool(cond <= max_cond), note="[v, g] system",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     x = solve_constrained_normal(N6, r6, config.gravity)
-    if not np.all(np.isfinite(x)):
-        return Failure("lin", "lin.nonfinite", "the constrained [v, g] solve is not finite")
+    fail = checks.gate(
+        "lin.nonfinite", None, None, "the constrained [v, g] solve is not finite",
+        passed=bool(np.all(np.isfinite(x))),
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     dg = abs(float(np.linalg.norm(x[3:])) - config.gravity)
-    if not dg <= config.accept.gravity_norm_tol:
-        return Failure(
-            "lin", "lin.gravity_norm", f"| |g| - {config.gravity:g} | = {dg:.3g} m/s^2",
-            dg, float(config.accept.gravity_norm_tol),
-        )  # fmt: skip
+    fail = checks.gate(
+        "lin.gravity_norm", dg, config.accept.gravity_norm_tol,
+        f"| |g| - {config.gravity:g} | = {dg:.3g} m/s^2",
+    )  # fmt: skip
+    if fail is not None:
+        return fail
     p_f = np.full((T, 3), np.nan)
     p_f[ok] = np.einsum("tij,tj->ti", Nff_inv, rf[ok] - Nfx[ok] @ x)
     res = []
@@ -190,10 +199,8 @@ def in_front(landmarks_I0: np.ndarray, calib: Calibration, config: InitConfig):
     z = (landmarks_I0 - calib.p_I_C) @ calib.R_I_C[:, 2]
     front = np.isfinite(z) & (z > 0)
     n_min = config.baselines.min_features
-    if front.sum() < n_min:
-        return Failure(
-            "lin", "lin.features_behind",
-            f"{int(front.sum())} features in front of camera 0 < {n_min}",
-            float(front.sum()), float(n_min),
-        )  # fmt: skip
-    return front
+    fail = checks.gate(
+        "lin.features_behind", int(front.sum()), n_min,
+        f"{int(front.sum())} features in front of camera 0 < {n_min}",
+    )  # fmt: skip
+    return front if fail is None else fail

@@ -26,6 +26,7 @@ residuals, robust losses as rho).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -86,8 +87,17 @@ def solve_damped(H: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarra
     return d
 
 
-def levenberg_marquardt(problem: DenseProblem, state: Any, settings: LMSettings) -> LMResult:
-    """Minimize problem.error from state; see the module doc for the rules."""
+def levenberg_marquardt(
+    problem: DenseProblem,
+    state: Any,
+    settings: LMSettings,
+    iteration_hook: Callable[[int, float, float], None] | None = None,
+) -> LMResult:
+    """Minimize problem.error from state; see the module doc for the rules.
+
+    iteration_hook(iterations, cost before, cost after) is called after every outer
+    iteration, as gtsam calls ``LevenbergMarquardtParams.iterationHook`` (iterations: the
+    accepted steps so far); an exception it raises ends the solve and propagates."""
     error = float(problem.error(state))
     lam = settings.lambda_initial
     iterations = linearizations = evaluations = 0
@@ -123,6 +133,8 @@ def levenberg_marquardt(problem: DenseProblem, state: Any, settings: LMSettings)
             if lam >= settings.lambda_upper:
                 break
         new_error = error
+        if iteration_hook is not None:
+            iteration_hook(iterations, current, new_error)
         if iterations >= settings.max_iterations or not np.isfinite(current):
             break
         if _converged(settings, current, new_error):

@@ -243,10 +243,11 @@ class FFProblem:
         ev.linear = (aug[:D, :D], aug[:D, D], 0.5 * float(aug[D, D]))
         return ev.linear
 
-    def mean_residual_px(self, state: FFState) -> float:
-        """Mean per-sample reprojection error norm (pixels, unweighted)."""
+    def residual_norms(self, state: FFState) -> np.ndarray:
+        """Reprojection error norm of every sample [M] (pixels, unweighted), in the rows'
+        sorted order (rows.row_frame, rows.row_region give each one's keyframe and region)."""
         r = self.rows.sorted_residuals(self._evaluate(state).at)
-        return float(np.mean(np.linalg.norm(r, axis=1)))
+        return np.linalg.norm(r, axis=1)
 
 
 @dataclass

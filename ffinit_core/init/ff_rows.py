@@ -72,7 +72,8 @@ class ReprojectionRows:
 
     frames [F]: the keyframe index of each slot (increasing); order: the sorted order of the
     given samples (by frame, stable); ``flat`` [M]: where each sorted sample sits in the
-    flattened [F*m] padding (slot * m + position); weights [M] (given order, default 1).
+    flattened [F*m] padding (slot * m + position); weights [M] (given order, default 1);
+    row_frame, row_region [M]: the keyframe and the region of each sorted sample.
     """
 
     def __init__(
@@ -97,6 +98,8 @@ class ReprojectionRows:
         starts = np.cumsum(counts) - counts
         self.flat = slot * m + (np.arange(fs.size) - starts[slot])
         self.counts = counts
+        self.row_frame = fs
+        self.row_region = np.asarray(region, dtype=np.int64).reshape(-1)[self.order]
         self.valid = np.zeros(F * m, dtype=bool)
         self.valid[self.flat] = True
         self.valid = self.valid.reshape(F, m)

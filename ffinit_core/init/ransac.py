@@ -18,8 +18,11 @@ for tests and for the benchmark's speed ratio. Both return the same result.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from ffinit_core.init import checks
 from ffinit_core.init.linear import (
     normal_equations,
     sample_depths,
@@ -32,6 +35,11 @@ from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Sample
 
 _CHUNK = 48  # hypotheses per batch: early stops save work, chunks keep numpy efficient
 _FIRST_CHUNK = 8
+#: At most this many hypothesis x sample pairs per batch: with many samples (K = 2000 on 30
+#: keyframes: 58000) a batch of 48 takes seconds, and ``progress`` (the cancellation
+#: checkpoint) runs between batches. Batch sizes do not change the result (the subsets
+#: come from one generator in order, ties go to the earlier hypothesis either way).
+_CHUNK_PAIRS = 200_000
 
 #: A sample counts as an inlier only if its point lies at least this far in front of the
 #: camera that sees it (cheirality with a margin). The rows are metric, so shrinking the
@@ -131,19 +139,27 @@ def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config, s
     M = best_mask.shape[0]
     ratio = float(best_mask.sum()) / M if M else 0.0
     min_ratio = config.accept.ransac_min_inlier_ratio
-    if ratio < min_ratio:
-        return Failure(
-            "lin",
-            "lin.ransac_inliers",
-            f"RANSAC inlier ratio {100 * ratio:.1f} % < {100 * min_ratio:g} %",
-            ratio,
-            float(min_ratio),
-        )
+    fail = checks.gate(
+        "lin.ransac_inliers",
+        ratio,
+        min_ratio,
+        lambda: f"RANSAC inlier ratio {100 * ratio:.1f} % < {100 * min_ratio:g} %",
+    )
+    if fail is not None:
+        return fail
     return RansacResult(best_mask, ratio, iterations, float(best_score))
 
 
-def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
-    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation."""
+def run_ransac(
+    system: LinearSystem,
+    samples: Samples,
+    config,
+    progress: Callable[[int, float], None] | None = None,
+) -> RansacResult | Failure:
+    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation.
+
+    progress(hypotheses so far, inlier ratio of the best so far) after every chunk (the
+    evidence of the inlier check; it may raise to stop the search)."""
     A_w, b_w = _weighted(system)
     M = len(samples)
     Q = config.ransac.iterations
@@ -155,7 +171,9 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
     best = None  # (key tuple, mask, score)
     done = 0
     # a first small chunk: clean windows usually stop on their first hypotheses
-    starts = [0, *range(_FIRST_CHUNK, Q, _CHUNK)] if Q > _FIRST_CHUNK else [0]
+    chunk = max(1, min(_CHUNK, _CHUNK_PAIRS // max(M, 1)))
+    first = min(_FIRST_CHUNK, chunk)
+    starts = [0, *range(first, Q, chunk)] if Q > first else [0]
     for q0, q1 in zip(starts, [*starts[1:], Q], strict=True):
         sub = _subsets_from_keys(
             samples.frame, rng.random((q1 - q0, M)), config.ransac.samples_per_frame
@@ -180,6 +198,8 @@ def run_ransac(system: LinearSystem, samples: Samples, config) -> RansacResult |
         if best is None or cand[0] < best[0]:
             best = cand
         done = q0 + stop
+        if progress is not None:
+            progress(done, float(np.mean(best[1])) if M else 0.0)
         if over.size:
             break
     return _finish(best[1].copy(), best[2], done, config, system)

@@ -254,6 +254,7 @@ def refine_ff(
     calib: Calibration,
     camera: Any,
     solver: str = "dense",
+    on_iteration: viba.IterationHook | None = None,
 ) -> RefinedSolution | Failure:
     """FF VI-BA from the linear solution; Failure only when the solver cannot run.
 
@@ -262,6 +263,8 @@ def refine_ff(
     slower, docs/refinement.md). Either way the result carries the gtsam graph and values
     (the covariance stage and gtsam.Marginals use them).
     The nl.* acceptance checks (convergence, residual, scale spread) are in refine_checks.
+    on_iteration: the solver's cost per iteration (viba.solve_lm; the dense solver calls it
+    the same way). The result carries the mean residual of every keyframe and region too.
     """
     if solver not in ("dense", "gtsam"):
         raise ValueError(f"refine_ff: solver must be 'dense' or 'gtsam', got {solver!r}")
@@ -318,14 +321,14 @@ def refine_ff(
     if solver == "gtsam":
         values.insert(viba.S, s_tilde0)
         try:
-            outcome = viba.solve_lm(graph, values, config)
+            outcome = viba.solve_lm(graph, values, config, on_iteration)
         except RuntimeError as exc:  # gtsam: indeterminant system, cheirality, ...
             return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
         vals = outcome.values
         s_tilde = vals.atVector(viba.S)
         poses = np.stack([vals.atPose3(viba.X(int(i))).matrix() for i in rep.frames])
         r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
-        mean_px = float(np.mean(np.linalg.norm(r, axis=1)))
+        norms = np.linalg.norm(r, axis=1)  # rows in rep.core's sorted order
     else:
         gauge = (
             viba.orthonormal(linear.R_G_Ii[0]),
@@ -337,8 +340,11 @@ def refine_ff(
             inertial, n_kf, rep.core, rc.robust_loss, rc.robust_k, gauge, scale_rows
         )
         settings = LMSettings(rel_tol=rc.lm_rel_tol, max_iterations=rc.lm_max_iterations)
+        hook = None if on_iteration is None else viba.lm_iteration_hook(on_iteration)
         try:
-            res = levenberg_marquardt(problem, problem.initial_state(values, s_tilde0), settings)
+            res = levenberg_marquardt(
+                problem, problem.initial_state(values, s_tilde0), settings, hook
+            )
         except RuntimeError as exc:  # gtsam: cheirality, ...
             return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
         state = res.state
@@ -348,11 +354,16 @@ def refine_ff(
         outcome = viba.LMOutcome(
             vals, res.iterations, res.iterations < rc.lm_max_iterations, res.error
         )
-        mean_px = problem.mean_residual_px(state)
+        norms = problem.residual_norms(state)  # rows in rep.core's sorted order
         information = DenseInformation(graph, vals, problem, state)
+    mean_px = float(np.mean(norms))
     scales = viba.softplus_scale(s_tilde)[0]
     if not (np.isfinite(mean_px) and np.all(np.isfinite(scales))):
         return Failure("nl", "nl.not_converged", "the refinement diverged (non-finite state)")
-    out = viba.refined_solution("ff", outcome, n_kf, scales, mean_px, graph, config.gravity)
+    per_frame = viba.group_means(norms, rep.core.row_frame, n_kf)
+    per_region = viba.group_means(norms, rep.core.row_region, n_regions)
+    out = viba.refined_solution(
+        "ff", outcome, n_kf, scales, mean_px, graph, config.gravity, per_frame, per_region
+    )
     out.information = information
     return out

@@ -16,6 +16,7 @@ from ffinit_core.baselines.feature_ba import (
     refine_features,
 )
 from ffinit_core.baselines.records import DepthAffine
+from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.methods.base import AttemptContext, Method
 from ffinit_core.methods.stages import finish_refined, keyframe_depths, keyframe_tracks
 
@@ -42,7 +43,8 @@ def run(ctx: AttemptContext) -> None:
     uv = tracks.uv[front]
     args = ("dep_const", uv, ctx.preint, sol, L_G, calib, cfg, ctx.pixel_scale(uv), factors,
             False)  # fmt: skip
-    ba = ctx.check(ctx.timed("refine", refine_features, *args))
+    hook = ctx.iteration_hook("refine")
+    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
     frames = np.flatnonzero(np.isfinite(ba.a))
     ctx.report("depth_affine_refined", DepthAffine(frames, ba.a[frames], ba.b[frames], "refined"))
     ba.refined.scales = ba.a[frames] if frames.size else np.array([np.nan])
@@ -53,4 +55,9 @@ METHOD = Method(
     "dep_const", "Dep.(Const.)", run, uses_prediction=True, uses_tracks=True,
     doc="Dong-Si initial guess + VI-BA with per-keyframe-scale depth factors (Zhou et al.), "
     "no shift",
+    checks=(
+        "obs.no_camera_poses", "obs.too_few_measurements", "obs.too_few_tracks",
+        "lin.ill_conditioned",
+        "lin.nonfinite", "lin.gravity_norm", "lin.features_behind", *REFINED_CHECKS,
+    ),
 )  # fmt: skip

@@ -13,8 +13,9 @@ import numpy as np
 from ffinit_core.baselines.dongsi import MIN_FEATURE_RATIO
 from ffinit_core.baselines.feature_ba import landmark_depths, refine_features
 from ffinit_core.baselines.lc import align, aligned_states, gyro_bias
+from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.init.landmarks import triangulate_normalized
-from ffinit_core.methods.base import AttemptContext, Method, no_camera_poses
+from ffinit_core.methods.base import AttemptContext, Method, camera_poses_given, no_camera_poses
 from ffinit_core.methods.stages import finish_refined, keyframe_tracks
 from ffinit_core.models.base import camera_poses
 
@@ -24,6 +25,7 @@ def run(ctx: AttemptContext) -> None:
     pred = ctx.prediction()
     tracks = keyframe_tracks(ctx, "refine")  # for the refinement only (timed as refine)
     poses = ctx.check(camera_poses(pred) or no_camera_poses(pred))
+    camera_poses_given()
     R_C0_Ck, p_C0_Ck = poses
     args = (R_C0_Ck, ctx.preint, ctx.sequence.imu, ctx.window.t_ns, calib, cfg.gravity)
     b_g, preint, rot_res = ctx.timed("linear", gyro_bias, *args)
@@ -47,11 +49,16 @@ def run(ctx: AttemptContext) -> None:
     keep = np.all(np.isfinite(L_G), axis=1) & (ratio > MIN_FEATURE_RATIO) & (z0 > 0)
     uv = tracks.uv[keep]
     args = ("lc", uv, preint, linear, L_G[keep], calib, cfg, ctx.pixel_scale(uv))
-    ba = ctx.check(ctx.timed("refine", refine_features, *args))
+    hook = ctx.iteration_hook("refine")
+    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
     finish_refined(ctx, ba.refined)
 
 
 METHOD = Method(
     "lc", "LC", run, uses_prediction=True, uses_tracks=True,
     doc="the model's camera poses aligned with the IMU (VINS-Mono) + feature VI-BA",
+    checks=(
+        "obs.no_camera_poses", "lin.rank_deficient", "lin.alignment", "lin.negative_scale",
+        "obs.too_few_tracks", *REFINED_CHECKS,
+    ),
 )  # fmt: skip
