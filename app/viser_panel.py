@@ -304,6 +304,28 @@ class Running:
     started: float
 
 
+class WhyRecorder:
+    """observers_for of a "why?" (explain_view.run_explain): opens one Rerun attempt per
+    substituted attempt and closes the previous one; ``close()`` ends the last."""
+
+    def __init__(self, panel: VizPanel, t_new_ns: int, params: dict[str, Any]):
+        self.panel, self.t_new_ns, self.params = panel, int(t_new_ns), params
+        self.open = False
+
+    def __call__(self, label: str) -> tuple[Any, ...]:
+        sink = self.panel.sink
+        self.close()
+        attempt = self.panel.next_attempt_index()
+        sink.begin_attempt(attempt, self.t_new_ns, {**self.params, "why": label})
+        self.open = True
+        return (sink,)
+
+    def close(self) -> None:
+        if self.open:
+            self.panel.sink.end_attempt()
+            self.open = False
+
+
 class VizPanel:
     """The controls, scene and status of one ``ffinit-viz`` session."""
 
@@ -343,6 +365,10 @@ class VizPanel:
         self._saved: set[Path] = set()  # files this session wrote (updated in place)
         self._running: Running | None = None
         self._shown: AttemptOutcome | None = None  # the outcome the status shows
+        self.why: Any = None  # the last "why?" (explain_view.ExplainOutcome)
+        #: window index -> the verdict of its "why?" under the overview's configuration (the
+        #: strip's tooltip); emptied when the configuration changes, at most one per window
+        self._verdicts: dict[int, str] = {}
         self._status_key: tuple = ()
         self._valid: dict[str, Any] = {}  # the last value of every control within its range
         self._fixing: set[str] = set()  # controls being set back into range
@@ -375,6 +401,10 @@ class VizPanel:
         with gui.add_folder("Status"):  # pinned at the top (PIN_CSS)
             self.h_status = gui.add_html(status_html(None))
             self.h_cancel = gui.add_button("Cancel", color="red", hint="stop the running attempt")
+            self.h_why = gui.add_button(
+                "why?", hint="re-run this window with each ingredient ideal (docs/explain.md)"
+            )
+            self.h_why_table = gui.add_html("")
         with gui.add_folder("Checks"):
             self.h_checks = gui.add_html("")
             self.h_compare_table = gui.add_html("")
@@ -420,6 +450,7 @@ class VizPanel:
         self.h_compare.on_update(lambda _e: self._changed(config_changed=False))
         self.h_run.on_click(lambda _e: self.request_run())
         self.h_cancel.on_click(lambda _e: self.cancel())
+        self.h_why.on_click(lambda _e: self.request_explain())
         self.h_save.on_click(lambda _e: threading.Thread(target=self.save, daemon=True).start())
         self.h_next_fail.on_click(lambda _e: self.jump_to_next_failure())
         self.h_failures.on_update(lambda _e: self._jump_to_selected())
@@ -525,6 +556,60 @@ class VizPanel:
             self.worker.submit(request)
         return rid
 
+    def request_explain(self) -> int:
+        """Post "why?" for the current window and options (runs on the worker thread, like
+        every attempt: the session is never used from two threads); returns its id."""
+        with self._lock:
+            self._request_id += 1
+            rid = self._request_id
+            self.h_why_table.content = "<p>why? explaining this window…</p>"
+            self.worker.submit(Request(rid, int(self.h_window.value), self.params(), explain=True))
+        return rid
+
+    def _explain(self, request: Request) -> None:
+        """The explanation's table under the status (the shown attempt is reused when it is
+        the same window with the same options)."""
+        from app.explain_view import run_explain, table_html, tooltip
+
+        shown = self._shown
+        same = (shown is not None and shown.result is not None
+                and shown.window_index == request.window_index
+                and all(shown.params.get(k) == v for k, v in request.params.items()))  # fmt: skip
+        recorder = self._why_recorder(request)
+        try:
+            out = run_explain(self.session, request.window_index, request.params,
+                              original=shown.result if same else None,
+                              observers_for=recorder)  # fmt: skip
+        finally:
+            if recorder is not None:
+                recorder.close()
+        self.why = out
+        if out.explanation is not None:
+            self.h_why_table.content = table_html(out.explanation)
+            self._verdicts[int(request.window_index)] = tooltip(out.explanation)
+            if self._overview is not None:
+                self._draw_overview(force=True)
+        else:
+            self.h_why_table.content = f"<p>why? {html.escape(str(out.error))}</p>"
+
+    def _why_recorder(self, request: Request) -> WhyRecorder | None:
+        """With a Rerun sink: every substituted attempt of a "why?" recorded as its own
+        attempt (its own index on the ``attempt`` timeline, titled ``why: <substitution>``),
+        so a user flips between the original and, e.g., "with the true biases"."""
+        if self.sink is None:
+            return None
+        try:
+            config = self.session.config(request.params)
+            t_new = self.session.t_new_at(request.window_index, config.window.window_s)
+        except Exception:  # noqa: BLE001 - run_explain reports the bad parameter
+            return None
+        params = {**config.to_dict(), "window_index": int(request.window_index)}
+        return WhyRecorder(self, t_new, params)
+
+    def next_attempt_index(self) -> int:
+        attempt, self._attempts = self._attempts, self._attempts + 1
+        return attempt
+
     def cancel(self) -> bool:
         """Stop the running attempt (and forget the waiting request); True if one ran."""
         self.worker.drop_pending()
@@ -566,6 +651,9 @@ class VizPanel:
 
     # ------------------------------------------------------------------ worker side
     def _handle(self, request: Request) -> None:
+        if request.explain:
+            self._explain(request)
+            return
         attempt, self._attempts = self._attempts, self._attempts + 1
         token = CancelToken()
         self._running = Running(attempt, request, token, time.perf_counter())
@@ -663,6 +751,7 @@ class VizPanel:
     # ------------------------------------------------------------------ overview
     def restart_overview(self) -> None:
         """Start the overview of the current configuration (cancels the previous one)."""
+        self._verdicts = {}  # they were for the old configuration
         if self._overview is not None:
             self._overview.cancel()
         if not self.h_overview_on.value:
@@ -696,7 +785,9 @@ class VizPanel:
             return
         self._overview_drawn = time.monotonic()
         entries = job.snapshot()
-        self.h_overview.content = strip_html(entries, job.total, int(self.h_window.value))
+        self.h_overview.content = strip_html(
+            entries, job.total, int(self.h_window.value), notes=self._verdicts
+        )
         fails = [f"{e.window_index}: {e.reason}" for e in entries if e.outcome != "success"]
         options = (NO_JUMP, *fails[:MAX_JUMP_OPTIONS])
         if tuple(self.h_failures.options) != options:

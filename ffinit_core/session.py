@@ -38,6 +38,9 @@ from ffinit_core.pipeline import initialize as pipeline_initialize
 
 log = logging.getLogger(__name__)
 
+#: Models (one per model name and seed) a session keeps, least recently used dropped.
+MAX_MODELS = 3
+
 
 def load_sequence(seq: str | Path, data_root: str | Path | None = None) -> Any:
     """``--seq`` resolved and read (samples rendered on demand)."""
@@ -140,7 +143,7 @@ class InitializerSession:
         self._make_model = make_model
         self.memo_size = memo_size
         self.charge_memo_hits = charge_memo_hits
-        self._models: dict[tuple[str, int], PredictionMemo | BaseException] = {}
+        self._models: OrderedDict[tuple[str, int], PredictionMemo | BaseException] = OrderedDict()
         self._times: dict[int, np.ndarray] = {}
         # the window stage once per window for every method and parameter set (only the
         # pipeline's initialize takes it; a constructed attempt function does not)
@@ -190,7 +193,9 @@ class InitializerSession:
 
     def _model_or_error(self, config: InitConfig) -> PredictionMemo | BaseException:
         key = (config.model, config.seed)
-        if key not in self._models:
+        if key in self._models:
+            self._models.move_to_end(key)
+        else:
             make = self._make_model
             if make is None:
                 from ffinit_core.models.factory import make_model as make
@@ -199,6 +204,11 @@ class InitializerSession:
                 self._models[key] = PredictionMemo(inner, self.memo_size)
             except Exception as exc:  # noqa: BLE001 - kept: every attempt reports it
                 self._models[key] = exc
+            # Bounded: each (model, seed) holds its own caches (the emulator's 64 true frames,
+            # the memo's predictions): a session trying seeds grew without bound (the random
+            # soak, docs/reliability.md).
+            while len(self._models) > MAX_MODELS:
+                self._models.popitem(last=False)
         return self._models[key]
 
     # ------------------------------------------------------------------ attempts
@@ -209,27 +219,38 @@ class InitializerSession:
         *,
         method: str | None = None,
         observers: Sequence[Any] = (),
+        model: Any = None,
+        sequence: Any = None,
         cancel: Any = None,
     ) -> InitResult:
         """One attempt at the camera frame nearest t_new_ns; never raises for a bad attempt
         (a model that cannot be built is an ``error`` failure of the attempts that need it).
-        cancel: a methods.base.CancelToken that stops the attempt when set."""
+        cancel: a methods.base.CancelToken that stops the attempt when set.
+
+        model / sequence: substituted ingredients (``ffinit_core.explain``): a point-map model
+        used instead of config.model's (e.g. the model's depths with the true poses), a
+        variant of the session's sequence (e.g. its IMU regenerated without noise). Both
+        default to the session's own.
+        """
         config = config or self.config()
         if method is not None and method != config.method:
             config = config.replace(method=method)
-        model = self._model_or_error(config)
+        if model is None:
+            model = self._model_or_error(config)
         error = model if isinstance(model, BaseException) else None
         memo = None if error is not None else model
-        if memo is not None:
+        if isinstance(memo, PredictionMemo):
             memo.last = (False, 0.0)
         kw: dict[str, Any] = {"model_error": error} if error is not None else {}
-        kw.update(self._window_kw)
+        if sequence is None or sequence is self.sequence:  # the memo holds this sequence's
+            kw.update(self._window_kw)  # windows: a substituted one runs its own stage
         if cancel is not None:
             kw["cancel"] = cancel
         result = self._initialize(
-            self.sequence, int(t_new_ns), config, model=memo, observers=tuple(observers), **kw
-        )
-        if memo is not None and self.charge_memo_hits:
+            self.sequence if sequence is None else sequence, int(t_new_ns), config,
+            model=memo, observers=tuple(observers), **kw,
+        )  # fmt: skip
+        if isinstance(memo, PredictionMemo) and self.charge_memo_hits:
             _charge_hit(result, memo.last)
         return result
 

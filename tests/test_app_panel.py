@@ -8,7 +8,7 @@ import time
 import pytest
 import viser
 
-from app.overview import counts, run_overview
+from app.overview import counts, run_overview, strip_html
 from app.recording import RecordingBook, column, new_stream, read_rrd
 from app.rerun_sink import RerunSink
 from app.viser_panel import VizPanel, status_html
@@ -270,3 +270,34 @@ def test_scene_computed_once_per_attempt_and_history_bounded(panel, monkeypatch)
     assert panel.history.current.records == {}  # no stage records kept
     assert [s.window_index for s in panel.history.summaries] == [4, 5, 6, 7, 8]
     assert all(s.outcome == "success" and s.reason == "ok" for s in panel.history.summaries)
+
+
+def test_why_button_explains_the_window(panel):
+    """The fake fails below K = 30 (too few samples): "why?" re-runs the window with each
+    ingredient ideal on the worker thread, and the table under the status names the samples
+    (the most samples the option table allows succeed)."""
+    panel.h_auto.value = False
+    panel.h_K.value = 20
+    panel.h_run.value = True
+    assert panel.wait_idle(20)
+    assert panel.history.current.result.failure.reason == "obs.few_samples"
+    before = panel._attempts
+    panel.h_why.value = True  # a click
+    assert panel.wait_idle(60)
+    e = panel.why.explanation
+    assert e is not None, panel.why.error
+    assert e.original.reason == "obs.few_samples" and e.cause == "samples", e.table()
+    assert 'data-cause="samples"' in panel.h_why_table.content
+    assert "why?" in panel.h_why_table.content
+    # every substituted attempt is its own attempt of the recording, titled with its label
+    assert panel._attempts - before == len(e.trials) > 0
+    assert f"why: {e.trials[-1].label}" in panel.sink._head
+    # and the verdict goes into the overview strip's tooltip of that window
+    from app.overview import entry_of
+
+    k = panel.history.current.window_index
+    assert panel._verdicts[k] == f"why? {e.verdict}"
+    entry = entry_of(k, 0, panel.history.current.result)
+    assert f"why? {e.verdict}" in strip_html([entry], k + 1, notes=panel._verdicts).replace(
+        "&#x27;", "'"
+    )

@@ -109,3 +109,24 @@ def test_keyframe_images_are_decoded_only_when_something_reads_them(room1):
     assert seen.window.images is None, ds.failure
     # and a reader gets them on demand: the same pixels the attempt's model saw
     assert np.array_equal(seen.window.keyframe_images(), first.window.images)
+
+
+def test_a_substituted_sequence_runs_its_own_window_stage(room1):
+    """explain's noise-free IMU (session.attempt(sequence=...)) must not be served the
+    session's memoized window of the noisy IMU: the result is the variant's own (an attempt
+    on it without any memo), and differs from the original's."""
+    from ffinit_core.explain import noise_free_sequence
+
+    clean = noise_free_sequence(room1)
+    if isinstance(clean, str):
+        pytest.skip(clean)
+    session = InitializerSession(room1, base={"model": "perfect"})
+    t = int(session.attempt_times()[200])
+    cfg = session.config({"method": "ff"})
+    noisy = session.attempt(t, cfg)
+    hits = session._windows.hits
+    variant = session.attempt(t, cfg, sequence=clean)
+    assert session._windows.hits == hits
+    alone = initialize(clean, t, cfg, model=session.model(cfg))
+    assert _summary(variant) == _summary(alone)
+    assert _summary(variant) != _summary(noisy)

@@ -33,7 +33,7 @@ from ffinit_core.eval.protocol import (
     summarize_segment,
 )
 from ffinit_core.eval.store import AttemptLog, UnitKey
-from ffinit_core.io.atomic import write_text_atomic
+from ffinit_core.io.atomic import remove_stale_temporaries, write_text_atomic
 
 
 class AttemptSource(Protocol):
@@ -249,6 +249,10 @@ def run_protocol(
         raise ConfigError("jobs", jobs, "at least 1 worker process")
     track = bool(track) and hasattr(source, "track_fn")
     params = {"segment_s": segment_s, "sweep": sweep, **source.params()}
+    # A run killed inside an atomic write (kill -9, a lost node) leaves a temporary file
+    # beside its target, never a half target: the resume removes them (one writer per folder;
+    # a prediction cache inside it may have other writers: its .npz.tmp files stay).
+    remove_stale_temporaries(out_dir, keep_suffixes=(".npz.tmp",))
     _check_params(out_dir, params | ({"track": True} if track else {}))
     units = plan_units(source, seqs, methods, segment_s, sweep)
     order = canonical_order(units)
