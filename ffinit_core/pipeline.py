@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -58,6 +60,7 @@ def initialize(
     observers: Any = (),
     model_error: BaseException | None = None,
     cancel: CancelToken | None = None,
+    windows: WindowMemo | None = None,
 ) -> InitResult:
     """One attempt ending at the camera frame nearest t_new_ns (see module doc).
 
@@ -65,6 +68,7 @@ def initialize(
     model_error: the model could not be built (the session passes it): the attempt fails
     with it as an ``error`` once it reaches the prediction, like any other exception.
     cancel: set from another thread to stop the attempt at its next checkpoint.
+    windows: a WindowMemo shared by attempts on the same sequence (the session's).
     """
     t_all = time.perf_counter()
     t_new_ns = int(t_new_ns)
@@ -87,7 +91,9 @@ def initialize(
         with checks.recording(log_checks):
             method = get_method(config.method)
             order = checks.WINDOW_CHECKS + tuple(method.checks)
-            ctx = _prepare(sequence, t_new_ns, config, model, observers, result, t_stage, cancel)
+            ctx = _prepare(
+                sequence, t_new_ns, config, model, observers, result, t_stage, cancel, windows
+            )
             if model_error is not None and method.uses_prediction:
                 raise model_error
             method.run(ctx)
@@ -115,56 +121,143 @@ def initialize(
 
 
 def _prepare(
-    sequence, t_new_ns, config, model, observers, result, t_stage, cancel
+    sequence, t_new_ns, config, model, observers, result, t_stage, cancel=None, windows=None
 ) -> AttemptContext:
-    """Window and preintegration: what every method starts from (refusals raise Stop)."""
+    """Window and preintegration: what every method starts from (refusals raise Stop).
+
+    The window stage's outcome (a WindowMemo's entry when ``windows`` has it) is put on this
+    attempt's result: its evidence (also of a refused window), its checks into the attempt's
+    log, then the window or the refusal."""
     observers = tuple(observers or ())
-    t0 = time.perf_counter()
     if cancel is not None and cancel.cancelled:
         from ffinit_core.methods.base import Cancelled
 
         raise Cancelled(cancel, "window", 0.0)
-    try:
-        win = window.keyframe_window(sequence, t_new_ns, config)
-        _window_evidence(sequence, t_new_ns, config, win, result)
-        fail = window.accept_window(sequence, win, config) if isinstance(win, Window) else win
-    finally:
-        t_stage["window"] = 1e3 * (time.perf_counter() - t0)
-    if fail is not None:
-        raise Stop(fail)
+    key = WindowMemo.key(t_new_ns, config)
+    t0 = time.perf_counter()
+    stage = windows.get(key) if windows is not None else None
+    if stage is None:
+        stage = _window_stage(sequence, t_new_ns, config)
+        if windows is not None and stage.error is None:
+            windows.put(key, stage)
+    if windows is None or windows.charge_hits:
+        t_stage["window"] = stage.ms
+    else:  # the lookup (or the computation just made)
+        t_stage["window"] = min(stage.ms, 1e3 * (time.perf_counter() - t0))
+    result.excitation, result.truth = stage.excitation, stage.truth
+    checks.replay(stage.checks)
+    if stage.failure is not None:
+        raise Stop(stage.failure)
+    win = stage.window
     result.window = win
     notify(observers, "window", win)
-    camera = model_grid_for(sequence)
-    calib = sequence.calib
+    if stage.error is not None:
+        raise stage.error
     ctx = AttemptContext(
-        sequence, config, win, None, calib, camera, result, observers, model,
-        t_stage, cancel,
+        sequence, config, win, stage.preint, sequence.calib, model_grid_for(sequence), result,
+        observers, model, t_stage, cancel,
     )  # fmt: skip
-    b_g, b_a = _bias(sequence, win, config)
-    args = (sequence.imu, win.t_ns, b_g, b_a, calib.imu_noise, config.gravity)
-    ctx.preint = ctx.timed("window", preintegrate_window, *args)  # data preparation too
-    ctx.report("preintegration", ctx.preint)
+    ctx.checkpoint("window")  # the UI's running stage; a token set meanwhile stops here
+    ctx.report("preintegration", stage.preint)
     return ctx
 
 
-def _window_evidence(sequence, t_new_ns, config, win, result) -> None:
-    """The window's IMU signal and truth (result.excitation, result.truth), computed before
-    its gates so that a refused window shows what they measured. A window the IMU does not
-    cover has no signal."""
+@dataclass(frozen=True)
+class WindowStage:
+    """What the window stage gives an attempt (plain data, shared through a WindowMemo):
+    the window (keyframe images lazy) and its preintegration, or the failure refusing it;
+    the evidence (IMU signal, truth; None when unknown); the checks the stage evaluated
+    (records.Check, in order); its wall time ms (preintegration included); error: what the
+    preintegration raised (e.g. bias "truth" without true biases; such a stage is not kept)."""
+
+    window: Window | None
+    failure: Failure | None
+    preint: Any
+    excitation: Any
+    truth: Any
+    checks: tuple
+    ms: float
+    error: Exception | None = None
+
+
+def _window_stage(sequence, t_new_ns, config) -> WindowStage:
+    """The window, its evidence computed before its gates (so that a refused window shows
+    what they measured), the gates, then the preintegration of an accepted window."""
+    t0 = time.perf_counter()
+    log_checks = checks.CheckLog()
+    with checks.recording(log_checks):
+        win = window.keyframe_window(sequence, t_new_ns, config)
+        excitation, truth = _window_evidence(sequence, t_new_ns, config, win)
+        if isinstance(win, Window):
+            fail = window.accept_window(sequence, win, config, load_images="lazy")
+        else:
+            win, fail = None, win
+    preint = error = None
+    if fail is None:
+        try:
+            b_g, b_a = _bias(sequence, win, config)
+            args = (sequence.imu, win.t_ns, b_g, b_a, sequence.calib.imu_noise, config.gravity)
+            preint = preintegrate_window(*args)  # data preparation too
+        except Exception as exc:  # noqa: BLE001 - raised by the attempt, after the evidence
+            error = exc
+    ms = 1e3 * (time.perf_counter() - t0)
+    win = win if fail is None else None
+    return WindowStage(win, fail, preint, excitation, truth, tuple(log_checks.checks), ms, error)
+
+
+def _window_evidence(sequence, t_new_ns, config, win) -> tuple[Any, Any]:
+    """(excitation, truth) of the window: its IMU signal (records.Excitation; None for a
+    window the IMU does not cover) and its truth (None unless its keyframes are chosen)."""
     frames = getattr(sequence, "frames", None)
     if frames is None or len(frames) == 0:
-        return
+        return None, None
     if isinstance(win, Window):
         t_start, t_new = win.t_start_ns, win.t_new_ns
     else:
         t_start, t_new = window.window_span(frames, t_new_ns, config.window.window_s)
     try:
-        result.excitation = window.excitation(sequence, t_start, t_new, _as_window(win))
+        excitation = window.excitation(sequence, t_start, t_new, _as_window(win))
     except DataError:
-        result.excitation = None
-    if isinstance(win, Window):
-        result.truth = metrics.window_truth(sequence, win, None)
+        excitation = None
+    truth = metrics.window_truth(sequence, win, None) if isinstance(win, Window) else None
+    return excitation, truth
 
 
 def _as_window(win: Any) -> Window | None:
     return win if isinstance(win, Window) else None
+
+
+class WindowMemo:
+    """The last windows of a sequence with their preintegration, evidence and checks
+    (``WindowStage``), for attempts of several methods (a compare, an evaluation segment) or
+    parameter sets on one window: the window stage runs once per window. The records are
+    shared (read-only by contract; the keyframe images, loaded on first use, then serve
+    every method). A refused window is kept too: each attempt still gets its evidence.
+
+    Keyed by the attempt time and the options the window stage reads; ``charge_hits``: a
+    hit is charged the window stage's time when it was computed (each method's runtime as
+    if it ran alone, as session.PredictionMemo does for the prediction).
+    """
+
+    def __init__(self, size: int = 4, charge_hits: bool = False):
+        self.size, self.charge_hits = int(size), bool(charge_hits)
+        self.hits = 0
+        self._memo: OrderedDict[tuple, WindowStage] = OrderedDict()
+
+    @staticmethod
+    def key(t_new_ns: int, config: InitConfig) -> tuple:
+        w, a = config.window, config.accept
+        return (int(t_new_ns), float(w.window_s), int(w.keyframes), float(a.max_imu_gap_s),
+                float(a.min_rotation_deg), str(config.bias), float(config.gravity))  # fmt: skip
+
+    def get(self, key: tuple) -> WindowStage | None:
+        got = self._memo.get(key)
+        if got is not None:
+            self.hits += 1
+            self._memo.move_to_end(key)
+        return got
+
+    def put(self, key: tuple, value: WindowStage) -> None:
+        self._memo[key] = value
+        while len(self._memo) > self.size:
+            self._memo.popitem(last=False)

@@ -2,9 +2,11 @@
 
 OpenVINS's ``InertialInitializer`` is the model: ``InitializerSession(sequence, base=...)``
 owns the sequence, its point-map models (one per name and seed, built on first use), one
-prediction memo per model, and the attempt times of every window length (the one place they
-are computed); ``attempt(t_new_ns, config, observers)`` runs one attempt of the registered
-method and never raises for a bad attempt. The app's worker and the evaluation both use it.
+prediction memo per model, a window memo (pipeline.WindowMemo: window, preintegration,
+evidence and checks once per window for every method of a compare or an evaluation segment), and the
+attempt times of every window length (the one place they are computed);
+``attempt(t_new_ns, config, observers)`` runs one attempt of the registered method and never
+raises for a bad attempt. The app's worker and the evaluation both use it.
 
     from ffinit_core.session import open_session
     session = open_session("room1")
@@ -31,7 +33,8 @@ from ffinit_core.init.window import attempt_times
 from ffinit_core.io import catalog
 from ffinit_core.methods import get_method, method_names
 from ffinit_core.options import InitConfig, resolve_config
-from ffinit_core.pipeline import initialize
+from ffinit_core.pipeline import WindowMemo, initialize
+from ffinit_core.pipeline import initialize as pipeline_initialize
 
 log = logging.getLogger(__name__)
 
@@ -68,20 +71,33 @@ class PredictionMemo:
     def __getattr__(self, attr: str) -> Any:  # everything else is the inner model's
         return getattr(self.inner, attr)
 
-    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+    @staticmethod
+    def _key(camera: Any, t_ns: np.ndarray) -> tuple:
         K = getattr(camera, "K", None)
-        key = (
+        return (
             tuple(int(t) for t in np.asarray(t_ns).ravel()),
             getattr(camera, "width", None),
             getattr(camera, "height", None),
             None if K is None else tuple(np.asarray(K, float).ravel()),
         )
-        if key in self._memo:
-            self.hits += 1
-            self._memo.move_to_end(key)
-            pred, ms = self._memo[key]
-            self.last = (True, ms)
+
+    def recall(self, camera: Any, t_ns: np.ndarray) -> Any:
+        """The memoized prediction of these keyframes, or None (a hit needs no images, so
+        the attempt does not decode them: AttemptContext.prediction)."""
+        key = self._key(camera, t_ns)
+        if key not in self._memo:
+            return None
+        self.hits += 1
+        self._memo.move_to_end(key)
+        pred, ms = self._memo[key]
+        self.last = (True, ms)
+        return pred
+
+    def predict(self, images: np.ndarray, camera: Any, t_ns: np.ndarray) -> Any:
+        pred = self.recall(camera, t_ns)
+        if pred is not None:
             return pred
+        key = self._key(camera, t_ns)
         t0 = time.perf_counter()
         pred = self.inner.predict(images, camera, t_ns)
         ms = 1e3 * (time.perf_counter() - t0)
@@ -129,6 +145,10 @@ class InitializerSession:
         self.charge_memo_hits = charge_memo_hits
         self._models: OrderedDict[tuple[str, int], PredictionMemo | BaseException] = OrderedDict()
         self._times: dict[int, np.ndarray] = {}
+        # the window stage once per window for every method and parameter set (only the
+        # pipeline's initialize takes it; a constructed attempt function does not)
+        self._windows = WindowMemo(max(memo_size, 1), charge_memo_hits)
+        self._window_kw = {"windows": self._windows} if initialize is pipeline_initialize else {}
         self.config()  # every starting value is checked now
 
     # ------------------------------------------------------------------ options
@@ -222,6 +242,8 @@ class InitializerSession:
         if isinstance(memo, PredictionMemo):
             memo.last = (False, 0.0)
         kw: dict[str, Any] = {"model_error": error} if error is not None else {}
+        if sequence is None or sequence is self.sequence:  # the memo holds this sequence's
+            kw.update(self._window_kw)  # windows: a substituted one runs its own stage
         if cancel is not None:
             kw["cancel"] = cancel
         result = self._initialize(

@@ -256,6 +256,15 @@ def failed_check(failure: Failure) -> Check:
     )
 
 
+def replay(recorded: Sequence[Check]) -> None:
+    """Record checks evaluated earlier (a memoized window stage's) in the running attempt's
+    log, as if evaluated now (no-op outside an attempt)."""
+    log = _LOG.get()
+    if log is not None:
+        for check in recorded:
+            log.add(check)
+
+
 def record_failure(failure: Failure) -> None:
     """Record a Failure's check in the running attempt's log (no-op outside an attempt)."""
     log = _LOG.get()

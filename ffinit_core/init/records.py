@@ -174,8 +174,11 @@ class Window:
     """The attempt's window [t_start, t_new] and its N keyframes (always first and last).
 
     frame_index [N]: indices into sequence.frames; t_ns [N] int64 keyframe times;
-    images [N,H,W] uint8 on the model grid (may be None until loaded);
-    rotation_deg: integrated gyro rotation over the window (the excitation gate).
+    images [N,H,W] uint8 on the model grid (None until loaded); load: () -> images or the
+    Failure refusing them, called by the first ``keyframe_images()`` (decoding and remapping
+    costs more than the rest of the window stage, and only a model that reads images, KLT
+    or the display need them); rotation_deg: integrated gyro rotation over the window (the
+    excitation gate).
     """
 
     t_new_ns: int
@@ -186,6 +189,17 @@ class Window:
     images: np.ndarray | None = None
     max_imu_gap_s: float | None = None  # largest IMU gap inside the window (the gap gate)
     n_frames: int | None = None  # camera frames in the window (the frame-count gate)
+    load: Any = field(default=None, repr=False, compare=False)
+
+    def keyframe_images(self) -> np.ndarray | Failure | None:
+        """The keyframe images, loaded on the first call (then kept); the loader's Failure
+        (obs.missing_image) if they cannot be read; None for a window without images."""
+        if self.images is None and self.load is not None:
+            images = self.load()
+            if isinstance(images, Failure):
+                return images
+            self.images, self.load = images, None
+        return self.images
 
 
 @dataclass
@@ -295,7 +309,8 @@ class RefinedSolution:
     scales [n*n] (one for dongsi: 1.0 metric); keyframe states in G (origin at I0):
     R_G_Ii [N,3,3], p_G_Ii [N,3], v_G_Ii [N,3]; b_g, b_a [3] (newest keyframe);
     v_I0, g_I0 [3] expressed in I0 for comparison with the linear stage.
-    graph / values: the solver's problem (opaque) for the covariance stage.
+    graph / values: the solver's problem (opaque) for the covariance stage; information:
+    optionally the solver's dense information at values (init/ff_problem.DenseInformation).
     metric: the VI-BA has metric landmarks and no scale variable (dongsi, lc): no scale
     error is scored.
     """
@@ -314,6 +329,7 @@ class RefinedSolution:
     mean_residual_px: float
     graph: Any = None
     values: Any = None
+    information: Any = None
     # Evidence of the nl checks (optional): mean reprojection residual (px) of each keyframe
     # [N] and of each region [n*n] at the solution (NaN where nothing is observed).
     residual_px_frame: np.ndarray | None = None

@@ -9,6 +9,9 @@ the gyro shows too little rotation for gravity and scale to be observable.
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
+
 import numpy as np
 
 from ffinit_core.errors import DataError
@@ -57,11 +60,15 @@ def window_frames(frame_t_ns: np.ndarray, t_start_ns: int, t_new_ns: int) -> np.
     return np.flatnonzero((t >= int(t_start_ns) - START_TOLERANCE_NS) & (t <= int(t_new_ns)))
 
 
-def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> Window | Failure:
+def select_window(
+    sequence, t_new_ns: int, config, load_images: bool | str = True
+) -> Window | Failure:
     """Window ending at the camera frame nearest t_new_ns, or the obs.* failure refusing it.
 
-    With load_images the keyframe images are loaded and resampled onto the model grid
-    (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images.
+    load_images True: the keyframe images are loaded and resampled onto the model grid
+    (camera.model_grid_for(sequence)), as uint8 [N,H,W] in window.images; "lazy": only a
+    keyframe image file that does not exist refuses the window here, and the images are
+    loaded by the first ``window.keyframe_images()`` (the attempt's consumers); False: none.
     """
     win = keyframe_window(sequence, t_new_ns, config)
     if isinstance(win, Failure):
@@ -70,12 +77,21 @@ def select_window(sequence, t_new_ns: int, config, load_images: bool = True) -> 
     return win if fail is None else fail
 
 
-def accept_window(sequence, window: Window, config, load_images: bool = True) -> Failure | None:
-    """The IMU gates of the window, then (load_images) its keyframe images into
-    window.images; the first refusal, or None."""
+def accept_window(
+    sequence, window: Window, config, load_images: bool | str = True
+) -> Failure | None:
+    """The IMU gates of the window, then its keyframe images (load_images as in
+    ``select_window``: True into window.images, "lazy" a loader in window.load after checking
+    the files exist); the first refusal, or None."""
     fail = check_excitation(window, config)
     if fail is not None or not load_images:
         return fail
+    if load_images == "lazy":
+        missing = _missing_file(sequence, window.frame_index)
+        if missing is not None:
+            return checks.gate("obs.missing_image", None, None, missing.message, passed=False)
+        window.load = functools.partial(load_keyframe_images, sequence, window.frame_index)
+        return None
     images = load_keyframe_images(sequence, window.frame_index)
     if isinstance(images, Failure):
         return checks.gate("obs.missing_image", None, None, images.message, passed=False)
@@ -174,6 +190,20 @@ def excitation(sequence, t_start_ns: int, t_new_ns: int, window: Window | None) 
         np.asarray(frames.t_ns[in_win], np.int64),
         np.asarray(window.t_ns if window is not None else [], np.int64),
     )
+
+
+def _missing_file(sequence, frame_index: np.ndarray) -> Failure | None:
+    """obs.missing_image for the first keyframe image file that does not exist (the message
+    load_keyframe_images gives), None when all exist or the frames are not files."""
+    paths = getattr(sequence.frames, "image_paths", None)
+    if paths is None:
+        return None
+    for i in frame_index:
+        path = Path(paths[int(i)])
+        if not path.is_file():
+            exc = DataError(path, None, "a readable image file")
+            return Failure("obs", "obs.missing_image", f"keyframe image: {exc}")
+    return None
 
 
 def load_keyframe_images(sequence, frame_index: np.ndarray) -> np.ndarray | Failure:

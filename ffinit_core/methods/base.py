@@ -189,6 +189,13 @@ class AttemptContext:
         return hook
 
     # ------------------------------------------------------------------ inputs on demand
+    def images(self) -> Any:
+        """The keyframe images on the model grid [N,H,W] uint8, decoded and remapped on the
+        first call (timed as "window"); a missing or unreadable one ends the attempt with
+        obs.missing_image. A window without images (use_poses) gives None."""
+        images = self.timed("window", self.window.keyframe_images)
+        return self.check(images)
+
     def prediction(self) -> Prediction:
         """The model's point maps of the keyframes (computed once, timed, reported)."""
         if self._prediction is None:
@@ -197,19 +204,27 @@ class AttemptContext:
 
                 self.model = make_model(self.config.model, self.sequence, seed=self.config.seed)
                 self.result.model = str(self.model.name)
-            pred = self.timed(
-                "prediction", self.model.predict, self.window.images, self.camera, self.window.t_ns
-            )
+            pred = self.timed("prediction", self._predict)
             check_prediction(pred, len(self.window.t_ns), self.camera)
             self._prediction = pred
             self.report("prediction", pred)
             self.result.truth = metrics.window_truth(self.sequence, self.window, pred)
         return self._prediction
 
+    def _predict(self) -> Prediction:
+        """A model that already holds this window's prediction (``recall(camera, t_ns)``:
+        session.PredictionMemo) gives it without the images; otherwise they are loaded."""
+        recall = getattr(self.model, "recall", None)
+        pred = recall(self.camera, self.window.t_ns) if callable(recall) else None
+        if pred is None:
+            images = self.images()
+            pred = self.model.predict(images, self.camera, self.window.t_ns)
+        return pred
+
     def tracks(self, timing_key: str) -> Tracks:
         """KLT tracks over the keyframe images (computed once; time charged to timing_key)."""
         if self._tracks is None:
-            self._tracks = self.timed(timing_key, track_klt, self.window.images, self.config.klt)
+            self._tracks = self.timed(timing_key, track_klt, self.images(), self.config.klt)
             self.report("tracks", self._tracks)
         return self._tracks
 
