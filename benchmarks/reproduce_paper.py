@@ -188,6 +188,7 @@ class RunResult:
     wall_s: float
     tracked: bool
     planned_segments: int | None = None  # set when the run stopped early (partial)
+    older_code: str = ""  # the commit that computed it, when the core has changed since
 
     def select(self, method: str, seqs: Iterable[str] | None = None) -> list[Any]:
         want = None if seqs is None else set(seqs)
@@ -217,6 +218,8 @@ def format_cell(paper: str, ours: Any, calibrated: bool = False) -> str:
         o = bool(ours)
         return f"{mark}{paper} → {'✓' if o else '✗'}" + ("" if o == p else " (differs)")
     o = ours if isinstance(ours, tuple) else (ours,)
+    if all(x is None for x in o):
+        return f"{mark}{paper} → –"
     parts = [x.strip() for x in paper.split("/")]
     shown, ratios = [], []
     for k, (pk, ok) in enumerate(zip(p, o, strict=True)):
@@ -416,8 +419,6 @@ class PoolEngine:
         self.pool: ProcessPoolExecutor | None = None
 
     def __enter__(self) -> PoolEngine:
-        if self.jobs > 1:
-            self.pool = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"))
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -425,7 +426,7 @@ class PoolEngine:
             self.pool.shutdown(cancel_futures=True)
 
     def describe(self) -> str:
-        return "local" if self.pool is None else f"pool of {self.jobs}"
+        return "local" if self.jobs == 1 else f"pool of {self.jobs}"
 
     def late(self) -> bool:
         return self.deadline is not None and time.time() > self.deadline
@@ -443,12 +444,14 @@ class PoolEngine:
         self, work: Callable[[Any], Any], units: Iterable[Any], name: Callable = str
     ) -> Iterator[tuple[Any, Any]]:
         units = sorted(units, key=lambda u: (u.segment.index, u.seq))
-        if self.pool is None:
+        if self.jobs == 1:
             for u in units:
                 if self.late():
                     raise Deadline()
                 yield u, work(u)
             return
+        if self.pool is None:  # first run, or the last one was stopped
+            self.pool = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"))
         pending = {self.pool.submit(work, u): u for u in units}
         try:
             while pending:
@@ -598,7 +601,21 @@ def load_done(folder: Path, run: Run) -> RunResult | None:
     except (OSError, ValueError) as exc:
         print(f"[reproduce] {folder.name}: unreadable ({exc}); recomputing", flush=True)
         return None
-    return RunResult(run, segs, atts, float(meta["wall_s"]), bool(meta["tracked"]))
+    got = RunResult(run, segs, atts, float(meta["wall_s"]), bool(meta["tracked"]))
+    got.older_code = str(meta.get("commit", "?"))
+    return got
+
+
+def load_older(base: Path, folder: Path, run: Run) -> RunResult | None:
+    """The newest finished run of the same parameters computed by an older core (another
+    fingerprint folder), flagged with its commit; None when there is none."""
+    found = sorted(base.glob(f"*/runs/{folder.name}/done.json"), key=lambda q: q.stat().st_mtime)
+    for done in reversed(found):
+        if done.parent != folder:
+            got = load_done(done.parent, run)
+            if got is not None:
+                return got
+    return None
 
 
 def make_source(run: Run, seqs: dict[str, str], cache: Path) -> StridedSource:
@@ -671,6 +688,7 @@ def compute(run: Run, folder: Path, seqs: dict[str, str], cache: Path, engine: A
     write_tables(folder, pr.segments, pr.attempts, list(run.methods), notes=[note])
     tracked = any(getattr(s, "success_tracked", None) is not None for s in pr.segments)
     meta = {"run": run.name, "params": run.params(), "wall_s": wall, "tracked": tracked,
+            "commit": _git("rev-parse", "--short", "HEAD"),
             "computed_units": pr.computed_units, "resumed_units": pr.resumed_units}  # fmt: skip
     write_text_atomic(folder / "done.json", json.dumps(meta, indent=1) + "\n")
     return RunResult(run, pr.segments, pr.attempts, wall, tracked)
@@ -766,12 +784,22 @@ def _kept_notes(path: Path) -> str:
 def document(res: Results, info: dict, doc_path: Path) -> str:
     tracked_runs = [name for name, r in res.items() if r.tracked]
     partial = [name for name, r in res.items() if r.planned_segments]
+    older = [f"{name} ({r.older_code})" for name, r in res.items() if r.older_code]
     compute_s = sum(r.wall_s for r in res.values() if np.isfinite(r.wall_s))
     tum, eur = GROUPS["tumvi"], GROUPS["euroc"]
     n_checked, problems = info["transcription"]
     out = [
         "# The paper's tables, reproduced on the synthetic twins",
         "",
+        *(
+            [
+                "**Quick mode**: an 11 s piece of every twin (8 s of every degraded sequence), one "
+                "segment each: a smoke run of the script, not numbers to compare with the paper.",
+                "",
+            ]
+            if info["mode"] == "quick"
+            else []
+        ),  # fmt: skip
         f"Generated by `python benchmarks/reproduce_paper.py {info['argv']}` "
         f"({info['mode']}) on {info['date']}, commit {info['commit']}; "
         f"this invocation {info['wall_s'] / 60:.1f} min wall with `--jobs {info['jobs']}`, "
@@ -783,6 +811,11 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
             f"{', '.join(partial)}."
             if partial
             else "."
+        )
+        + (
+            f" Computed by an older core (`--older`; the commit in brackets): {', '.join(older)}."
+            if older
+            else ""
         ),
         "",
         "Each cell reads **paper → ours (ours / paper)**, ours printed with the paper's "
@@ -920,6 +953,8 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
         att = "–" if r is None else str(len(r.attempts))
         wall = "not run" if r is None else ("–" if not np.isfinite(r.wall_s) else f"{r.wall_s:.0f}")
         tr = "–" if r is None else ("yes" if r.tracked else "no")
+        if r is not None and r.older_code:
+            wall += f" (older core: {r.older_code})"
         out.append(f"| {name} | {run.group} | {','.join(run.methods)} | {run.model} | {opts} "
                    f"| {tr} | {seg} | {att} | {wall} |")  # fmt: skip
     out += ["", _kept_notes(doc_path), ""]
@@ -995,6 +1030,18 @@ def main(argv: list[str] | None = None) -> int:
         metavar="HH:MM",
         help="UTC time to stop computing: runs still going are reported partial",
     )
+    p.add_argument(
+        "--run-budget",
+        type=float,
+        default=None,
+        metavar="MIN",
+        help="stop each run after MIN minutes (reported partial; resumes next time)",
+    )
+    p.add_argument(
+        "--older",
+        action="store_true",
+        help="also report runs finished by an older core (flagged with its commit)",
+    )
     p.add_argument("--no-compute", action="store_true", help="only write the document")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -1016,8 +1063,15 @@ def main(argv: list[str] | None = None) -> int:
     for r in runs:  # finished runs are read, whatever --only says
         got = load_done(folder(r), r)
         if got is not None:
+            got.older_code = ""
             res[r.name] = got
     todo = [r for r in chosen if r.name not in res and not args.no_compute]
+    if args.older:  # runs not computed now, finished by an older core: read, flagged
+        for r in runs:
+            if r.name not in res and r not in todo:
+                got = load_older(base, folder(r), r)
+                if got is not None:
+                    res[r.name] = got
     for r in runs:  # runs stopped early and not computed now: their finished units
         if r.name in res or r in todo or not (folder(r) / "attempts.csv").is_file():
             continue
@@ -1045,11 +1099,16 @@ def main(argv: list[str] | None = None) -> int:
     if todo:
         names = sorted({q for r in todo for q in GROUPS[r.group]})
         seqs = sequence_paths(names, args.quick, base, not args.no_progress)
-        with PoolEngine(args.jobs, _deadline(args.deadline)) as engine:
+        deadline = _deadline(args.deadline)
+        with PoolEngine(args.jobs, deadline) as engine:
             for r in todo:
+                engine.deadline = deadline
                 if engine.late():
                     print(f"[reproduce] deadline passed: {r.name} not run", flush=True)
                     continue
+                if args.run_budget is not None:
+                    end = time.time() + 60.0 * args.run_budget
+                    engine.deadline = end if deadline is None else min(deadline, end)
                 t0 = time.perf_counter()
                 print(f"[reproduce] {r.name} ...", flush=True)
                 try:
