@@ -152,6 +152,10 @@ class Stats:
         return 100.0 * self.tracked / self.segments if self.segments else None
 
 
+#: Track outcomes whose VIO ran to the end of the segment (ok, or over the ATE bound).
+TRACK_RAN = ("ok", "track.ate")
+
+
 def _mean(values: Iterable[Any]) -> float | None:
     v = [abs(float(x)) for x in values if x is not None]
     return float(np.mean(v)) if v else None
@@ -166,6 +170,12 @@ def stats(segs: list[Any]) -> Stats:
     def g(name: str) -> float | None:
         return _mean(getattr(s, name, None) for s in ok)
 
+    # ATEs as the evaluation's summary: over the tracks that ran to the segment's end
+    ran = [s for s in ok if getattr(s, "track", "") in TRACK_RAN]
+
+    def a(name: str) -> float | None:
+        return _mean(getattr(s, name, None) for s in ran)
+
     return Stats(
         segments=len(segs),
         initialized=len(ok),
@@ -175,8 +185,8 @@ def stats(segs: list[Any]) -> Stats:
         vel_lin=g("velocity_mps_linear"),
         scale_lin=g("scale_pct_linear"),
         scale_nl=g("scale_pct_refined"),
-        win_ate=(g("win_ate_deg"), g("win_ate_m")),
-        traj_ate=(g("traj_ate_deg"), g("traj_ate_m")),
+        win_ate=(a("win_ate_deg"), a("win_ate_m")),
+        traj_ate=(a("traj_ate_deg"), a("traj_ate_m")),
     )
 
 
@@ -380,24 +390,29 @@ def ordering_notes(
     label: str, paper: dict[str, float], ours: dict[str, float | None], higher_better: bool,
     metric: str, res: RunResult | None,
 ) -> list[str]:  # fmt: skip
-    """One line per pair of methods whose order (strict in the paper) differs in ours."""
+    """Pairs of methods whose order (strict in the paper) is reversed in ours, one line each
+    with what the two methods' attempts measured; pairs ours ties, in one line."""
     pp = _order_pairs(paper, higher_better)
     oo = _order_pairs(ours, higher_better)
-    notes = []
+    notes, ties = [], []
     for (a, b), s in pp.items():
         if s == 0 or (a, b) not in oo or oo[(a, b)] == s:
             continue
         better, worse = (a, b) if s > 0 else (b, a)
-        how = "ties with" if oo[(a, b)] == 0 else "is behind"
+        if oo[(a, b)] == 0:
+            ties.append(f"{better} > {worse}")
+            continue
         line = (f"- {label}, {metric}: the paper has {better} ({paper[better]:g}) ahead of "
-                f"{worse} ({paper[worse]:g}); ours {better} ({ours[better]:.2f}) {how} "
-                f"{worse} ({ours[worse]:.2f}).")  # fmt: skip
+                f"{worse} ({paper[worse]:g}); ours {better} {ours[better]:.2f}, "
+                f"{worse} {ours[worse]:.2f}.")  # fmt: skip
         if res is not None:
             for m in (better, worse):
                 meth = METHOD_OF[m]
                 digest = failure_digest(res.attempts_of(meth), res.select(meth), 2, False)
                 line += f" {m}: {digest}."
         notes.append(line)
+    if ties:
+        notes.append(f"- {label}, {metric}: the paper orders, ours ties: {'; '.join(ties)}.")
     return notes
 
 
