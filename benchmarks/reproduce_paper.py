@@ -845,11 +845,14 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
         f"docs/evaluation.md) on the twins `{', '.join(tum)}` (the paper's room1-3), "
         f"`{', '.join(eur)}` (V1_01-03) and the degraded set (the self-collected sequences), "
         "10 s segments (the degraded set: one segment per 25 s sequence, 2 s window, as the "
-        "paper's one initialization per sequence), the emulated model behind the prediction "
-        "cache. Errors are means of |error| over the initialized segments, pooled over the "
-        "group's sequences; a linear table's mean column is the mean of our three sequences "
-        "against the mean of the paper's cells for the same three (the paper's Average is "
-        "over six). T_tot over the initialized segments.",
+        "paper's one initialization per sequence, attempts at every 3rd frame, i.e. 10 Hz, "
+        "to bound the cost of methods that never initialize; its ✓ is the paper's success "
+        "over the rest of the sequence, where the paper judged drift by eye), the emulated "
+        "model behind the prediction cache. Errors are means of |error| over the "
+        "initialized segments, pooled over the group's sequences; a linear table's mean "
+        "column is the mean of our three sequences against the mean of the paper's cells "
+        "for the same three (the paper's Average is over six). T_tot over the initialized "
+        "segments.",
         "",
         "**SR**: in a run that tracks (issue 12's VIO) SR is the paper's: initialized "
         "(converged, covariance recovered) and the VIO started from it stays under 0.5 m "
