@@ -112,8 +112,10 @@ def test_two_poses_cannot_separate_velocity_from_gravity():
     prob = make_problem(seed=0, n_kf=2)
     uv, _ = _uv(prob)
     out = dongsi_linear(uv, prob.preint, prob.calib, InitConfig())
-    assert isinstance(out, Failure) and out.reason == "lin.rank_deficient"
-    assert out.measured is None or out.measured > InitConfig().accept.max_cond_block
+    # rank 3 of 6: the condition number of the [v, g] system is infinite (its own check,
+    # lin.ill_conditioned, measured against max_cond_block)
+    assert isinstance(out, Failure) and out.reason == "lin.ill_conditioned"
+    assert out.measured > InitConfig().accept.max_cond_block
 
 
 def test_pure_rotation_leaves_no_feature_to_triangulate():
