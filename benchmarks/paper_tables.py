@@ -9,7 +9,9 @@ here is found, not carried into docs/reproduction.md.
 
 ``CALIBRATED`` names the cells the emulator was tuned to (docs/emulator.md): the vggt and
 pi3 linear errors (gravity, velocity, linear scale: the paper's TUM-VI averages, tuned on the
-room1 sample) and the LC (1s) row's linear errors (the camera-head error, tuned on room1).
+room1 sample and checked on twin_room1), the LC (1s) row's linear errors (the camera-head
+error, tuned on room1) and FF's success rate (``blur_pose_gain``, tuned on twin_room1 against
+the paper's 94.7 %: the SR cells of FF's default row, pooled over the three TUM-VI twins).
 Every other cell of ours is a prediction of the synthetic world and the emulator.
 """
 
@@ -208,6 +210,11 @@ CALIBRATED: frozenset[tuple[str, str, str]] = frozenset(
     + [("tab:tumvi_ablation", r, c) for r in ("Pts. 100 (Ours)", "LC (1s)") for c in _LIN3]
     + [("tab:pi3_ablation", "Pts. 100", c) for c in _LIN3]
     + [("tab:window_ablation", "Ours (FF) 0.5", c) for c in _LIN3]
+    # blur_pose_gain, calibrated on twin_room1 against FF's success (issue 14 part 4)
+    + [("tab:tumvi_summary", "SR", "Ours (FF)"),
+       ("tab:tumvi_ablation", "Pts. 100 (Ours)", "SR (%)"),
+       ("tab:pi3_ablation", "Pts. 100", "SR (%)"),
+       ("tab:window_ablation", "Ours (FF) 0.5", "SR (%)")]
 )  # fmt: skip
 
 

@@ -835,9 +835,11 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
         "",
         "Each cell reads **paper → ours (ours / paper)**, ours printed with the paper's "
         "decimals; a pair a/b has a ratio per component; `–` no value, `n/r` not run. "
-        "**‡ calibrated**: the emulator's error parameters were tuned on the room1 sample "
-        "until these came out (docs/emulator.md: vggt / pi3 linear gravity, velocity and "
-        "scale errors against the paper's TUM-VI averages, LC (1s) against its row); "
+        "**‡ calibrated**: the emulator's error parameters were tuned until these came out "
+        "(docs/emulator.md: vggt / pi3 linear gravity, velocity and scale errors against the "
+        "paper's TUM-VI averages on the room1 sample and twin_room1, LC (1s) against its row "
+        "on room1, `blur_pose_gain` against FF's success rate on twin_room1: FF's SR cells "
+        "pool that twin with room2 / room3); "
         "**every other cell of ours is a prediction** of the synthetic world (image "
         "formation, twins of the real motions, docs/simulation.md) and the frozen emulator.",
         "",
