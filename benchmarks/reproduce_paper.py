@@ -531,6 +531,9 @@ def run_fingerprint(track: bool) -> str:
 PREDICTION_CODE = ("models", "sim", "io", "camera.py", "types.py")
 
 
+_SESSIONS: dict[tuple, Any] = {}  # this process's sessions (StridedSource.session)
+
+
 @dataclass(frozen=True)
 class StridedSource(PipelineSource):
     """PipelineSource attempting at every ``every``-th camera frame only (windows still
@@ -538,6 +541,19 @@ class StridedSource(PipelineSource):
     initialize on the degraded set (one attempt per frame at 30 Hz, 2 s windows)."""
 
     every: int = 1
+
+    def session(self, label: str) -> Any:
+        """As PipelineSource's, with a prediction cache folder per sequence: the cache keys
+        a window by model, grid and keyframe times only, and the synthetic degraded
+        sequences share their timestamps (the entries' thumbnail check is the only guard)."""
+        cache = None if self.cache_dir is None else str(Path(self.cache_dir) / label)
+        key = (self.seqs.get(label, label), self.data_root, cache)
+        if key not in _SESSIONS:
+            from ffinit_core.session import open_session
+
+            _SESSIONS[key] = open_session(key[0], self.data_root, cache_dir=cache,
+                                          charge_memo_hits=True)  # fmt: skip
+        return _SESSIONS[key]
 
     def frame_times(self, label: str) -> np.ndarray:
         return super().frame_times(label)[:: self.every]
@@ -1140,7 +1156,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 if got is not None:
                     res[r.name] = got
-                state = "partial" if got is not None and got.planned_segments else "done"
+                state = ("no segment finished" if got is None else
+                         "partial" if got.planned_segments else "done")  # fmt: skip
                 print(f"[reproduce] {r.name}: {time.perf_counter() - t0:.0f} s ({state})",
                       flush=True)  # fmt: skip
                 write_doc()
