@@ -183,3 +183,30 @@ def test_bad_arrays_are_reported(tmp_path):
     write_entry(path, key, short, images)
     assert "shape" in read_entry(path).problem
     assert len(list_cache(tmp_path)) == 1 and "BAD" in summarize_cache(tmp_path)
+
+
+def test_emulated_entries_are_kept_apart_by_sequence_and_profile(tmp_path, sim_dir, sim_seq):
+    """Two synthetic sequences share their keyframe timestamps (both start at the same t0),
+    but an emulated prediction is made from each one's truth: their entries must differ.
+    A copy of a sequence in another folder finds the same entries; another calibration of
+    the profile does not."""
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.io.asl import read_sequence
+    from ffinit_core.models.emulator import Emulator
+    from ffinit_core.models.factory import make_model
+
+    a = sim_seq()
+    b = sim_seq(scene="room", duration_s=3.0, imu_noise=False, bias=False, seed=2)
+    t_ns = a.frames.t_ns[[0, 3, 6, 9, 12]]
+    assert np.array_equal(t_ns, b.frames.t_ns[[0, 3, 6, 9, 12]])
+    grid = model_grid_for(a)
+    path_a = make_model("emulator:vggt", a, cache_dir=tmp_path).entry_for(grid, t_ns)
+    path_b = make_model("emulator:vggt", b, cache_dir=tmp_path).entry_for(grid, t_ns)
+    assert path_a != path_b
+
+    copy = shutil.copytree(sim_dir(), tmp_path / "copy")
+    same = make_model("emulator:vggt", read_sequence(copy), cache_dir=tmp_path)
+    assert same.entry_for(grid, t_ns) == path_a
+
+    other = Emulator(a, "vggt", overrides={"blur_pose_gain": 0.5}).cache_variant()
+    assert other != Emulator(a, "vggt").cache_variant()

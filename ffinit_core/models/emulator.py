@@ -88,6 +88,22 @@ class Emulator:
         digest = hashlib.sha1(repr(sorted(self.profile.to_dict().items())).encode()).hexdigest()
         return f"{self.name}:seed{self.seed}:{digest[:10]}"
 
+    def cache_variant(self) -> str:
+        """The prediction cache's variant for this emulator: seed, profile and sequence.
+
+        An emulated prediction is a function of the sequence's truth (its depth and poses),
+        not only of the images and keyframe times the cache keys on: two synthetic sequences
+        with the same timestamps (they often start at t = 0) and similar first images must
+        not share entries, and neither may two calibrations of one profile. The truth digest
+        hashes the ground-truth trajectory, so a copy of a sequence elsewhere keeps its
+        entries.
+        """
+        gt = self.sequence.gt
+        h = hashlib.sha1(np.ascontiguousarray(gt.t_ns, dtype=np.int64).tobytes())
+        h.update(np.round(np.asarray(gt.p_G_I, dtype=np.float64), 9).tobytes())
+        h.update(np.round(np.asarray(gt.q_G_I, dtype=np.float64), 12).tobytes())
+        return f"{self.key().removeprefix(self.name + ':')}:gt{h.hexdigest()[:10]}"
+
     def predict(self, images: np.ndarray, camera, t_ns: np.ndarray) -> Prediction:
         """Point maps [N,H,W,3] in C0 and confidences [N,H,W] for the keyframes at t_ns.
 

@@ -3,7 +3,8 @@
 ``perfect``, ``vggt``, ``pi3`` (or ``emulator:<profile>``) give the emulator on the
 sequence's true depth. With a cache folder, a plain name replays predictions made elsewhere
 (e.g. real VGGT on a GPU machine) and never computes: ``CachedModel(None, dir, name)``; an
-``emulator:<profile>`` name with a cache folder computes with the emulator and stores.
+``emulator:<profile>`` name with a cache folder computes with the emulator and stores,
+keyed also by the profile's parameters and the sequence's truth (``Emulator.cache_variant``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def make_model(name: str, sequence, seed: int = 0, cache_dir: Path | str | None 
             from ffinit_core.models.emulator import Emulator
 
             inner = Emulator(sequence, profile, seed=seed)
-            return CachedModel(inner, cache_dir, inner.name, variant=f"seed{seed}")
+            return CachedModel(inner, cache_dir, inner.name, variant=inner.cache_variant())
         return CachedModel(None, cache_dir, name)
     if profile not in PROFILES:
         raise ConfigError(
