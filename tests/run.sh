@@ -16,4 +16,11 @@ fi
 python -m pip install -q torch==2.13.0
 python -m pip install -q -e ".[test,dev,models,cluster]"
 python -m pip install -q --no-deps depth-anything-3==0.1.1
-python -m pytest -q "$@"
+# The tests run in up to 4 processes (one per core; pytest-xdist), a test file per process so
+# its module fixtures are built once; FFINIT_TEST_JOBS=1 runs them in this process.
+jobs="${FFINIT_TEST_JOBS:-$(python -c 'import os; print(min(4, len(os.sched_getaffinity(0))))')}"
+if [ "$jobs" -gt 1 ]; then
+  python -m pytest -q -n "$jobs" --dist loadfile "$@"
+else
+  python -m pytest -q "$@"
+fi
