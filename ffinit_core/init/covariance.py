@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+from scipy.linalg import lapack
 
 from ffinit_core.init import checks, viba
 from ffinit_core.init.records import CovarianceResult, Failure, RefinedSolution
@@ -51,9 +52,8 @@ def _dense_marginal(refined: RefinedSolution, keys: list[int]) -> np.ndarray | s
     H = _information(refined, keys)
     if isinstance(H, str):
         return H
-    try:
-        L = np.linalg.cholesky(H)
-    except np.linalg.LinAlgError:
+    L, info = lapack.dpotrf(H, lower=True, clean=True)  # H = L Lᵀ (numpy's cholesky, less
+    if info != 0:  # wrapping: ~2x faster on this 85x85 matrix)
         return "the information matrix is not positive definite"
     pivot = np.diag(L) ** 2
     if not np.all(np.isfinite(pivot)) or np.any(pivot <= PIVOT_RTOL * np.diag(H)):

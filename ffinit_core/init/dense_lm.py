@@ -26,6 +26,7 @@ residuals, robust losses as rho).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -77,12 +78,12 @@ class LMResult:
 def solve_damped(H: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarray | None:
     """(H + diag(damping)) d = g by Cholesky; None when it is not positive definite."""
     M = H.copy()
-    M.flat[:: M.shape[0] + 1] += damping
+    M.reshape(-1)[:: M.shape[0] + 1] += damping
     c, info = lapack.dpotrf(M, lower=False, clean=False, overwrite_a=True)
     if info != 0:
         return None
     d, info = lapack.dpotrs(c, g, lower=False)
-    if info != 0 or not np.all(np.isfinite(d)):
+    if info != 0 or not math.isfinite(d.sum()):  # a sum is finite iff every entry is
         return None
     return d
 
@@ -108,7 +109,7 @@ def levenberg_marquardt(
         current = new_error
         H, g, half_bb = problem.linearize(state)
         linearizations += 1
-        diag = np.clip(np.diag(H), settings.min_diagonal, settings.max_diagonal)
+        diag = np.minimum(np.maximum(H.diagonal(), settings.min_diagonal), settings.max_diagonal)
         while True:  # the inner loop over lambda (gtsam's tryLambda)
             delta = solve_damped(H, g, lam * diag)
             success = stop = False

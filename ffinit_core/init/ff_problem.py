@@ -154,7 +154,8 @@ class FFProblem:
         self.keys, self.ordering, self._slices = _layout(ns, self.n_kf)
         # Linearization buffers and index maps (the maps shared by problems of the same
         # structure). Per frame, reduced columns [6 pose | 1 scratch | n² scales | b] (the
-        # scratch holds the scale derivative before it goes to its region's column) -> dense
+        # scratch holds the scale derivative, times a region one-hot it fills the scale
+        # columns: a sample's derivative lands in its region's column) -> dense
         # columns [X(0) 6 | X(i) 6 | s~ n² | b] through Pmap = blockdiag(P_i, 0, I, 1). Rows
         # on X(0) and s~ alone (gauge prior, scale rows): one small Jacobian Jx [4 + R,
         # 6 + n² + 1]. The frame and Jx Grams are summed into the augmented [H g; g' b'b]
@@ -165,17 +166,24 @@ class FFProblem:
         A = self._buf.A
         self._A3 = A.reshape(F, W, 2 * m)
         self._A3T = self._A3.transpose(0, 2, 1)
-        self._A6 = A[:, 6]
         self._Ab = A[:, -1]
-        Pmap, self._bins, base = _linear_maps(tuple(int(f) for f in rows.frames), ns, self.n_kf, m)
+        Pmap, self._bins = _linear_maps(tuple(int(f) for f in rows.frames), ns, self.n_kf)
         self._Pmap = Pmap.copy()  # its P_i blocks are written by every linearization
         self._P6 = rows.constant_pose_maps(self._Pmap[:, :6, :12])
         self._PmapT = self._Pmap.transpose(0, 2, 1)
-        self._scale_pos = (base + (rows.region[:, None, :] + 7) * (2 * m)).reshape(-1)
+        # onehot[f, r, 0, k] = 1 where sample k of frame slot f lies in region r (the padding
+        # repeats a real sample, its rows are 0 through the weight)
+        self._onehot = (rows.region[:, None, None, :] == np.arange(ns)[None, :, None, None]) * 1.0
+        self._A_scales = A[:, 7 : 7 + ns]
         Jx = self._Jx = np.zeros((4 + self.scale_Dw.shape[0], 7 + ns))
         Jx[4:, 6 : 6 + ns] = self.scale_Dw
         self._Jx_views = (Jx[0, :3], Jx[1:4, 3:6], Jx[1:4, -1], Jx[4:, 6:-1], Jx[4:, -1])
         self._JxT = Jx.T
+        # the bincount's weights: the frame Grams, then the Jx Gram (written in place)
+        E = Pmap.shape[2]
+        self._weights = np.empty(F * E * E + Jx.shape[1] ** 2)
+        self._w_frames = self._weights[: F * E * E].reshape(F, E, E)
+        self._w_x = self._weights[F * E * E :].reshape(Jx.shape[1], Jx.shape[1])
         self._D1 = (self.dim + 1) ** 2
 
     # ------------------------------------------------------------------ states
@@ -220,11 +228,11 @@ class FFProblem:
         ds = 0.5 * (1.0 + np.tanh(0.5 * state.s_tilde))  # as viba.softplus_scale
         # reprojection rows: robust-weighted reduced Jacobian and b, one Gram per frame
         sw = np.sqrt(ev.weight_of())
-        self.rows.reduced_jacobian(ev.at, ds, self._buf, row_scale=sw)
-        self._buf.A.reshape(-1)[self._scale_pos] = self._A6.reshape(-1)
+        A = self.rows.reduced_jacobian(ev.at, ds, self._buf, row_scale=sw)
+        np.multiply(A[:, 6:7], self._onehot, out=self._A_scales)  # d r / d s~ in its column
         np.multiply(sw, ev.at.ne, out=self._Ab)  # b = -sqrt(w) c r
         self.rows.pose_maps(ev.at, out=self._P6)
-        blocks = self._PmapT @ (self._A3 @ self._A3T) @ self._Pmap
+        np.matmul(self._PmapT @ (self._A3 @ self._A3T), self._Pmap, out=self._w_frames)
         # gauge prior and scale rows
         w = self.gauge_w
         j_rot, j_pos, b_pos, j_s, b_s = self._Jx_views
@@ -234,8 +242,8 @@ class FFProblem:
         np.multiply(ev.dp, -w, out=b_pos)
         np.multiply(self.scale_Dw, ds, out=j_s)
         np.negative(ev.r_s, out=b_s)
-        weights = np.concatenate([blocks.reshape(-1), (self._JxT @ self._Jx).reshape(-1)])
-        aug = np.bincount(self._bins, weights, minlength=self._D1).reshape(D + 1, D + 1)
+        np.matmul(self._JxT, self._Jx, out=self._w_x)
+        aug = np.bincount(self._bins, self._weights, minlength=self._D1).reshape(D + 1, D + 1)
         # inertial factors: gtsam's own linearization [H g; g' b'b] in the same layout
         # (gtsam's ordering X(0), V(0), B(0), ...; its b is ours: ns + 15 N = D)
         lin = self.inertial.linearize(state.values)
@@ -274,11 +282,10 @@ def _layout(ns: int, n_kf: int) -> tuple[list[int], gtsam.Ordering, list[slice]]
 
 
 @lru_cache(maxsize=32)
-def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int, m: int):
-    """For one structure: Pmap [F, 8+ns, 13+ns] (its P_i block left zero); the bins of
+def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int):
+    """For one structure: Pmap [F, 8+ns, 13+ns] (its P_i block left zero) and the bins of
     FFProblem.linearize (frame Grams, then the Jx Gram) in the augmented [H g; g' b'b]
-    (D+1)²; the flat index in the A buffer [F, 8+ns, 2, m] of column 0 of every row
-    (add 2m x column for another column)."""
+    (D+1)²."""
     F, W, E = len(frames), 8 + ns, 13 + ns
     D = ns + KF_DIM * n_kf
     Pmap = np.zeros((F, W, E))
@@ -288,10 +295,9 @@ def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int, m: int):
     cols = [np.r_[x0, ns + KF_DIM * f + np.arange(POSE), s_cols, D] for f in frames]
     cols.append(np.r_[x0, s_cols, D])  # Jx
     bins = np.concatenate([(c[:, None] * (D + 1) + c[None, :]).reshape(-1) for c in cols])
-    base = np.arange(F)[:, None, None] * (W * 2 * m) + np.arange(2 * m).reshape(1, 2, m)
-    for a in (bins, Pmap, base):
+    for a in (bins, Pmap):
         a.flags.writeable = False
-    return Pmap, bins, base
+    return Pmap, bins
 
 
 def _stack_scale_rows(scale_rows: list[ScaleRows], n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -43,28 +43,44 @@ for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
     _SKEW[_k, 3 * _i + _j], _SKEW[_k, 3 * _j + _i] = -1.0, 1.0
 
 
+#: The reduced Jacobian of every sample is linear in 15 per-sample numbers (the basis, rows
+#: of RowsAt.basis): [x w1, y w1, x w0, y w0, w0, w1, w2, x, y, 1, qc_x, qc_y, qc_z, x qc_z,
+#: y qc_z] with π = (x, y) and w = p_C + R_C_I p_I_C. _BASIS_TO_ROWS [14, 15] maps it to the
+#: 7 columns x 2 pixel rows (row 2c + r) before the f/z scale (module doc, reduced_jacobian).
+_BASIS_TO_ROWS = np.zeros((14, 15))
+for (_row, _j), _c in {
+    (0, 0): 1, (1, 1): 1, (1, 6): 1,  # G_c [w]x, column 0
+    (2, 2): -1, (2, 6): -1, (3, 3): -1,  # column 1
+    (4, 5): 1, (5, 4): -1,  # column 2
+    (6, 9): 1, (9, 9): 1,  # G_c: columns 3, 4
+    (10, 7): -1, (11, 8): -1,  # column 5
+    (12, 10): 1, (12, 13): -1, (13, 11): 1, (13, 14): -1,  # d r / d s (before ds)
+}.items():  # fmt: skip
+    _BASIS_TO_ROWS[_row, _j] = _c
+
+
 @dataclass
 class RowsAt:
     """The rows evaluated at one point: residuals and what their Jacobians need."""
 
     ne: np.ndarray  # [F,2,m] -c r: the weighted residual, negated (padding: weight 0)
-    xy: np.ndarray  # [F,2,m] π(p_C)
+    basis: np.ndarray  # [F,15,m] the Jacobian basis (_BASIS_TO_ROWS); xy, qc filled
+    xy: np.ndarray  # [F,2,m] π(p_C) (a view of basis)
     inv_z: np.ndarray  # [F,1,m] 1 / p_C,z
     p_C: np.ndarray  # [F,3,m]
-    qc: np.ndarray  # [F,3,m] M q
+    qc: np.ndarray  # [F,3,m] M q (a view of basis)
     M: np.ndarray  # [F,3,3] R_C_I R_Ii_I0
     dC: np.ndarray  # [F,3] R_C_I d
 
 
 class JacobianBuffer:
-    """A reduced-Jacobian buffer [F, width >= 7, 2, m] and views of its columns (made once:
-    the per-iteration writes then create no views). Entries [:, 4, 0] and [:, 3, 1] stay 0."""
+    """A reduced-Jacobian buffer A [F, width >= 7, 2, m] (columns 0-6: the reduced Jacobian,
+    the rest the caller's) and its views, made once."""
 
     def __init__(self, F: int, m: int, width: int = 7):
         self.A = A = np.zeros((F, width, 2, m))
-        self.c0, self.c0v, self.c1, self.c1u = A[:, 0], A[:, 0, 1], A[:, 1], A[:, 1, 0]
-        self.c2u, self.c2v, self.c3u, self.c4v = A[:, 2, 0], A[:, 2, 1], A[:, 3, 0], A[:, 4, 1]
-        self.c5, self.c6, self.c7 = A[:, 5], A[:, 6], A[:, :7]
+        self.rows7 = A[:, :7].reshape(F, 14, m)  # a view: row 2 c + r
+        self.c7, self.c6 = A[:, :7], A[:, 6]
 
 
 class ReprojectionRows:
@@ -146,14 +162,16 @@ class ReprojectionRows:
         M = B @ R[0]
         dC = (B @ (p[0] - p[fi])[:, :, None])[:, :, 0]  # R_C_I d
         t = M @ self.p_I_C + dC - self.t_IC  # R_C_I (R p_I_C + d - p_I_C)
-        qc = M @ self.q
+        basis = np.empty((M.shape[0], 15, self.q.shape[2]))
+        basis[:, 9] = 1.0
+        qc = np.matmul(M, self.q, out=basis[:, 10:13])
         p_C = s[self.region][:, None, :] * qc
         p_C += t[:, :, None]
         inv_z = 1.0 / p_C[:, 2:3]
-        xy = p_C[:, :2] * inv_z
+        xy = np.multiply(p_C[:, :2], inv_z, out=basis[:, 7:9])
         ne = xy * self.neg_fw
         ne += self.neg_czw
-        return RowsAt(ne, xy, inv_z, p_C, qc, M, dC)
+        return RowsAt(ne, basis, xy, inv_z, p_C, qc, M, dC)
 
     def pixel_residuals(self, at: RowsAt) -> np.ndarray:
         """[F,2,m] residuals in pixels (unweighted)."""
@@ -172,7 +190,8 @@ class ReprojectionRows:
         ds = ds/ds~ [n²]; unweighted, or times the weights and row_scale [F,2,m] if given.
 
         Both pixel rows of a sample are f/z times [π_t w1 + (v: w2), -π_t w0 - (u: w2),
-        (u: w1, v: -w0), (u: 1), (v: 1), -π_t, qc_t - π_t qc_z (times ds)], π = (x, y)."""
+        (u: w1, v: -w0), (u: 1), (v: 1), -π_t, qc_t - π_t qc_z (times ds)], π = (x, y):
+        linear in the basis of _BASIS_TO_ROWS, so all of them are one matrix product."""
         F, m = self.shape
         b = JacobianBuffer(F, m) if buf is None else buf
         if row_scale is None:
@@ -180,21 +199,13 @@ class ReprojectionRows:
         else:
             fz = self.fw * at.inv_z  # c f / z
             fz *= row_scale
-        w = at.p_C + self.t_IC3  # p_C + R_C_I p_I_C
-        pw = at.xy[:, :, None, :] * w[:, None, 0:2, :]  # [F,2,2,m]: π_t w_j
-        np.copyto(b.c0, pw[:, :, 1])
-        np.add(b.c0v, w[:, 2], out=b.c0v)
-        np.negative(pw[:, :, 0], out=b.c1)
-        np.subtract(b.c1u, w[:, 2], out=b.c1u)
-        np.copyto(b.c2u, w[:, 1])
-        np.negative(w[:, 0], out=b.c2v)
-        b.c3u.fill(1.0)
-        b.c4v.fill(1.0)
-        np.negative(at.xy, out=b.c5)
-        np.multiply(at.xy, at.qc[:, 2:3], out=b.c6)
-        np.subtract(at.qc[:, :2], b.c6, out=b.c6)
-        np.multiply(b.c6, ds[self.region][:, None, :], out=b.c6)
+        U = at.basis
+        np.add(at.p_C, self.t_IC3, out=U[:, 4:7])  # w
+        np.multiply(U[:, 5:3:-1, None], U[:, None, 7:9], out=U[:, 0:4].reshape(F, 2, 2, m))
+        np.multiply(U[:, 7:9], U[:, 12:13], out=U[:, 13:15])  # π_t qc_z
+        np.matmul(_BASIS_TO_ROWS, U, out=b.rows7)
         np.multiply(b.c7, fz[:, None], out=b.c7)
+        np.multiply(b.c6, ds[self.region][:, None, :], out=b.c6)
         return b.A
 
     def pose_maps(self, at: RowsAt, out: np.ndarray | None = None) -> np.ndarray:

@@ -24,7 +24,7 @@ import numpy as np
 
 from ffinit_core.init import viba
 from ffinit_core.init.dense_lm import LMSettings, levenberg_marquardt
-from ffinit_core.init.ff_problem import DenseInformation, FFProblem, ScaleRows
+from ffinit_core.init.ff_problem import DenseInformation, FFProblem, ScaleRows, poses_of
 from ffinit_core.init.ff_rows import ReprojectionRows
 from ffinit_core.init.records import (
     Failure,
@@ -278,13 +278,17 @@ def refine_ff(
             float(s_start[0]),
             viba.SCALE_EPS,
         )
-    graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    n_kf = viba.add_inertial(graph, values, preint, linear, config, calib)
-    # add_inertial adds the gauge prior first, then the inertial factors
+    # the inertial factors (the dense solver's gtsam part), then the whole graph: the gauge
+    # prior first (as add_inertial orders it), the inertial factors, the visual factors
     inertial = gtsam.NonlinearFactorGraph()
-    for k in range(1, graph.size()):
-        inertial.add(graph.at(k))
+    values = gtsam.Values()
+    n_kf = viba.add_inertial(inertial, values, preint, linear, config, calib, gauge=False)
+    R_p = poses_of(values, n_kf)[0][0]  # orthonormal(linear.R_G_Ii[0]), bit for bit
+    p_p = np.asarray(linear.p_G_Ii[0], float)
+    sigma_gauge = config.refine.prior_yaw_pos_sigma
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(viba.gauge_prior_factor(R_p, p_p, sigma_gauge, is_rotation=True))
+    graph.push_back(inertial)
     s_tilde0 = viba.inverse_softplus_scale(s_start)
     frames = np.asarray(samples.frame, dtype=np.int64)
     sel = (frames >= 1) & (frames < n_kf)
@@ -330,12 +334,8 @@ def refine_ff(
         r = rep.evaluate_all(vals.atPose3(viba.X(0)).matrix(), poses, s_tilde)[0]
         norms = np.linalg.norm(r, axis=1)  # rows in rep.core's sorted order
     else:
-        gauge = (
-            viba.orthonormal(linear.R_G_Ii[0]),
-            np.asarray(linear.p_G_Ii[0], float),
-            config.refine.prior_yaw_pos_sigma,
-        )
         rc = config.refine
+        gauge = (R_p, p_p, sigma_gauge)
         problem = FFProblem(
             inertial, n_kf, rep.core, rc.robust_loss, rc.robust_k, gauge, scale_rows
         )

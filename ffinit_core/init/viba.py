@@ -119,13 +119,17 @@ def robust_model(base: gtsam.noiseModel.Base, config: InitConfig) -> gtsam.noise
     return base
 
 
-def gauge_prior_factor(R_G_I0: np.ndarray, p_G_I0: np.ndarray, sigma: float) -> gtsam.Factor:
+def gauge_prior_factor(
+    R_G_I0: np.ndarray, p_G_I0: np.ndarray, sigma: float, is_rotation: bool = False
+) -> gtsam.Factor:
     """Prior on keyframe 0's yaw and position only; roll and pitch stay free.
 
     Residual [e_z · Log(R R_p^T), p - p_p]: the yaw error is the rotation error's component
     about G's z axis, so the prior has exactly zero information on roll and pitch.
+    R_p = orthonormal(R_G_I0), or R_G_I0 itself when the caller says it is a rotation
+    already (is_rotation: add_inertial's orthonormal_batch output, saving an SVD).
     """
-    R_p = orthonormal(R_G_I0)
+    R_p = np.asarray(R_G_I0, float) if is_rotation else orthonormal(R_G_I0)
     p_p = np.asarray(p_G_I0, dtype=np.float64)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
@@ -152,11 +156,13 @@ def add_inertial(
     linear: LinearSolution,
     config: InitConfig,
     calib: Calibration,
+    gauge: bool = True,
 ) -> int:
     """Keyframe states, the keyframe-0 prior, IMU and bias random-walk factors.
 
     Returns the number of keyframes N. States start from the linear solution, biases from
-    the preintegration's linearization point.
+    the preintegration's linearization point. gauge=False leaves out the keyframe-0 gauge
+    prior (gauge_prior_factor; the caller adds it, or handles it itself: init/ff_problem).
     """
     n_kf = int(np.asarray(linear.R_G_Ii).shape[0])
     b_a = np.asarray(preint.bias_accel, float)
@@ -167,9 +173,9 @@ def add_inertial(
         values.insert(X(i), gtsam.Pose3(gtsam.Rot3(R[i]), linear.p_G_Ii[i]))
         values.insert(V(i), np.asarray(linear.v_G_Ii[i], dtype=np.float64))
     values.insert(_bias_values(n_kf, np.concatenate([b_a, b_g])))
-    graph.add(
-        gauge_prior_factor(linear.R_G_Ii[0], linear.p_G_Ii[0], config.refine.prior_yaw_pos_sigma)
-    )
+    if gauge:  # R[0] is orthonormal(linear.R_G_Ii[0]), bit for bit (one batched SVD)
+        sigma = config.refine.prior_yaw_pos_sigma
+        graph.add(gauge_prior_factor(R[0], linear.p_G_Ii[0], sigma, is_rotation=True))
     bias_sigmas = np.array([config.refine.prior_ba_sigma] * 3 + [config.refine.prior_bg_sigma] * 3)
     graph.add(
         gtsam.PriorFactorConstantBias(B(0), bias0, gtsam.noiseModel.Diagonal.Sigmas(bias_sigmas))
@@ -269,9 +275,15 @@ def refined_solution(
 ) -> RefinedSolution:
     """RefinedSolution from the optimized values; v_I0, g_I0 in the refined I0 frame."""
     vals = outcome.values
-    R = np.stack([vals.atPose3(X(i)).rotation().matrix() for i in range(n_kf)])
-    p = np.stack([vals.atPose3(X(i)).translation() for i in range(n_kf)])
-    v = np.stack([vals.atVector(V(i)) for i in range(n_kf)])
+    poses = gtsam.utilities.extractPose3(vals)  # [N, 12]: R row-major, t (key order)
+    if poses.shape[0] == n_kf:  # only X(0..N-1): read in one call
+        R, p = poses[:, :9].reshape(n_kf, 3, 3), np.ascontiguousarray(poses[:, 9:])
+    else:
+        R = np.stack([vals.atPose3(X(i)).rotation().matrix() for i in range(n_kf)])
+        p = np.stack([vals.atPose3(X(i)).translation() for i in range(n_kf)])
+    v = gtsam.utilities.extractVectors(vals, "v")  # V(0..N-1) in key order
+    if v.shape != (n_kf, 3):
+        v = np.stack([vals.atVector(V(i)) for i in range(n_kf)])
     bias = vals.atConstantBias(B(n_kf - 1))
     return RefinedSolution(
         method=method,
