@@ -79,10 +79,7 @@ def solve_damped(H: np.ndarray, g: np.ndarray, damping: np.ndarray) -> np.ndarra
     """(H + diag(damping)) d = g by Cholesky; None when it is not positive definite."""
     M = H.copy()
     M.reshape(-1)[:: M.shape[0] + 1] += damping
-    c, info = lapack.dpotrf(M, lower=False, clean=False, overwrite_a=True)
-    if info != 0:
-        return None
-    d, info = lapack.dpotrs(c, g, lower=False)
+    _, d, info = lapack.dposv(M, g, lower=False, overwrite_a=True)  # Cholesky and solve
     if info != 0 or not math.isfinite(d.sum()):  # a sum is finite iff every entry is
         return None
     return d
