@@ -150,7 +150,8 @@ def make_cached_model(args: argparse.Namespace, sequence: Any, lazy: bool) -> An
     """The CachedModel that computes missing entries and stores them.
 
     Emulator profiles go through ``models.factory.make_model`` so the entries carry the
-    name and variant (seed, profile, sequence truth) that ``ffinit-run --model emulator:<profile> --cache`` looks up;
+    name and variant (seed, profile, sequence truth) that
+    ``ffinit-run --model emulator:<profile> --cache`` looks up;
     with ``--cache-name NAME`` they are stored as NAME, the way a replay-only
     ``--model NAME --cache DIR`` looks them up. Real models are stored under ``--model``
     (or ``--cache-name``). ``lazy``: return only (name, variant) without building a model.
