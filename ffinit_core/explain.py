@@ -37,8 +37,12 @@ every check of the attempt (``InitResult.checks``, ``Check.to_dict``) goes to
 from __future__ import annotations
 
 import dataclasses
+import io
+import logging
 import math
+import pickle
 import time
+import types
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,10 +53,20 @@ import numpy as np
 from ffinit_core.errors import FFInitError
 from ffinit_core.init.metrics import ERROR_KEYS
 from ffinit_core.methods import get_method
+from ffinit_core.methods.base import notify
 from ffinit_core.models.base import Prediction, camera_poses, depth_maps
 from ffinit_core.options import OPTIONS, InitConfig
 from ffinit_core.session import InitializerSession, PredictionMemo
+from ffinit_core.session_pool import (
+    SessionPool,
+    SessionSpec,
+    WorkerFailure,
+    resolve_jobs,
+    shared_pool,
+)
 from ffinit_core.types import NS_PER_S, ImuData
+
+log = logging.getLogger(__name__)
 
 #: Methods whose attempt samples the point maps and runs RANSAC (methods/stages.py
 #: feature_free_linear): the samples and RANSAC substitutions apply to them only.
@@ -462,6 +476,85 @@ def _noise_free(sequence: Any) -> Any | str:
 
 
 # ---------------------------------------------------------------------- the explanation
+def prepare_change(case: Case, names: tuple[str, ...]) -> Change | str:
+    """The change of these substitutions (one, or two combined), or why it is not possible."""
+    changes = []
+    for name in names:
+        try:
+            got = BY_NAME[name].prepare(case)
+        except Exception as exc:  # noqa: BLE001 - e.g. a model that cannot be built
+            got = f"{type(exc).__name__}: {exc}"
+        if isinstance(got, str):
+            return got
+        changes.append(got)
+    if len(changes) == 1:
+        return changes[0]
+    both = combine(*changes)
+    return "the two change the same ingredient differently" if both is None else both
+
+
+def run_change(
+    session: InitializerSession,
+    t_new_ns: int,
+    config: InitConfig,
+    change: Change,
+    observers: Sequence[Any] = (),
+) -> Outcome:
+    """One substituted attempt, flattened; an exception (e.g. an option the table refuses)
+    is its ``error`` outcome."""
+    try:
+        result = session.attempt(
+            t_new_ns, config.replace(**change.overrides), observers=tuple(observers),
+            model=change.model, sequence=change.sequence,
+        )  # fmt: skip
+        return Outcome.from_result(result)
+    except Exception as exc:  # noqa: BLE001
+        return Outcome(False, "error", f"error.{type(exc).__name__}", str(exc))
+
+
+def not_possible_why(outcome: Outcome) -> str | None:
+    """Why a substituted attempt that ran turns out not to be possible, or None."""
+    if outcome.reason == f"error.{SubstitutionNotPossible.__name__}":
+        return outcome.message
+    if outcome.reason == "error.DataError" and "no such entry" in outcome.message:
+        # a replay-only prediction cache (a real model): other keyframes are not in it
+        return "the prediction cache has no prediction of its keyframes (ffinit-predict)"
+    return None
+
+
+def choose_pairs(changes: dict[str, Change]) -> list[tuple[tuple[str, str], Change]]:
+    """The pairs to try (PAIRS order, at most MAX_PAIRS, both possible and compatible)."""
+    out: list[tuple[tuple[str, str], Change]] = []
+    for a, b in PAIRS:
+        if len(out) >= MAX_PAIRS:
+            break
+        if a in changes and b in changes:
+            both = combine(changes[a], changes[b])
+            if both is not None:
+                out.append(((a, b), both))
+    return out
+
+
+class _Trials:
+    """The trials of one explanation, in the order they were asked for; a trial whose
+    attempt shows it was not possible goes to ``late`` (listed after the prepared ones)."""
+
+    def __init__(self, base: Outcome):
+        self.base = base
+        self.trials: list[Trial] = []
+        self.late: list[dict] = []
+
+    def add(self, names: tuple[str, ...], label: str, outcome: Outcome) -> None:
+        why = not_possible_why(outcome)
+        if why is not None:
+            self.late.append({"name": "+".join(names), "label": label, "why": why})
+            return
+        causes = tuple(dict.fromkeys(BY_NAME[n].cause for n in names))
+        self.trials.append(
+            Trial(names, label, "+".join(causes), outcome, _delta(self.base, outcome))
+        )
+
+
 def explain_attempt(
     session: InitializerSession,
     t_new_ns: int,
@@ -470,75 +563,35 @@ def explain_attempt(
     original: Any = None,
     pairs: bool = True,
     observers_for: Callable[[str], Sequence[Any]] | None = None,
+    jobs: int | None = None,
+    pool: SessionPool | None = None,
 ) -> Explanation:
     """Explain the attempt at t_new_ns (see the module doc); never raises for a bad attempt.
 
     original: its InitResult when the caller has it (else it is run first). observers_for
     (label -> observers): e.g. the app's Rerun sink, to record every substituted attempt as
-    its own entity.
+    its own entity. jobs: worker processes for the substitutions (None: the cores; 1: one
+    after another in this session); pool: a SessionPool to use instead of the shared one.
+    The parallel path gives the same explanation as the serial one (times aside); a session
+    whose attempts cannot run in another process (see SessionSpec.of) runs serially.
     """
     t_all = time.perf_counter()
     config = config or session.config()
-
-    def run(label: str, change: Change | None) -> Any:
-        obs = tuple(observers_for(label)) if observers_for is not None else ()
-        if change is None:
-            return session.attempt(t_new_ns, config, observers=obs)
-        cfg = config.replace(**change.overrides)
-        return session.attempt(
-            t_new_ns, cfg, observers=obs, model=change.model, sequence=change.sequence
-        )
-
-    if original is None:
-        original = run("original", None)
-    base = Outcome.from_result(original)
-    t_window = int(original.t_new_ns)
-    case = Case(session, t_window, config)
-    changes: dict[str, Change] = {}
-    not_possible: list[dict] = []
-    for sub in SUBSTITUTIONS:
-        try:
-            got = sub.prepare(case)
-        except Exception as exc:  # noqa: BLE001 - e.g. a model that cannot be built
-            got = f"{type(exc).__name__}: {exc}"
-        if isinstance(got, str):
-            not_possible.append({"name": sub.name, "label": sub.title, "why": got})
+    if pool is None and resolve_jobs(jobs) > 1:
+        spec = SessionSpec.of(session)
+        if isinstance(spec, str):
+            log.info("the explanation runs in this process: %s", spec)
         else:
-            changes[sub.name] = got
-
-    trials: list[Trial] = []
-
-    def attempt(names: tuple[str, ...], change: Change) -> Trial | None:
-        try:
-            outcome = Outcome.from_result(run(change.label, change))
-        except Exception as exc:  # noqa: BLE001 - e.g. an option the table refuses
-            outcome = Outcome(False, "error", f"error.{type(exc).__name__}", str(exc))
-        why = None
-        if outcome.reason == f"error.{SubstitutionNotPossible.__name__}":
-            why = outcome.message
-        elif outcome.reason == "error.DataError" and "no such entry" in outcome.message:
-            # a replay-only prediction cache (a real model): other keyframes are not in it
-            why = "the prediction cache has no prediction of its keyframes (ffinit-predict)"
-        if why is not None:
-            not_possible.append({"name": "+".join(names), "label": change.label, "why": why})
-            return None
-        causes = tuple(dict.fromkeys(BY_NAME[n].cause for n in names))
-        trial = Trial(names, change.label, "+".join(causes), outcome, _delta(base, outcome))
-        trials.append(trial)
-        return trial
-
-    for name, change in changes.items():
-        attempt((name,), change)
-    if pairs and not _settled(base, trials):
-        tried = 0
-        for a, b in PAIRS:
-            if tried >= MAX_PAIRS:
-                break
-            if a in changes and b in changes:
-                both = combine(changes[a], changes[b])
-                if both is not None:
-                    attempt((a, b), both)
-                    tried += 1
+            pool = shared_pool(spec, resolve_jobs(jobs))
+    if pool is None:
+        original, base, trials, not_possible = _serial(
+            session, t_new_ns, config, original, pairs, observers_for
+        )
+    else:
+        original, base, trials, not_possible = _parallel(
+            pool, t_new_ns, config, original, pairs, observers_for
+        )
+    t_window = int(original.t_new_ns)
     cause, names, verdict = decide(base, trials)
     seq = session.sequence
     t_frames = getattr(getattr(seq, "frames", None), "t_ns", None)
@@ -557,6 +610,204 @@ def explain_attempt(
         explained_by=names,
         time_ms=1e3 * (time.perf_counter() - t_all),
     )
+
+
+def _serial(session, t_new_ns, config, original, pairs, observers_for) -> tuple:
+    """(original, its Outcome, trials, not possible): every attempt in this session, one
+    after another (they share its memo: the original prediction serves four of them)."""
+
+    def observers(label: str) -> tuple:
+        return tuple(observers_for(label)) if observers_for is not None else ()
+
+    if original is None:
+        original = session.attempt(t_new_ns, config, observers=observers("original"))
+    base = Outcome.from_result(original)
+    case = Case(session, int(original.t_new_ns), config)
+    changes: dict[str, Change] = {}
+    not_possible: list[dict] = []
+    for sub in SUBSTITUTIONS:
+        got = prepare_change(case, (sub.name,))
+        if isinstance(got, str):
+            not_possible.append({"name": sub.name, "label": sub.title, "why": got})
+        else:
+            changes[sub.name] = got
+    out = _Trials(base)
+    for name, change in changes.items():
+        out.add((name,), change.label,
+                run_change(session, t_new_ns, config, change, observers(change.label)))  # fmt: skip
+    if pairs and not _settled(base, out.trials):
+        for names, both in choose_pairs(changes):
+            out.add(names, both.label,
+                    run_change(session, t_new_ns, config, both, observers(both.label)))  # fmt: skip
+    return original, base, out.trials, not_possible + out.late
+
+
+# ---------------------------------------------------------------------- in worker processes
+@dataclass
+class TrialTask:
+    """One attempt of an explanation for a worker (plain data): names () is the original;
+    t_case_ns the window time the substitutions are prepared at."""
+
+    t_new_ns: int
+    t_case_ns: int
+    config: InitConfig
+    names: tuple[str, ...]
+    record: bool = False
+
+
+@dataclass
+class TrialReply:
+    """A worker's answer: the outcome, or why the substitution is not possible; ``shape``
+    (label, overrides, whether it replaces the model / the sequence) is what ``combine``
+    needs of its Change; ``stages``: the attempt's (stage, record) pairs, pickled one by one,
+    when recorded for the caller's observers."""
+
+    names: tuple[str, ...]
+    label: str
+    outcome: Outcome | None = None
+    why: str | None = None
+    shape: Change | None = None
+    t_window: int | None = None
+    model: str | None = None
+    stages: list[bytes] = field(default_factory=list)
+
+
+class _Recorder:
+    """An observer keeping (stage, record) for the caller's observers, in the worker. The
+    window's images are loaded (the app's sink shows them, and its loader does not pickle)."""
+
+    def __init__(self):
+        self.stages: list[tuple[str, Any]] = []
+
+    def on_stage(self, stage: str, record: Any) -> None:
+        if stage == "window" and hasattr(record, "keyframe_images"):
+            record.keyframe_images()
+        self.stages.append((stage, record))
+
+    def blobs(self) -> list[bytes]:
+        out = []
+        for item in self.stages:
+            try:
+                buf = io.BytesIO()
+                _PortablePickler(buf, pickle.HIGHEST_PROTOCOL).dump(item)
+                out.append(buf.getvalue())
+            except Exception:  # noqa: BLE001 - a record holding a live object: not shown
+                log.debug("stage %s does not pickle; not recorded", item[0], exc_info=True)
+        return out
+
+
+def _none() -> None:
+    return None
+
+
+class _PortablePickler(pickle.Pickler):
+    """Pickles a stage record with its local functions (a Window's loader) as None."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, types.FunctionType) and (
+            "<locals>" in obj.__qualname__ or obj.__name__ == "<lambda>"
+        ):
+            return _none, ()
+        return NotImplemented
+
+
+def run_trial(session: InitializerSession, task: TrialTask) -> TrialReply:
+    """One attempt of an explanation in a worker's own session (session_pool's fn)."""
+    rec = _Recorder() if task.record else None
+    obs = (rec,) if rec is not None else ()
+    if not task.names:
+        result = session.attempt(task.t_new_ns, task.config, observers=obs)
+        return TrialReply((), "original", Outcome.from_result(result),
+                          t_window=int(result.t_new_ns), model=str(result.model),
+                          stages=rec.blobs() if rec else [])  # fmt: skip
+    change = prepare_change(Case(session, task.t_case_ns, task.config), task.names)
+    if isinstance(change, str):
+        return TrialReply(task.names, BY_NAME[task.names[0]].title, why=change)
+    outcome = run_change(session, task.t_new_ns, task.config, change, obs)
+    shape = Change(change.label, dict(change.overrides),
+                   True if change.model is not None else None,
+                   True if change.sequence is not None else None)  # fmt: skip
+    return TrialReply(task.names, change.label, outcome, shape=shape,
+                      stages=rec.blobs() if rec else [])  # fmt: skip
+
+
+@dataclass
+class _Original:
+    """What the explanation needs of an original run in a worker (as of an InitResult)."""
+
+    t_new_ns: int
+    model: str
+
+
+def _failed(names: tuple[str, ...], got: WorkerFailure) -> TrialReply:
+    """A task that raised or whose worker died: that trial's ``error``."""
+    label = "original" if not names else " + ".join(BY_NAME[n].title for n in names)
+    outcome = Outcome(False, "error", f"error.{got.kind}", got.message)
+    return TrialReply(names, label, outcome)
+
+
+def _replay(replies: list[TrialReply], observers_for: Callable | None) -> None:
+    """The recorded stages to the caller's observers, one substituted attempt after another."""
+    if observers_for is None:
+        return
+    for r in replies:
+        if r.why is not None or r.outcome is None:
+            continue
+        observers = tuple(observers_for(r.label))
+        for blob in r.stages:
+            try:
+                stage, record = pickle.loads(blob)
+            except Exception:  # noqa: BLE001 - e.g. a partial of a local function
+                log.debug("a recorded stage of %s does not unpickle", r.label, exc_info=True)
+                continue
+            notify(observers, stage, record)
+
+
+def _parallel(pool, t_new_ns, config, original, pairs, observers_for) -> tuple:
+    """As ``_serial``, each attempt a task of the pool: the original and the singles at once,
+    then the pairs (they depend on the singles). The substitutions are prepared in the
+    worker at the nearest frame's time, as the serial path does (``Case.t_new_ns`` only
+    picks that frame: ``frames.nearest`` of t_new_ns and of the original's window end agree).
+    """
+    record = observers_for is not None
+    t_case = int(original.t_new_ns) if original is not None else int(t_new_ns)
+
+    def run(names_list: list[tuple[str, ...]]) -> list[TrialReply]:
+        tasks = [TrialTask(int(t_new_ns), t_case, config, n, record) for n in names_list]
+        got = pool.run(run_trial, tasks)
+        return [_failed(n, g) if isinstance(g, WorkerFailure) else g
+                for n, g in zip(names_list, got, strict=True)]  # fmt: skip
+
+    singles = [(s.name,) for s in SUBSTITUTIONS]
+    replies = run(([()] if original is None else []) + singles)
+    if original is None:
+        first, replies = replies[0], replies[1:]
+        original = _Original(first.t_window if first.t_window is not None else int(t_new_ns),
+                             first.model or config.model)  # fmt: skip
+        _replay([first], observers_for)
+        base = first.outcome
+    else:
+        base = Outcome.from_result(original)
+    _replay(replies, observers_for)
+    not_possible = [{"name": r.names[0], "label": r.label, "why": r.why}
+                    for r in replies if r.why is not None]  # fmt: skip
+    out = _Trials(base)
+    shapes: dict[str, Change] = {}
+    for r in replies:
+        if r.why is None:
+            out.add(r.names, r.label, r.outcome)
+            if r.shape is not None:
+                shapes[r.names[0]] = r.shape
+    if pairs and not _settled(base, out.trials):
+        chosen = choose_pairs(shapes)
+        pair_replies = run([names for names, _ in chosen])
+        _replay(pair_replies, observers_for)
+        for (names, _), r in zip(chosen, pair_replies, strict=True):
+            if r.why is not None:  # prepared in the parent's shapes, refused in the worker
+                out.late.append({"name": "+".join(names), "label": r.label, "why": r.why})
+            else:
+                out.add(names, r.label, r.outcome)
+    return original, base, out.trials, not_possible + out.late
 
 
 def _delta(base: Outcome, o: Outcome) -> dict:

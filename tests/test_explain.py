@@ -30,19 +30,21 @@ def clean_seq(sim_seq):
     return sim_seq(scene="room", duration_s=3.0, imu_noise=False, bias=False, seed=2)
 
 
-def _factory(overrides_by_name: dict, wrap=None):
+class Factory:
     """make_model for the session: named emulator profiles with overrides, else the default
-    factory; ``wrap`` applies to every model (a property of the data, not of one model)."""
+    factory; ``wrap`` applies to every model (a property of the data, not of one model). A
+    module-level class, so it pickles: the explanation's worker processes build the same."""
 
-    def make(name, sequence, seed, cache_dir):
-        if name in overrides_by_name:
-            base, over = overrides_by_name[name]
+    def __init__(self, overrides_by_name: dict, wrap=None):
+        self.overrides_by_name, self.wrap = overrides_by_name, wrap
+
+    def __call__(self, name, sequence, seed, cache_dir):
+        if name in self.overrides_by_name:
+            base, over = self.overrides_by_name[name]
             model = Emulator(sequence, resolve_profile(base, over), seed=seed)
         else:
             model = make_model(name, sequence, seed, cache_dir)
-        return wrap(model) if wrap is not None else model
-
-    return make
+        return self.wrap(model) if self.wrap is not None else model
 
 
 def _middle(session: InitializerSession) -> int:
@@ -50,9 +52,8 @@ def _middle(session: InitializerSession) -> int:
     return int(times[len(times) * 2 // 3])
 
 
-def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
-    """A large constant gyro bias added to the IMU and recorded in the truth: linearized at
-    zero the attempt fails or errs; with the true biases it succeeds within 0.2 deg."""
+def bias_case(clean_seq) -> tuple[InitializerSession, int]:
+    """A large constant gyro bias added to the IMU and recorded in the truth."""
     imu = clean_seq.imu
     gt = clean_seq.gt
     seq = dataclasses.replace(
@@ -61,7 +62,13 @@ def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
         gt=dataclasses.replace(gt, b_g=gt.b_g + LARGE_GYRO_BIAS, _cache={}),
     )
     session = InitializerSession(seq, base={"model": "perfect"})
-    e = explain_attempt(session, _middle(session))
+    return session, _middle(session)
+
+
+def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
+    """A large constant gyro bias added to the IMU and recorded in the truth: linearized at
+    zero the attempt fails or errs; with the true biases it succeeds within 0.2 deg."""
+    e = explain_attempt(*bias_case(clean_seq))
     assert not e.original.success, e.table()
     assert e.cause == "biases", e.table()
     assert e.explained_by == ("biases",)
@@ -73,20 +80,24 @@ def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
     assert "noise" in why and "spec" in why["noise"]
 
 
+def pose_case(clean_seq) -> tuple[InitializerSession, int]:
+    """The perfect emulator with a 2 deg per-frame pose error."""
+    make = Factory({"pose2": ("perfect", {"pose_rot_deg": 2.0})})
+    session = InitializerSession(clean_seq, base={"model": "pose2"}, make_model=make)
+    return session, _middle(session)
+
+
 def test_pose_error_of_the_model_is_explained_by_the_model(clean_seq):
     """The perfect emulator with a 2 deg per-frame pose error: only the model is wrong."""
-    make = _factory({"pose2": ("perfect", {"pose_rot_deg": 2.0})})
-    session = InitializerSession(clean_seq, base={"model": "pose2"}, make_model=make)
-    e = explain_attempt(session, _middle(session))
+    e = explain_attempt(*pose_case(clean_seq))
     assert not e.original.success, e.table()
     assert e.cause == "model", e.table()
     assert e.trial("model").outcome.gravity_deg < 0.2
 
 
-def test_too_little_rotation_is_explained_by_the_motion(clean_seq):
-    """The window with the least rotation of the sequence, the rotation threshold just above
-    it (so the gate refuses it by construction) and below the rotation of a window twice as
-    long: everything else ideal, the longer window succeeds."""
+def rotation_case(clean_seq) -> tuple[InitializerSession, int]:
+    """The window whose rotation grows most when it is twice as long, the rotation threshold
+    just above its own rotation (so the gate refuses it by construction)."""
     session = InitializerSession(clean_seq, base={"model": "perfect"})
     t_all = session.attempt_times(1.0)
     rot = lambda t, L: imu_mod.rotation_angle_deg(clean_seq.imu, int(t - L * 1e9), int(t))  # noqa: E731
@@ -96,7 +107,14 @@ def test_too_little_rotation_is_explained_by_the_motion(clean_seq):
     assert r10[k] > r05[k] + 2.0  # the sequence has a window that rotates more when longer
     threshold = float(r05[k] + 1.0)
     session.base["min_rotation"] = threshold
-    e = explain_attempt(session, int(t_all[k]))
+    return session, int(t_all[k])
+
+
+def test_too_little_rotation_is_explained_by_the_motion(clean_seq):
+    """The window with the least rotation of the sequence, the rotation threshold just above
+    it (so the gate refuses it by construction) and below the rotation of a window twice as
+    long: everything else ideal, the longer window succeeds."""
+    e = explain_attempt(*rotation_case(clean_seq))
     assert e.original.reason == "obs.low_rotation", e.table()
     assert e.cause == "motion", e.table()
     assert e.explained_by == ("window",)
@@ -125,29 +143,48 @@ class Outliers:
         return Prediction(pts, np.array(pred.conf), self.name, dict(pred.meta))
 
 
+def outlier_case(clean_seq) -> tuple[InitializerSession, int]:
+    """30 % gross outliers in every model's maps, RANSAC off, 2 samples per hypothesis."""
+    make = Factory({}, wrap=Outliers)
+    base = {"model": "perfect", "ransac": False, "ransac_samples": 2}
+    session = InitializerSession(clean_seq, base=base, make_model=make)
+    return session, _middle(session)
+
+
 def test_gross_outliers_without_ransac_are_explained_by_ransac(clean_seq):
     """30 % gross outliers in every model's maps (the perfect one too) and RANSAC off. Its
     hypotheses take 2 samples per frame (8 in all: 0.7^8 = 6 % of them are clean, so 200
     iterations find one); with the default 10 per frame (40: 0.7^40 ~ 1e-6) RANSAC itself
     could not cope, and the verdict would rightly be unexplained."""
-    make = _factory({}, wrap=Outliers)
-    base = {"model": "perfect", "ransac": False, "ransac_samples": 2}
-    session = InitializerSession(clean_seq, base=base, make_model=make)
-    e = explain_attempt(session, _middle(session))
+    e = explain_attempt(*outlier_case(clean_seq))
     assert not e.original.success, e.table()
     assert e.cause == "ransac", e.table()
     assert e.explained_by == ("ransac",)
     assert e.trial("ransac").outcome.success
 
 
+class OnTruth:
+    """make_model building the emulator on the full sequence (it needs the truth) for a
+    session that sees none."""
+
+    def __init__(self, full):
+        self.full = full
+
+    def __call__(self, name, sequence, seed, cache_dir):
+        return make_model(name, self.full, seed)
+
+
+def no_truth_case(clean_seq) -> tuple[InitializerSession, int]:
+    """No ground truth and no spec (a recording), an emulated VGGT."""
+    bare = dataclasses.replace(clean_seq, gt=None, spec=None, synthetic=False)
+    session = InitializerSession(bare, base={"model": "vggt"}, make_model=OnTruth(clean_seq))
+    return session, _middle(session)
+
+
 def test_without_truth_lists_what_was_not_possible_and_runs_the_rest(clean_seq):
     """No ground truth and no spec (a recording): model, biases and noise cannot be
     substituted, the option substitutions still run, and no error is invented."""
-    bare = dataclasses.replace(clean_seq, gt=None, spec=None, synthetic=False)
-    # the emulator needs the truth: it is built on the full sequence, the session sees none
-    make = lambda name, sequence, seed, cache: make_model(name, clean_seq, seed)  # noqa: E731
-    session = InitializerSession(bare, base={"model": "vggt"}, make_model=make)
-    e = explain_attempt(session, _middle(session))
+    e = explain_attempt(*no_truth_case(clean_seq))
     why = {n["name"]: n["why"] for n in e.not_possible}
     assert set(why) == {"model", "biases", "noise"}
     assert "ground truth" in why["model"] and "ground truth" in why["biases"]
@@ -223,3 +260,38 @@ def test_replayed_predictions_are_reused_and_missing_ones_listed(clean_seq, tmp_
     assert e.trial("biases") is not None and e.trial("model") is not None
     assert e.trial("model").outcome.reason != "error.DataError"
     assert stored() > before  # the perfect model's prediction was stored beside it
+
+
+def _without_times(d):
+    """An explanation's dict without its wall-clock times (they differ run to run)."""
+    if isinstance(d, dict):
+        return {k: _without_times(v) for k, v in d.items() if k != "time_ms"}
+    if isinstance(d, list):
+        return [_without_times(v) for v in d]
+    return d
+
+
+@pytest.mark.parametrize(
+    "case, cause",
+    [(bias_case, "biases"), (pose_case, "model"), (rotation_case, "motion"),
+     (outlier_case, "ransac"), (no_truth_case, None)],
+    ids=["biases", "model", "motion", "ransac", "no-truth"],
+)  # fmt: skip
+def test_parallel_explanation_is_the_serial_one(clean_seq, case, cause):
+    """The substitutions run in 2 worker processes (each its own session, built from the
+    pickled sequence and factory) give the serial explanation: the same verdict, trials,
+    outcomes, errors, checks and not-possible list, in the same order (times aside); the
+    verdict is the one known by construction."""
+    from ffinit_core.session_pool import SessionPool, SessionSpec
+
+    session, t = case(clean_seq)
+    serial = explain_attempt(session, t, jobs=1)
+    spec = SessionSpec.of(session)
+    assert not isinstance(spec, str), spec
+    with SessionPool(spec, 2) as pool:
+        parallel = explain_attempt(session, t, pool=pool)
+        assert pool.tasks_run >= 1 + len(parallel.trials)  # the attempts ran in the workers
+        assert pool.restarts == 0
+    if cause is not None:
+        assert serial.cause == cause, serial.table()
+    assert _without_times(parallel.to_dict()) == _without_times(serial.to_dict())

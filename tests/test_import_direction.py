@@ -31,9 +31,10 @@ LAYERS = {
     "methods": 7,
     "pipeline": 8,
     "session": 9,
-    "track": 10,
-    "explain": 10,
-    "eval": 11,
+    "session_pool": 10,
+    "track": 11,
+    "explain": 11,
+    "eval": 12,
 }
 UI = ("app", "layouts", "rerun", "viser", "rerun_bindings")
 
