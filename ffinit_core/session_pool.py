@@ -13,10 +13,13 @@ its worker), and a threaded process must not be forked. A worker that dies (a cr
 signal, ``os._exit``) turns its task into a ``WorkerFailure`` and is restarted; an exception
 raised by ``fn`` comes back as a WorkerFailure too: ``run`` never raises for a task.
 
-No worker outlives the process that owns the pool: the kernel kills it when its parent (the
-fork server, which itself exits when the owner dies) goes (``PR_SET_PDEATHSIG``, as
-app/cli_viz.py does for the Rerun child), an idle worker also ends on the EOF of its pipe,
-and ``close`` (also at interpreter exit) stops every worker.
+No worker outlives the process that owns the pool: a thread in each worker watches the owner
+and ends the worker when it dies, the kernel kills a worker whose parent dies
+(``PR_SET_PDEATHSIG``, as app/cli_viz.py does for the Rerun child), an idle worker also ends
+on the EOF of its pipe, and ``close`` (also at interpreter exit) stops every worker.
+
+Like every spawn / forkserver pool, a worker imports the owner's ``__main__`` module: a
+script that explains in parallel needs ``if __name__ == "__main__":``.
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ import logging
 import multiprocessing as mp
 import os
 import pickle
+import select
 import signal
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -42,6 +47,8 @@ log = logging.getLogger(__name__)
 
 #: prctl option: the signal the kernel sends this process when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
+#: Seconds between two looks at the owner where pidfd_open is missing.
+OWNER_POLL_S = 0.5
 #: Seconds close() waits for a worker to stop by itself before it is killed.
 CLOSE_WAIT_S = 2.0
 #: Modules the fork server imports once, so a (re)started worker forks with them loaded.
@@ -116,27 +123,48 @@ class WorkerFailure:
 
 
 # ---------------------------------------------------------------------- worker side
-def _die_with_parent(owner_pid: int) -> None:
-    """SIGKILL from the kernel when this worker's parent (the fork server, or the owner with
-    spawn) dies; an owner already gone ends the worker now."""
+def _die_with_owner(owner_pid: int) -> None:
+    """End this worker when the owner dies, however hard (kill -9, a test failing mid-way).
+
+    The kernel SIGKILLs it when its parent dies (``PR_SET_PDEATHSIG``): the owner with spawn,
+    the fork server with forkserver. But the fork server only exits once every worker has
+    closed its copy of the server's "alive" pipe, so a worker busy with a task would keep it
+    (and itself) alive: a daemon thread also watches the owner (a pidfd, readable when the
+    owner exits; else a poll every half second) and ends the worker at once."""
     try:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the pipe's EOF still ends an idle worker
+    except (OSError, AttributeError):  # not Linux: the watch below still ends it
         pass
     try:
-        os.kill(owner_pid, 0)
+        fd: int | None = os.pidfd_open(owner_pid)
     except ProcessLookupError:
+        os._exit(1)  # already gone
+    except (AttributeError, OSError):
+        fd = None
+
+    def watch() -> None:
+        if fd is not None:
+            select.select([fd], [], [])
+        else:
+            while True:
+                time.sleep(OWNER_POLL_S)
+                try:
+                    os.kill(owner_pid, 0)
+                except ProcessLookupError:
+                    break
+                except PermissionError:
+                    pass
         os._exit(1)
-    except PermissionError:
-        pass
+
+    threading.Thread(target=watch, name="ffinit-owner-watch", daemon=True).start()
 
 
 def _worker_main(conn: Any, spec: SessionSpec, owner_pid: int) -> None:
     """Build the session, then answer (fn, task) messages until None or EOF."""
-    _die_with_parent(owner_pid)
+    _die_with_owner(owner_pid)
     try:
         session: InitializerSession | BaseException = spec.build()
     except Exception as exc:  # noqa: BLE001 - every task reports it

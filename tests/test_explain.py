@@ -7,6 +7,7 @@ so the verdict has one right answer; the errors are checked against the simulato
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -295,3 +296,43 @@ def test_parallel_explanation_is_the_serial_one(clean_seq, case, cause):
     if cause is not None:
         assert serial.cause == cause, serial.table()
     assert _without_times(parallel.to_dict()) == _without_times(serial.to_dict())
+
+
+class ExitOnPerfect(Factory):
+    """Factory whose perfect model kills the process building it (``os._exit``): in the
+    parallel path, the worker that runs the model substitution."""
+
+    def __call__(self, name, sequence, seed, cache_dir):
+        if name.removeprefix("emulator:") == "perfect":
+            os._exit(9)
+        return super().__call__(name, sequence, seed, cache_dir)
+
+
+def test_a_substitution_that_kills_its_worker_is_that_trials_error(clean_seq):
+    """The pose-error case with a model substitution that kills its worker: that trial (and
+    every pair with it) is an error, the pool restarts the worker, the other substitutions
+    give what they give in the serial explanation of the same case, and the next
+    explanation on the same pool runs."""
+    from ffinit_core.session_pool import SessionPool, SessionSpec
+
+    overrides = {"pose2": ("perfect", {"pose_rot_deg": 2.0})}
+    reference = explain_attempt(*pose_case(clean_seq), jobs=1)
+    session = InitializerSession(clean_seq, base={"model": "pose2"},
+                                 make_model=ExitOnPerfect(overrides))  # fmt: skip
+    t = _middle(session)
+    with SessionPool(SessionSpec.of(session), 2) as pool:
+        e = explain_attempt(session, t, pool=pool)
+        died = [x for x in e.trials if x.outcome.reason == "error.WorkerDied"]
+        assert e.trial("model") in died and all("model" in x.names for x in died)
+        assert "exit code 9" in e.trial("model").outcome.message
+        assert pool.restarts == len(died)
+        assert e.cause != "model"
+        for x in reference.trials:
+            if x.names != ("model",):
+                got = e.trial(*x.names)
+                assert _without_times(dataclasses.asdict(got)) == _without_times(
+                    dataclasses.asdict(x)
+                )
+        again = explain_attempt(session, t, pool=pool)
+        assert pool.restarts == 2 * len(died)
+        assert _without_times(again.to_dict()) == _without_times(e.to_dict())
