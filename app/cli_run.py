@@ -2,7 +2,7 @@
 
     ffinit-run --seq room1 --t 12.5 [--method ff] [--model vggt] [--seed 0]
                [--K 100 --window 0.5 --keyframes 5 ...] [--set NAME=VALUE] [--json] [--track]
-               [--explain]
+               [--explain [--jobs N]]
 
 A thin shell over one ``InitializerSession.attempt``; every option of the table is a flag
 (``--describe`` lists them). The launcher's error boundary: a known problem is one line on
@@ -11,7 +11,8 @@ with exit code 1. ``--track`` also runs the VIO from a successful attempt over t
 (10 s from the window start; docs/tracking.md) and reports Traj. ATE and the track's failure;
 the exit code is then 0 only for the paper's success (initialized and tracked). ``--explain``
 re-runs the attempt with each ingredient replaced by its ideal (ffinit_core.explain) and
-prints the table and the verdict (``--json``: under "explanation").
+prints the table and the verdict (``--json``: under "explanation"); its substituted attempts
+run in ``--jobs`` worker processes (default: the cores; 1: one after another, here).
 """
 
 from __future__ import annotations
@@ -45,6 +46,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="why did it fail? re-run with each ingredient ideal (docs/explain.md)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="--explain: worker processes for the substituted attempts (default: the cores; "
+        "1: one after another in this process)",
+    )
     add_option_arguments(p)
     return p
 
@@ -54,7 +62,9 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
     its explanation, as ``out["explanation"]``)."""
     from ffinit_core.models.factory import EMULATOR_PROFILES
     from ffinit_core.session import InitializerSession, load_sequence
+    from ffinit_core.session_pool import resolve_jobs
 
+    jobs = resolve_jobs(getattr(args, "jobs", None))  # a bad --jobs before any work
     seq = load_sequence(args.seq, args.data_root)
     session = InitializerSession(
         seq, base=option_overrides(args), config_file=args.config, cache_dir=args.cache
@@ -81,7 +91,8 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
     if getattr(args, "explain", False):
         from ffinit_core.explain import explain_attempt
 
-        out["explanation"] = explain_attempt(session, t_new_ns, cfg, original=result).to_dict()
+        e = explain_attempt(session, t_new_ns, cfg, original=result, jobs=jobs)
+        out["explanation"] = e.to_dict()
     return out, result
 
 

@@ -41,9 +41,12 @@ def run_explain(
     *,
     original: Any = None,
     observers_for: Callable[[str], Sequence[Any]] | None = None,
+    jobs: int | None = None,
 ) -> ExplainOutcome:
     """Explain the attempt at ``window_index`` with option overrides ``params`` (the panel's);
-    ``original``: its InitResult when the panel already has it (saves one attempt)."""
+    ``original``: its InitResult when the panel already has it (saves one attempt); jobs:
+    worker processes for the substituted attempts (None: the cores; 1: in this process).
+    The caller's thread waits for them (the panel's worker thread, never its UI thread)."""
     start = time.perf_counter()
     try:
         config = session.config(params)
@@ -52,8 +55,9 @@ def run_explain(
         return ExplainOutcome(window_index, 0, None, f"{exc}")
     try:
         e = explain_attempt(
-            session, t_new_ns, config, original=original, observers_for=observers_for
-        )
+            session, t_new_ns, config, original=original, observers_for=observers_for,
+            jobs=jobs,
+        )  # fmt: skip
     except Exception as exc:  # noqa: BLE001 - a bug is shown, the app goes on
         log.exception("the explanation at %d raised", t_new_ns)
         return ExplainOutcome(window_index, t_new_ns, None, f"{type(exc).__name__}: {exc}")

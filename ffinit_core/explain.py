@@ -701,12 +701,17 @@ def _none() -> None:
 
 
 class _PortablePickler(pickle.Pickler):
-    """Pickles a stage record with its local functions (a Window's loader) as None."""
+    """Pickles a stage record with what cannot cross, or is not shown, as None: local
+    functions (a Window's loader) and the solver's gtsam objects (RefinedSolution's graph,
+    values and information: the covariance stage's opaque problem; a graph of custom
+    factors does not pickle)."""
 
     def reducer_override(self, obj: Any) -> Any:
         if isinstance(obj, types.FunctionType) and (
             "<locals>" in obj.__qualname__ or obj.__name__ == "<lambda>"
         ):
+            return _none, ()
+        if type(obj).__module__.startswith("gtsam"):
             return _none, ()
         return NotImplemented
 

@@ -97,3 +97,55 @@ def test_memoized_prediction_gives_the_same_attempt_as_a_fresh_model(sim_seq):
     assert again.success == fresh.success and again.failure == fresh.failure
     for key, value in fresh.errors.items():
         assert again.errors[key] == value, key
+
+
+def _why_recording(sequence, t_new_ns: int, **explain_kw):
+    """A "why?" recorded as the panel's WhyRecorder does it (one Rerun attempt per
+    substituted attempt) into a memory recording: (explanation, entities)."""
+    from ffinit_core.explain import explain_attempt
+
+    rec = new_stream()
+    mem = rec.memory_recording()
+    sink = RerunSink(rec, sequence=sequence, grid=model_grid_for(sequence))
+    state = {"attempt": 0, "open": False}
+
+    def observers_for(label):
+        if state["open"]:
+            sink.end_attempt()
+        sink.begin_attempt(state["attempt"], t_new_ns, {"why": label})
+        state["attempt"] += 1
+        state["open"] = True
+        return (sink,)
+
+    session = InitializerSession(sequence, base={"model": "vggt", "keyframes": 5})
+    e = explain_attempt(session, t_new_ns, observers_for=observers_for, **explain_kw)
+    sink.end_attempt()
+    rec.flush()
+    return e, read_rrd_bytes(mem.drain_as_bytes())
+
+
+def test_parallel_why_records_the_serial_entities(sim_seq):
+    """The panel's "why?" with the Rerun sink, its substituted attempts run in 2 worker
+    processes: the sink receives their stages afterwards and records the same attempts as
+    the serial path: the same titles, the same drawn gravity arrows (whose angle to the true
+    one is each attempt's gravity error) and the same keyframe images."""
+    from ffinit_core.session_pool import SessionPool, SessionSpec
+
+    seq = sim_seq(duration_s=2.0)
+    t = int(attempt_times(seq.frames.t_ns, 0.5)[10])
+    e1, serial = _why_recording(seq, t, jobs=1)
+    spec = SessionSpec.of(InitializerSession(seq))
+    with SessionPool(spec, 2) as pool:
+        e2, parallel = _why_recording(seq, t, pool=pool)
+    assert e1.verdict == e2.verdict and len(e1.trials) == len(e2.trials) >= 4
+    assert set(parallel) == set(serial)
+    for path, comp in [("world/gravity/refined", "Arrows3D:vectors"),
+                       ("world/gravity/truth", "Arrows3D:vectors"),
+                       ("world/keyframes/estimate/kf2/image", "EncodedImage:blob")]:  # fmt: skip
+        a, b = column(serial[path], comp), column(parallel[path], comp)
+        assert len(a) >= 2 and a == b, path  # the original and substituted attempts
+    titles = [x for x in serial if x.startswith("diagnostics")]
+    for path in titles:
+        assert column(serial[path], "TextDocument:text") == column(
+            parallel[path], "TextDocument:text"
+        )

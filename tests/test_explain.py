@@ -336,3 +336,40 @@ def test_a_substitution_that_kills_its_worker_is_that_trials_error(clean_seq):
         again = explain_attempt(session, t, pool=pool)
         assert pool.restarts == 2 * len(died)
         assert _without_times(again.to_dict()) == _without_times(e.to_dict())
+
+
+class StageLog:
+    """observers_for keeping (label, stage, record) of every attempt it is asked for."""
+
+    def __init__(self):
+        self.seen: list[tuple[str, str, object]] = []
+
+    def __call__(self, label: str):
+        seen = self.seen
+
+        class One:
+            def on_stage(self, stage, record):
+                seen.append((label, stage, record))
+
+        return (One(),)
+
+
+def test_parallel_stages_reach_the_observers_as_in_serial(clean_seq):
+    """With observers (the app's Rerun sink), the stages recorded in the workers are replayed
+    to the caller's observers: the same attempts in the same order, each with the same
+    stages, the same keyframe images and the same errors as the serial explanation's."""
+    from ffinit_core.session_pool import SessionPool, SessionSpec
+
+    session, t = bias_case(clean_seq)
+    serial, parallel = StageLog(), StageLog()
+    explain_attempt(session, t, jobs=1, observers_for=serial)
+    with SessionPool(SessionSpec.of(session), 2) as pool:
+        explain_attempt(session, t, pool=pool, observers_for=parallel)
+    assert [s[:2] for s in parallel.seen] == [s[:2] for s in serial.seen]
+    labels = [s[0] for s in serial.seen if s[1] == "result"]
+    assert labels[0] == "original" and "the true biases" in labels
+    for (_, stage, a), (_, _, b) in zip(serial.seen, parallel.seen, strict=True):
+        if stage == "window":
+            assert np.array_equal(a.keyframe_images(), b.keyframe_images())
+        elif stage == "result":
+            assert a.errors == b.errors and a.failure == b.failure

@@ -79,7 +79,9 @@ def explain_unit(source: Any, unit: ExplainUnit) -> dict:
 
     session = source.session(unit.seq)
     cfg = source.config(unit.seq, unit.method)
-    e = explain_attempt(session, unit.t_new_ns, cfg).to_dict()
+    # jobs=1: the run parallelises over attempts (--jobs, the engine's processes); a pool of
+    # substitutions inside each of them would only oversubscribe the cores
+    e = explain_attempt(session, unit.t_new_ns, cfg, jobs=1).to_dict()
     return {"seq": unit.seq, "sweep": unit.sweep, "t_new_key": unit.t_new_ns, **{
         k: v for k, v in e.items() if k != "seq"}}  # fmt: skip
 
