@@ -28,6 +28,17 @@ error. Pairs run only when no single answers. A substitution the data do not all
 ground truth, no spec, a method that samples no point maps) is listed with the reason and
 the others still run.
 
+The attempts are independent but for the pairs, which depend on the singles' outcomes: with
+``jobs`` > 1 (default: the cores) the original and the singles run at once in the worker
+processes of a ``session_pool.SessionPool`` (each its own session on the same sequence:
+the frame cache, the emulator and the window memo are not thread-safe), then the pairs.
+Only plain data crosses: the task (``TrialTask``: time, config, substitution names; the
+worker prepares the Change itself), the answer (``TrialReply``: the Outcome, or why not
+possible, and the Change's shape for ``combine``), and, when the caller has observers,
+every stage record, replayed to them afterwards in the serial order. The explanation is
+the serial one (``jobs=1``), times aside. A worker that crashes or dies makes that trial an
+``error`` (``error.WorkerDied``) and is restarted.
+
 Nothing here imports a UI; the result (``Explanation``) is plain data (``to_dict``). The
 failing check is read from ``InitResult.failure`` (category, reason, measured, threshold);
 every check of the attempt (``InitResult.checks``, ``Check.to_dict``) goes to
@@ -341,17 +352,20 @@ class Substitution:
     cause: str
     title: str  # what it is, for the not-possible list
     prepare: Callable[[Case], Change | str]
+    #: the original's prediction serves it (the same model and keyframes): in parallel it
+    #: runs in the original's worker, after it, so the prediction is made once
+    keeps_prediction: bool = True
 
 
 SUBSTITUTIONS: tuple[Substitution, ...] = (
-    Substitution("model", "model", "the ideal model", _sub_model),
+    Substitution("model", "model", "the ideal model", _sub_model, False),
     Substitution("biases", "biases", "the true biases", _sub_biases),
     Substitution("noise", "noise", "a noise-free IMU", _sub_noise),
     Substitution("samples", "samples", "more samples", _sub_samples),
     Substitution("ransac", "ransac", "RANSAC toggled", _sub_ransac),
     Substitution("ransac_it", "ransac", "more RANSAC iterations", _sub_ransac_iterations),
-    Substitution("window", "motion", "a longer window", _sub_window),
-    Substitution("keyframes", "motion", "more keyframes", _sub_keyframes),
+    Substitution("window", "motion", "a longer window", _sub_window, False),
+    Substitution("keyframes", "motion", "more keyframes", _sub_keyframes, False),
 )
 BY_NAME = {s.name: s for s in SUBSTITUTIONS}
 
@@ -768,31 +782,52 @@ def _replay(replies: list[TrialReply], observers_for: Callable | None) -> None:
             notify(observers, stage, record)
 
 
+def run_chain(session: InitializerSession, tasks: list[TrialTask]) -> list[TrialReply]:
+    """Attempts one after another in one worker (they share its session's memo)."""
+    return [run_trial(session, task) for task in tasks]
+
+
 def _parallel(pool, t_new_ns, config, original, pairs, observers_for) -> tuple:
-    """As ``_serial``, each attempt a task of the pool: the original and the singles at once,
-    then the pairs (they depend on the singles). The substitutions are prepared in the
-    worker at the nearest frame's time, as the serial path does (``Case.t_new_ns`` only
-    picks that frame: ``frames.nearest`` of t_new_ns and of the original's window end agree).
+    """As ``_serial``, the attempts run by the pool: the original and the singles at once,
+    then the pairs (they depend on the singles). The original and the singles its
+    prediction serves (``keeps_prediction``) are one chain, run in one worker so that the
+    prediction is made once; the model, the longer window and the keyframes (a prediction
+    each) are tasks of their own. The substitutions are prepared in the worker at the
+    nearest frame's time, as the serial path does (``Case.t_new_ns`` only picks that frame:
+    ``frames.nearest`` of t_new_ns and of the original's window end agree).
     """
     record = observers_for is not None
     t_case = int(original.t_new_ns) if original is not None else int(t_new_ns)
 
-    def run(names_list: list[tuple[str, ...]]) -> list[TrialReply]:
-        tasks = [TrialTask(int(t_new_ns), t_case, config, n, record) for n in names_list]
-        got = pool.run(run_trial, tasks)
-        return [_failed(n, g) if isinstance(g, WorkerFailure) else g
-                for n, g in zip(names_list, got, strict=True)]  # fmt: skip
+    def task(names: tuple[str, ...]) -> TrialTask:
+        return TrialTask(int(t_new_ns), t_case, config, names, record)
 
-    singles = [(s.name,) for s in SUBSTITUTIONS]
-    replies = run(([()] if original is None else []) + singles)
+    def run(chains: list[list[tuple[str, ...]]]) -> dict[tuple[str, ...], TrialReply]:
+        """Each chain in one worker; a chain lost to a crash runs again one attempt per
+        task, so that only the attempt that crashed is lost."""
+        got = pool.run(run_chain, [[task(n) for n in chain] for chain in chains])
+        out: dict[tuple[str, ...], TrialReply] = {}
+        for chain, replies in zip(chains, got, strict=True):
+            if isinstance(replies, WorkerFailure) and len(chain) > 1:
+                replies = pool.run(run_trial, [task(n) for n in chain])
+            elif isinstance(replies, WorkerFailure):
+                replies = [replies]
+            for n, r in zip(chain, replies, strict=True):
+                out[n] = _failed(n, r) if isinstance(r, WorkerFailure) else r
+        return out
+
+    keep = [(s.name,) for s in SUBSTITUTIONS if s.keeps_prediction]
+    own = [[(s.name,)] for s in SUBSTITUTIONS if not s.keeps_prediction]
+    got = run([([()] if original is None else []) + keep] + own)
     if original is None:
-        first, replies = replies[0], replies[1:]
+        first = got[()]
         original = _Original(first.t_window if first.t_window is not None else int(t_new_ns),
                              first.model or config.model)  # fmt: skip
         _replay([first], observers_for)
         base = first.outcome
     else:
         base = Outcome.from_result(original)
+    replies = [got[(s.name,)] for s in SUBSTITUTIONS]  # the serial order
     _replay(replies, observers_for)
     not_possible = [{"name": r.names[0], "label": r.label, "why": r.why}
                     for r in replies if r.why is not None]  # fmt: skip
@@ -804,10 +839,11 @@ def _parallel(pool, t_new_ns, config, original, pairs, observers_for) -> tuple:
             if r.shape is not None:
                 shapes[r.names[0]] = r.shape
     if pairs and not _settled(base, out.trials):
-        chosen = choose_pairs(shapes)
-        pair_replies = run([names for names, _ in chosen])
-        _replay(pair_replies, observers_for)
-        for (names, _), r in zip(chosen, pair_replies, strict=True):
+        chosen = [names for names, _ in choose_pairs(shapes)]
+        got = run([[names] for names in chosen])
+        _replay([got[n] for n in chosen], observers_for)
+        for names in chosen:
+            r = got[names]
             if r.why is not None:  # prepared in the parent's shapes, refused in the worker
                 out.late.append({"name": "+".join(names), "label": r.label, "why": r.why})
             else:
@@ -921,10 +957,17 @@ __all__ = [
     "Outcome",
     "SubstitutionNotPossible",
     "Trial",
+    "TrialReply",
+    "TrialTask",
     "TruePosesModel",
+    "choose_pairs",
     "decide",
     "explain_attempt",
     "explanation_from_dict",
     "noise_free_sequence",
+    "prepare_change",
+    "run_chain",
+    "run_change",
+    "run_trial",
     "true_relative_poses",
 ]

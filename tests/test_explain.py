@@ -291,7 +291,7 @@ def test_parallel_explanation_is_the_serial_one(clean_seq, case, cause):
     assert not isinstance(spec, str), spec
     with SessionPool(spec, 2) as pool:
         parallel = explain_attempt(session, t, pool=pool)
-        assert pool.tasks_run >= 1 + len(parallel.trials)  # the attempts ran in the workers
+        assert pool.tasks_run >= 4  # the original and its chain, the model, window, keyframes
         assert pool.restarts == 0
     if cause is not None:
         assert serial.cause == cause, serial.table()
