@@ -782,6 +782,14 @@ def _replay(replies: list[TrialReply], observers_for: Callable | None) -> None:
             notify(observers, stage, record)
 
 
+#: The substitutions that make their own prediction, longest first (see _parallel).
+LONGEST_FIRST = ("keyframes", "window", "model")
+
+
+def _longest_first(name: str) -> int:
+    return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+
+
 def run_chain(session: InitializerSession, tasks: list[TrialTask]) -> list[TrialReply]:
     """Attempts one after another in one worker (they share its session's memo)."""
     return [run_trial(session, task) for task in tasks]
@@ -792,7 +800,10 @@ def _parallel(pool, t_new_ns, config, original, pairs, observers_for) -> tuple:
     then the pairs (they depend on the singles). The original and the singles its
     prediction serves (``keeps_prediction``) are one chain, run in one worker so that the
     prediction is made once; the model, the longer window and the keyframes (a prediction
-    each) are tasks of their own. The substitutions are prepared in the worker at the
+    each) are tasks of their own. Longest first (what a worker frees up for next): twice the
+    keyframes (a prediction of twice the frames: 0.8-2.8 s on room1 where the whole serial
+    explanation takes 4-5 s), the chain (1.5-2 s, K = 2000's refinement most of it), the
+    longer window, the perfect model (0.2 s). The substitutions are prepared in the worker at the
     nearest frame's time, as the serial path does (``Case.t_new_ns`` only picks that frame:
     ``frames.nearest`` of t_new_ns and of the original's window end agree).
     """
@@ -816,9 +827,10 @@ def _parallel(pool, t_new_ns, config, original, pairs, observers_for) -> tuple:
                 out[n] = _failed(n, r) if isinstance(r, WorkerFailure) else r
         return out
 
-    keep = [(s.name,) for s in SUBSTITUTIONS if s.keeps_prediction]
-    own = [[(s.name,)] for s in SUBSTITUTIONS if not s.keeps_prediction]
-    got = run([([()] if original is None else []) + keep] + own)
+    chain = ([()] if original is None else []) + [(s.name,) for s in SUBSTITUTIONS
+                                                  if s.keeps_prediction]  # fmt: skip
+    own = sorted((s.name for s in SUBSTITUTIONS if not s.keeps_prediction), key=_longest_first)
+    got = run([[(own[0],)], chain] + [[(n,)] for n in own[1:]])
     if original is None:
         first = got[()]
         original = _Original(first.t_window if first.t_window is not None else int(t_new_ns),

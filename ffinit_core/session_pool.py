@@ -49,6 +49,8 @@ log = logging.getLogger(__name__)
 PR_SET_PDEATHSIG = 1
 #: Seconds between two looks at the owner where pidfd_open is missing.
 OWNER_POLL_S = 0.5
+#: Seconds a dead worker's exit code is waited for (it names the death in the failure).
+REAP_WAIT_S = 5.0
 #: Seconds close() waits for a worker to stop by itself before it is killed.
 CLOSE_WAIT_S = 2.0
 #: Modules the fork server imports once, so a (re)started worker forks with them loaded.
@@ -293,7 +295,9 @@ class SessionPool:
                 return
         except (EOFError, OSError):
             pass
-        w.process.join(0.5)
+        # its pipe is closed: the process is gone or going; with forkserver the exit code
+        # comes from the server once it has reaped the child (slow on a loaded machine)
+        w.process.join(REAP_WAIT_S)
         code = w.process.exitcode
         results[i] = WorkerFailure(
             "WorkerDied", f"its worker process died (exit code {code}) and was restarted"
