@@ -12,7 +12,8 @@ with exit code 1. ``--track`` also runs the VIO from a successful attempt over t
 the exit code is then 0 only for the paper's success (initialized and tracked). ``--explain``
 re-runs the attempt with each ingredient replaced by its ideal (ffinit_core.explain) and
 prints the table and the verdict (``--json``: under "explanation"); its substituted attempts
-run in ``--jobs`` worker processes (default: the cores; 1: one after another, here).
+run in ``--jobs`` worker processes (default 1: one after another, here; starting the worker
+pool costs a one-off command more than it saves, docs/explain.md).
 """
 
 from __future__ import annotations
@@ -49,9 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--jobs",
         type=int,
-        default=None,
-        help="--explain: worker processes for the substituted attempts (default: the cores; "
-        "1: one after another in this process)",
+        default=1,
+        help="--explain: worker processes for the substituted attempts (default 1: one after "
+        "another in this process; the pool's start-up costs a one-off run more than it saves)",
     )
     add_option_arguments(p)
     return p

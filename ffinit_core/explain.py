@@ -29,9 +29,11 @@ ground truth, no spec, a method that samples no point maps) is listed with the r
 the others still run.
 
 The attempts are independent but for the pairs, which depend on the singles' outcomes: with
-``jobs`` > 1 (default: the cores) the original and the singles run at once in the worker
-processes of a ``session_pool.SessionPool`` (each its own session on the same sequence:
-the frame cache, the emulator and the window memo are not thread-safe), then the pairs.
+``jobs`` > 1 (None: the cores; the default is 1, as starting the pool costs more than it
+saves for a one-off explanation, measured in docs/explain.md) the original and the singles
+run at once in the worker processes of a ``session_pool.SessionPool`` (each its own session
+on the same sequence: the frame cache, the emulator and the window memo are not
+thread-safe), then the pairs.
 Only plain data crosses: the task (``TrialTask``: time, config, substitution names; the
 worker prepares the Change itself), the answer (``TrialReply``: the Outcome, or why not
 possible, and the Change's shape for ``combine``), and, when the caller has observers,
@@ -577,15 +579,15 @@ def explain_attempt(
     original: Any = None,
     pairs: bool = True,
     observers_for: Callable[[str], Sequence[Any]] | None = None,
-    jobs: int | None = None,
+    jobs: int | None = 1,
     pool: SessionPool | None = None,
 ) -> Explanation:
     """Explain the attempt at t_new_ns (see the module doc); never raises for a bad attempt.
 
     original: its InitResult when the caller has it (else it is run first). observers_for
     (label -> observers): e.g. the app's Rerun sink, to record every substituted attempt as
-    its own entity. jobs: worker processes for the substitutions (None: the cores; 1: one
-    after another in this session); pool: a SessionPool to use instead of the shared one.
+    its own entity. jobs: worker processes for the substitutions (1, the default: one after
+    another in this session; None: the cores); pool: a SessionPool to use instead of the shared one.
     The parallel path gives the same explanation as the serial one (times aside); a session
     whose attempts cannot run in another process (see SessionSpec.of) runs serially.
     """
