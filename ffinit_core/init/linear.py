@@ -183,29 +183,31 @@ def _secular_g(D: np.ndarray, d: np.ndarray, gravity: float, lam0: np.ndarray | 
 def _secular_g_impl(D, d, gravity, lam0):
     lam_D, Q = np.linalg.eigh(D)  # ascending
     e = np.einsum("...ji,...j->...i", Q, d)
-    en = np.linalg.norm(e, axis=-1)
+    en = np.sqrt((e * e).sum(axis=-1))  # |e|, as np.linalg.norm without its overhead
     lo = lam_D[..., 0] - en / gravity  # f(lo) <= g²: left of (or at) the root
     cap = lam_D[..., 0] - 1e-15 * np.maximum(1.0, np.abs(lam_D[..., 0]))
     # A start at or right of Λ_min (lam0 rounded up in a near hard case) would divide by
     # zero and end in NaN: start from the safe bracket lo instead.
     lam = lo if lam0 is None else np.where(np.isfinite(lam0) & (lam0 < cap), lam0, lo)
+    # Newton stops when no step exceeds 1e-13 of the bracket's scale (NaN rows: singular
+    # hypotheses, count as done). Few numpy calls per step: with 3x3 systems their overhead,
+    # not the arithmetic, is the cost (RANSAC solves batches of them).
+    tol = 1e-13 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(cap)))
     for _ in range(40):
         den = lam_D - lam[..., None]
-        q2 = (e / den) ** 2
-        f = np.sum(q2, axis=-1)
-        fp = 2.0 * np.sum(q2 / den, axis=-1)
-        # Newton on phi = 1/|g(λ)| - 1/G: λ += 2 f (1 - |g|/G) / f'
-        new = np.minimum(lam + 2.0 * f * (1.0 - np.sqrt(f) / gravity) / fp, cap)
-        done = np.all(
-            (np.abs(new - lam) <= 1e-13 * np.maximum(1.0, np.abs(lam))) | ~np.isfinite(new)
-        )
+        q = e / den
+        q2 = q * q
+        f = q2.sum(axis=-1)
+        # λ += f (1 - |g|/G) / (f'/2), f' = 2 sum q2/den: Newton on 1/|g(λ)| - 1/G
+        new = np.minimum(lam + f * (1.0 - np.sqrt(f) / gravity) / (q2 / den).sum(axis=-1), cap)
+        step = np.abs(new - lam)
         lam = new
-        if done:
+        if not (step > tol).any():
             break
     den = lam_D - lam[..., None]
     den = np.where(np.abs(den) < 1e-300, 1e-300, den)
     g = np.einsum("...ij,...j->...i", Q, e / den)
-    nrm = np.linalg.norm(g, axis=-1, keepdims=True)
+    nrm = np.sqrt((g * g).sum(axis=-1, keepdims=True))
     g = g * (gravity / np.where(nrm > 0, nrm, 1.0))
     return g, lam
 
@@ -225,12 +227,21 @@ def solve_constrained(A_w: np.ndarray, b_w: np.ndarray, gravity: float = 9.81) -
     return np.concatenate([y, g])
 
 
-def solve_constrained_normal(N: np.ndarray, r: np.ndarray, gravity: float = 9.81) -> np.ndarray:
+def solve_constrained_normal(
+    N: np.ndarray,
+    r: np.ndarray,
+    gravity: float = 9.81,
+    lam0: float | None = None,
+    return_lam: bool = False,
+):
     """x minimising x'Nx - 2r'x subject to |x[-3:]| = gravity, for any number of unknowns
     before g (the baselines' systems: Dong-Si's [v, g], Dep.(AB)'s affines, v and g).
 
     The unknowns before g are eliminated (Schur complement) to the same 3x3 problem as
     solve_constrained. Raises numpy.linalg.LinAlgError when their block is singular.
+    lam0: the multiplier λ of a nearby system to start Newton from instead of the 6x6
+    eigenproblem (RANSAC's refits: the previous refit's; Newton converges from any start
+    left of Λ_min, a worse one falls back to the safe bracket). return_lam: (x, λ).
     """
     N = np.asarray(N, dtype=float)
     r = np.asarray(r, dtype=float)
@@ -244,9 +255,33 @@ def solve_constrained_normal(N: np.ndarray, r: np.ndarray, gravity: float = 9.81
         X12, y1 = np.zeros((0, 3)), np.zeros(0)
         D, d = N.copy(), r.copy()
     D = 0.5 * (D + D.T)
-    lam = _lambda_eig(D, d, gravity)
-    g, _ = _secular_g(D, d, gravity, np.asarray(lam))
-    return np.concatenate([y1 - X12 @ g, g])
+    if lam0 is None or not np.isfinite(lam0):
+        lam0 = _lambda_eig(D, d, gravity)
+    g, lam = _secular_g(D, d, gravity, np.asarray(lam0))
+    x = np.concatenate([y1 - X12 @ g, g])
+    return (x, float(lam)) if return_lam else x
+
+
+def sample_blocks(A_w: np.ndarray, b_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample blocks of the normal equations: outer [M,49] = A_ik'A_ik (flattened 7x7),
+    rhs [M,7] = A_ik'b_ik, from the weighted rows A_w [2M,7], b_w [2M] (2 rows per sample).
+
+    Built once per system; the normal equations of any subset are then a masked sum of them.
+    """
+    M = A_w.shape[0] // 2
+    a0, a1 = A_w[0::2], A_w[1::2]  # the two rows of every sample
+    outer = a0[:, :, None] * a0[:, None, :] + a1[:, :, None] * a1[:, None, :]
+    rhs = a0 * b_w[0::2, None] + a1 * b_w[1::2, None]
+    return outer.reshape(M, N_STATE * N_STATE), rhs
+
+
+def subset_normal_equations(blocks: tuple[np.ndarray, np.ndarray], sample_mask: np.ndarray):
+    """N [..,7,7], r [..,7] of the subsets in sample_mask [.., M] (bool or 0/1 weights):
+    one matrix product over the blocks of ``sample_blocks``."""
+    outer, rhs = blocks
+    W = sample_mask.astype(float)
+    N = (W @ outer).reshape(*W.shape[:-1], N_STATE, N_STATE)
+    return N, W @ rhs
 
 
 def normal_equations(A_w: np.ndarray, b_w: np.ndarray, sample_mask: np.ndarray):
@@ -255,35 +290,33 @@ def normal_equations(A_w: np.ndarray, b_w: np.ndarray, sample_mask: np.ndarray):
     sample_mask [B, M] (bool or 0/1 weights) over samples (2 rows each) -> N [B,7,7], r [B,7].
     One matrix product over per-sample outer products: the batched core of RANSAC.
     """
-    M = A_w.shape[0] // 2
-    Aw3 = A_w.reshape(M, 2, N_STATE)
-    bw2 = b_w.reshape(M, 2)
-    outer = np.einsum("mki,mkj->mij", Aw3, Aw3).reshape(M, N_STATE * N_STATE)
-    rhs = np.einsum("mki,mk->mi", Aw3, bw2)
-    W = sample_mask.astype(float)
-    N = (W @ outer).reshape(-1, N_STATE, N_STATE)
-    r = W @ rhs
-    return N, r
+    return subset_normal_equations(sample_blocks(A_w, b_w), sample_mask)
 
 
-def solve_constrained_batch(N: np.ndarray, r: np.ndarray, gravity: float = 9.81) -> np.ndarray:
-    """Batched constrained solve from normal equations N [B,7,7], r [B,7] -> X [B,7].
+def solve_constrained_batch(
+    N: np.ndarray, r: np.ndarray, gravity: float = 9.81, return_lam: bool = False
+):
+    """Batched constrained solve from normal equations N [B,7,7], r [B,7] -> X [B,7]
+    (and the multipliers λ [B] with return_lam).
 
     Singular systems give NaN rows instead of raising (RANSAC just discards them).
     """
     B = N.shape[0]
     X = np.full((B, N_STATE), np.nan)
+    lam = np.full(B, np.nan)
     # Regularise nothing: detect singular [s, v] blocks by their determinant scale instead.
     N11 = N[:, :_BLOCK, :_BLOCK]
     scale = np.maximum(np.abs(np.diagonal(N11, axis1=1, axis2=2)).max(axis=1), 1e-300)
     ok = np.abs(np.linalg.det(N11 / scale[:, None, None])) > 1e-13
-    if not np.any(ok):
-        return X
-    D, d, X12, y1 = _schur(N[ok], r[ok])
-    g, _ = _secular_g(D, d, gravity)
-    y = y1 - np.einsum("bij,bj->bi", X12, g)
-    X[ok] = np.concatenate([y, g], axis=1)
-    return X
+    if np.any(ok):
+        D, d, X12, y1 = _schur(N[ok], r[ok])
+        # Newton from λ = 0, the multiplier of the unconstrained optimum, near the root when
+        # its |g| is near G (RANSAC's subsets of good data): 4-5 steps where the safe
+        # bracket takes 6-8; it converges from either side of the root (left of Λ_min)
+        g, lam[ok] = _secular_g(D, d, gravity, np.zeros(D.shape[0]))
+        y = y1 - np.einsum("bij,bj->bi", X12, g)
+        X[ok] = np.concatenate([y, g], axis=1)
+    return (X, lam) if return_lam else X
 
 
 def solve_system(
@@ -304,7 +337,7 @@ def sample_residuals(system: LinearSystem, x: np.ndarray, weighted: bool = False
     if weighted:
         R = R * system.weights
     R = R.reshape(*R.shape[:-1], -1, 2)
-    return np.sqrt(np.sum(R * R, axis=-1))
+    return np.sqrt((R * R).sum(axis=-1))
 
 
 def sample_depths(system: LinearSystem, x: np.ndarray) -> np.ndarray | None:

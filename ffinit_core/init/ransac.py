@@ -24,12 +24,13 @@ import numpy as np
 
 from ffinit_core.init import checks
 from ffinit_core.init.linear import (
-    normal_equations,
+    sample_blocks,
     sample_depths,
     sample_residuals,
     solve_constrained,
     solve_constrained_batch,
-    solve_system,
+    solve_constrained_normal,
+    subset_normal_equations,
 )
 from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Samples
 
@@ -54,17 +55,35 @@ MIN_DEPTH_M = 0.1
 MAX_ANGULAR_RESIDUAL = 0.02
 
 
-def _subsets_from_keys(frame: np.ndarray, keys: np.ndarray, per_frame: int) -> np.ndarray:
-    """Boolean [B, M]: in every frame the per_frame samples with the smallest keys."""
-    mask = np.zeros(keys.shape, dtype=bool)
-    for f in np.unique(frame):
-        cols = np.flatnonzero(frame == f)
-        if cols.size <= per_frame:
-            mask[:, cols] = True
-            continue
-        kth = np.partition(keys[:, cols], per_frame - 1, axis=1)[:, per_frame - 1 : per_frame]
-        mask[:, cols] = keys[:, cols] <= kth
-    return mask
+def frame_groups(frame: np.ndarray) -> np.ndarray:
+    """The samples grouped by frame: [max(frame) + 1, K_max] sample indices, row f the
+    samples of frame f in their order, padded with M (one past the last sample)."""
+    M = frame.shape[0]
+    count = np.bincount(frame)
+    order = np.argsort(frame, kind="stable")
+    f_sorted = frame[order]
+    rank = np.arange(M) - (np.cumsum(count) - count)[f_sorted]
+    groups = np.full((count.size, int(count.max(initial=0))), M, dtype=np.intp)
+    groups[f_sorted, rank] = order
+    return groups
+
+
+def _subsets_from_keys(
+    frame: np.ndarray, keys: np.ndarray, per_frame: int, groups=None
+) -> np.ndarray:
+    """Boolean [B, M]: in every frame the per_frame samples with the smallest keys.
+
+    One partition of the keys grouped by frame, [B, F, K_max], padded with +inf: the padding
+    never lowers a frame's per_frame-th smallest key, and a frame with at most per_frame
+    samples gets +inf or its largest key there, so it keeps all of them.
+    groups: ``frame_groups(frame)`` when the caller has it.
+    """
+    groups = frame_groups(frame) if groups is None else groups
+    if per_frame >= groups.shape[1]:
+        return np.ones(keys.shape, dtype=bool)
+    padded = np.concatenate([keys, np.full((keys.shape[0], 1), np.inf)], axis=1)
+    kth = np.partition(padded[:, groups], per_frame - 1, axis=2)[:, :, per_frame - 1]
+    return keys <= kth[:, frame]
 
 
 def draw_subsets(frame: np.ndarray, iterations: int, per_frame: int, seed: int) -> np.ndarray:
@@ -98,9 +117,9 @@ def _scores(res: np.ndarray, inl: np.ndarray):
     return cnt, mean_res
 
 
-def _refit_rms(system, A_w, b_w, inl: np.ndarray, gravity: float) -> np.ndarray:
+def _refit_rms(system, A_w, b_w, blocks, inl: np.ndarray, gravity: float) -> np.ndarray:
     """RMS weighted row residual over each hypothesis' inliers after refitting on them."""
-    N, r = normal_equations(A_w, b_w, inl)
+    N, r = subset_normal_equations(blocks, inl)
     X = solve_constrained_batch(N, r, gravity)
     R = (X @ A_w.T - b_w[None]) ** 2  # [B, 2M]
     R = R.reshape(R.shape[0], -1, 2).sum(axis=2)
@@ -113,29 +132,47 @@ def _refit_rms(system, A_w, b_w, inl: np.ndarray, gravity: float) -> np.ndarray:
 LOCAL_REFITS = 3
 
 
-def _local_refit(system: LinearSystem, mask: np.ndarray, config) -> np.ndarray:
+def _local_refit(
+    system: LinearSystem, mask: np.ndarray, config, blocks=None, lam: float | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Refit on the inliers and re-classify until the set is stable (LO-RANSAC).
 
     A hypothesis from 2-10 samples per frame leaves borderline samples on either side;
-    the refit on hundreds of inliers is more accurate and sorts them again.
+    the refit on hundreds of inliers is more accurate and sorts them again. A refit is the
+    constrained solve of the inliers' normal equations, a masked sum of the per-sample
+    blocks (``sample_blocks``: built once, shared with the hypotheses). Its Newton starts
+    at the multiplier λ of the system before (lam: the hypothesis') instead of solving the
+    6x6 eigenproblem: 3-5 cheap steps instead of an eigenproblem and one step.
+    Returns the mask and the refit on exactly that mask (None when the last refit was on
+    another one, or there was none).
     """
+    if blocks is None:
+        blocks = sample_blocks(*_weighted(system))
+    x = None
     for _ in range(LOCAL_REFITS):
         if mask.sum() < 3:
             break
-        x = solve_system(system, mask, config.gravity)
+        N, r = subset_normal_equations(blocks, mask)
+        x, lam = solve_constrained_normal(N, r, config.gravity, lam, return_lam=True)
         new = inlier_mask(system, x, config.ransac.threshold)
-        if (
-            np.array_equal(new, mask)
-            or new.sum() < config.accept.ransac_min_inlier_ratio * mask.size
-        ):
-            break
-        mask = new
-    return mask
+        if not (new != mask).any() or new.sum() < config.accept.ransac_min_inlier_ratio * mask.size:
+            return mask, x
+        mask, x = new, None
+    return mask, x
 
 
-def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config, system=None):
+def _finish(
+    best_mask: np.ndarray,
+    best_score: float,
+    iterations: int,
+    config,
+    system=None,
+    blocks=None,
+    lam: float | None = None,
+):
+    x = None
     if system is not None:
-        best_mask = _local_refit(system, best_mask, config)
+        best_mask, x = _local_refit(system, best_mask, config, blocks, lam)
     M = best_mask.shape[0]
     ratio = float(best_mask.sum()) / M if M else 0.0
     min_ratio = config.accept.ransac_min_inlier_ratio
@@ -147,7 +184,7 @@ def _finish(best_mask: np.ndarray, best_score: float, iterations: int, config, s
     )
     if fail is not None:
         return fail
-    return RansacResult(best_mask, ratio, iterations, float(best_score))
+    return RansacResult(best_mask, ratio, iterations, float(best_score), x)
 
 
 def run_ransac(
@@ -161,6 +198,8 @@ def run_ransac(
     progress(hypotheses so far, inlier ratio of the best so far) after every chunk (the
     evidence of the inlier check; it may raise to stop the search)."""
     A_w, b_w = _weighted(system)
+    blocks = sample_blocks(A_w, b_w)  # every hypothesis and refit sums these
+    groups = frame_groups(samples.frame)
     M = len(samples)
     Q = config.ransac.iterations
     # drawn chunk by chunk from one generator: the same subsets as draw_subsets(Q) (numpy
@@ -168,7 +207,7 @@ def run_ransac(
     rng = np.random.default_rng(config.seed)
     tau = config.ransac.threshold
     by_residual = config.ransac.select == "residual"
-    best = None  # (key tuple, mask, score)
+    best = None  # (key tuple, mask, score, λ of the hypothesis)
     done = 0
     # a first small chunk: clean windows usually stop on their first hypotheses
     chunk = max(1, min(_CHUNK, _CHUNK_PAIRS // max(M, 1)))
@@ -176,10 +215,10 @@ def run_ransac(
     starts = [0, *range(first, Q, chunk)] if Q > first else [0]
     for q0, q1 in zip(starts, [*starts[1:], Q], strict=True):
         sub = _subsets_from_keys(
-            samples.frame, rng.random((q1 - q0, M)), config.ransac.samples_per_frame
+            samples.frame, rng.random((q1 - q0, M)), config.ransac.samples_per_frame, groups
         )
-        N, r = normal_equations(A_w, b_w, sub)
-        X = solve_constrained_batch(N, r, config.gravity)
+        N, r = subset_normal_equations(blocks, sub)
+        X, lam = solve_constrained_batch(N, r, config.gravity, return_lam=True)
         res = sample_residuals(system, X)  # [b, M] unweighted
         inl = inlier_mask(system, X, tau, res)
         cnt, mean_res = _scores(res, inl)
@@ -187,14 +226,14 @@ def run_ransac(
         stop = int(over[0]) + 1 if over.size else sub.shape[0]
         cnt, mean_res, inl = cnt[:stop], mean_res[:stop], inl[:stop]
         if by_residual:
-            score = _refit_rms(system, A_w, b_w, inl, config.gravity)
+            score = _refit_rms(system, A_w, b_w, blocks, inl, config.gravity)
             # Alg. 1 literally prefers tiny inlier sets; only those that could pass compete
             score = np.where(cnt >= config.accept.ransac_min_inlier_ratio * M, score, np.inf)
             j = int(np.argmin(score))
-            cand = ((score[j],), inl[j], float(score[j]))
+            cand = ((score[j],), inl[j], float(score[j]), float(lam[j]))
         else:
             j = int(np.lexsort((mean_res, -cnt))[0])
-            cand = ((-int(cnt[j]), mean_res[j]), inl[j], float(cnt[j]) / M)
+            cand = ((-int(cnt[j]), mean_res[j]), inl[j], float(cnt[j]) / M, float(lam[j]))
         if best is None or cand[0] < best[0]:
             best = cand
         done = q0 + stop
@@ -202,7 +241,7 @@ def run_ransac(
             progress(done, float(np.mean(best[1])) if M else 0.0)
         if over.size:
             break
-    return _finish(best[1].copy(), best[2], done, config, system)
+    return _finish(best[1].copy(), best[2], done, config, system, blocks, best[3])
 
 
 def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:

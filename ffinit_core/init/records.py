@@ -254,12 +254,15 @@ class LinearSystem:
 class RansacResult:
     """inlier_mask [M] over samples (after the local refits); inlier_ratio of that mask;
     iterations actually run; best_score of the winning hypothesis before the local refits:
-    its inlier ratio (ransac_select = inliers) or its refit RMS residual (residual)."""
+    its inlier ratio (ransac_select = inliers) or its refit RMS residual (residual).
+    x [7]: the constrained solve on inlier_mask when the last local refit was on that mask
+    (the final solve then needs no second one), else None."""
 
     inlier_mask: np.ndarray
     inlier_ratio: float
     iterations: int
     best_score: float
+    x: np.ndarray | None = None
 
 
 @dataclass

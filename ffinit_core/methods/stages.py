@@ -40,20 +40,21 @@ def feature_free_linear(ctx: AttemptContext) -> tuple[Samples, LinearSolution]:
     }
     ctx.report("linear_system", system)
     ctx.check(linear.check_rank(system, cfg))
-    mask = None
+    mask, x = None, None
     if cfg.ransac.enabled:
         progress = ctx.iteration_hook("ransac")
         rr = ctx.check(
             ctx.timed("ransac", ransac.run_ransac, system, samples, cfg, progress=progress)
         )
-        mask = rr.inlier_mask
+        mask, x = rr.inlier_mask, rr.x  # x: RANSAC's last refit, on exactly these inliers
         res.linear_info["inlier_ratio"] = rr.inlier_ratio
         res.linear_info["ransac_iterations"] = rr.iterations
         ctx.report("ransac", rr)
         ctx.check(linear.check_rank(system, cfg, mask))
     else:
         res.linear_info["inlier_ratio"] = 1.0
-    x = ctx.timed("linear", linear.solve_system, system, mask, cfg.gravity)
+    if x is None:
+        x = ctx.timed("linear", linear.solve_system, system, mask, cfg.gravity)
     mean_res = linear.mean_weighted_residual(system, x, mask)
     sol = linear.linear_solution(x, ctx.preint, mean_res)
     res.linear = sol
