@@ -114,8 +114,13 @@ class _Cached:
 
 # ---------------------------------------------------------------------- driver
 class Worker:
-    def __init__(self, tree: Path, seq: str, model: str, clock: str, prediction: str):
-        env = {**os.environ, "PYTHONPATH": str(tree)}
+    """One worker process on tree; env: variables to set (value None: to unset) on top of
+    this process's environment."""
+
+    def __init__(self, tree: Path, seq: str, model: str, clock: str, prediction: str,
+                 env: dict[str, str | None] | None = None):  # fmt: skip
+        env = {**os.environ, "PYTHONPATH": str(tree), **(env or {})}
+        env = {k: v for k, v in env.items() if v is not None}
         cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_speed.py"), "--worker",
                "--seq", seq, "--model", model, "--clock", clock,
                "--prediction", prediction]  # fmt: skip

@@ -10,9 +10,15 @@ start_s}). A 3 s TUM-VI sequence renders in a few seconds.
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
-import pytest
+# One OpenBLAS thread, as the app's entry points (app/__init__.py): set before anything
+# imports numpy, so the tests run the numbers the CLIs run.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
