@@ -1,6 +1,7 @@
 """UI latency: a parameter change -> both views updated (viser scene + status, Rerun flushed).
 
     python benchmarks/bench_ui.py [--seq room1] [--changes 20] [--no-rerun-server]
+           [--against REV [--rounds 3]]
 
 Drives the real panel in-process (set a handle value, as a browser callback would) and
 measures until the worker has redrawn the viser scene and status and the Rerun stream has
@@ -8,6 +9,12 @@ been flushed to the viewer's gRPC server (the ``rerun`` binary, as ffinit-viz ru
 Two cases: parameter changes on the same window (K, grid n, threshold, RANSAC: the model's
 prediction is reused) and window changes (slider: a new prediction). Prints medians, the
 90th percentile and the ratio to the 300 ms target (DESIGN.md §10).
+
+--against REV checks REV out in a temporary git worktree and runs each tree's own copy of
+this benchmark (its own panel and session API) as a subprocess on its own code, old and new
+in alternation for --rounds rounds (old, new, new, old, ...: drift of a loaded machine
+falls on both), then prints per case the median over rounds of the runs' medians, old and
+new, and the ratio new / old (issue 16: a parameter change <= 1.0x).
 """
 
 from __future__ import annotations
@@ -24,6 +31,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TARGET_MS = 300.0
+ROOT = Path(__file__).resolve().parents[1]
+CASES = (
+    "parameter change, same window",
+    "window change (new prediction)",
+    "  of which the attempt itself",
+)
+#: issue 16: a UI parameter change at most this x the old code's
+RATIO_TARGET = 1.0
 
 
 def _free_port() -> int:
@@ -32,6 +47,67 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _run_tree(tree: Path, argv: list[str]) -> dict[str, float]:
+    """Medians per case of one run of tree's own bench_ui.py on tree's code only."""
+    import os
+    import re
+    import subprocess
+
+    # the editable install's finder would supply modules missing in an old tree: drop it
+    boot = ("import runpy, sys; sys.meta_path[:] = [f for f in sys.meta_path if 'editable' "
+            "not in getattr(f, '__name__', type(f).__name__).lower()]; "
+            "sys.argv = sys.argv[1:]; "
+            "runpy.run_path(sys.argv[0], run_name='__main__')")  # fmt: skip
+    script = str(tree / "benchmarks" / "bench_ui.py")
+    out = subprocess.run([sys.executable, "-c", boot, script, *argv], cwd=tree, check=True,
+                         env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True,
+                         text=True).stdout  # fmt: skip
+    medians = {}
+    for case in CASES:
+        m = re.search(re.escape(case) + r"\s+n=\s*\d+\s+median\s+([\d.]+) ms", out)
+        if m is None:
+            raise RuntimeError(f"{script}: no '{case.strip()}' line in its output:\n{out}")
+        medians[case] = float(m.group(1))
+    return medians
+
+
+def against(rev: str, rounds: int, argv: list[str]) -> int:
+    """Old (rev) and new (this tree) in alternation, each its own bench_ui.py."""
+    import subprocess
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_speed import _keep_renders, _link_renders, _renders_cache
+
+    tree = Path(tempfile.mkdtemp(prefix="ffinit-bench-ui-")) / "old"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), rev],
+                   check=True)  # fmt: skip
+    kept = _renders_cache(rev)
+    runs: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
+    try:
+        _link_renders(tree, kept)
+        for r in range(rounds):
+            order = [("old", tree), ("new", ROOT)]
+            for name, root in order if r % 2 == 0 else order[::-1]:
+                runs[name].append(_run_tree(root, argv))
+    finally:
+        _keep_renders(tree, kept)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                       check=False)  # fmt: skip
+    print(f"old = {rev}, new = working tree, {rounds} rounds alternated, bench_ui.py "
+          f"{' '.join(argv)}; medians over rounds of each run's median, ms")  # fmt: skip
+    print(f"  {'case':<34}{'old':>9}{'new':>9}{'new/old':>9}")
+    for case in CASES:
+        a = statistics.median(run[case] for run in runs["old"])
+        b = statistics.median(run[case] for run in runs["new"])
+        print(f"  {case:<34}{a:>9.1f}{b:>9.1f}{b / a:>9.2f}")
+    a = statistics.median(run[CASES[0]] for run in runs["old"])
+    b = statistics.median(run[CASES[0]] for run in runs["new"])
+    verdict = "holds" if b / a <= RATIO_TARGET else "MISSED"
+    print(f"parameter change new / old {b / a:.2f} (target <= {RATIO_TARGET:g}: {verdict})")
+    return 0
 
 
 def main() -> int:
@@ -52,7 +128,14 @@ def main() -> int:
     ap.add_argument("--changes", type=int, default=20)
     ap.add_argument("--window", type=int, default=40)
     ap.add_argument("--no-rerun-server", action="store_true", help="Rerun into memory instead")
+    ap.add_argument("--against", help="git revision of the old code (tag, commit)")
+    ap.add_argument("--rounds", type=int, default=3, help="--against: runs of each tree")
     args = ap.parse_args()
+    if args.against:
+        argv = ["--seq", args.seq, "--model", args.model, "--changes", str(args.changes),
+                "--window", str(args.window)]  # fmt: skip
+        argv += ["--no-rerun-server"] if args.no_rerun_server else []
+        return against(args.against, args.rounds, argv)
 
     seq = load_sequence(args.seq)
     grid = model_grid_for(seq)
