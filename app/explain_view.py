@@ -23,6 +23,8 @@ from ffinit_core.explain import Explanation, explain_attempt
 from ffinit_core.session import InitializerSession
 
 log = logging.getLogger(__name__)
+#: Cores from which the panel's why? runs its substitutions in worker processes.
+PARALLEL_FROM_CORES = 4
 
 
 @dataclass
@@ -45,9 +47,16 @@ def run_explain(
 ) -> ExplainOutcome:
     """Explain the attempt at ``window_index`` with option overrides ``params`` (the panel's);
     ``original``: its InitResult when the panel already has it (saves one attempt); jobs:
-    worker processes for the substituted attempts (None: the cores; 1: in this process).
-    The caller's thread waits for them (the panel's worker thread, never its UI thread)."""
+    worker processes for the substituted attempts (1: in this process; None: the cores
+    from PARALLEL_FROM_CORES on, else 1: the serial path already keeps ~1.4 cores busy,
+    so on 2 cores two workers gained 0.85-1.02x, docs/explain.md). The caller's thread
+    waits for them (the panel's worker thread, never its UI thread)."""
     start = time.perf_counter()
+    if jobs is None:
+        from ffinit_core.session_pool import default_jobs
+
+        cores = default_jobs()
+        jobs = cores if cores >= PARALLEL_FROM_CORES else 1
     try:
         config = session.config(params)
         t_new_ns = session.t_new_at(window_index, config.window.window_s)
