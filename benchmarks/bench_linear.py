@@ -24,7 +24,6 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -134,16 +133,10 @@ def _worker(seq: str, model: str, clock: str, repeat: int) -> None:
 
 def _against(args) -> int:
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_speed import _keep_renders, _link_renders, _renders_cache
+    from bench_speed import old_tree
 
-    tmp = Path(tempfile.mkdtemp(prefix="ffinit-bench-linear-"))
-    tree = tmp / "old"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree),
-                    args.against], check=True)  # fmt: skip
-    kept = _renders_cache(args.against)
     procs = {}
-    try:
-        _link_renders(tree, kept)
+    with old_tree(args.against, "ffinit-bench-linear-") as tree:
         for name, root in (("old", tree), ("new", ROOT)):
             cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_linear.py"), "--worker",
                    "--seq", args.seq, "--model", args.model, "--clock", args.clock,
@@ -173,10 +166,6 @@ def _against(args) -> int:
         for p in procs.values():
             p.stdin.close()
             p.wait(timeout=30)
-    finally:
-        _keep_renders(tree, kept)
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                       check=False)  # fmt: skip
     n = len(ratios["new"])
     print(f"{args.seq}, model {args.model}: {n} windows, old = {args.against}, new = working "
           f"tree, alternated; medians over windows of per-window medians of {args.repeat} "

@@ -26,6 +26,7 @@ run against the same commit.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -34,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 from collections import defaultdict
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,6 +169,24 @@ def _keep_renders(tree: Path, kept: Path) -> None:
                 shutil.move(str(render), str(dest))
 
 
+@contextlib.contextmanager
+def old_tree(rev: str, prefix: str = "ffinit-bench-") -> Iterator[Path]:
+    """REV checked out in a temporary git worktree (``<tmp>/old``) with rendered samples
+    linked in (_link_renders); on exit the renders it made are kept for the next run of the
+    same commit and the worktree is removed. The benchmarks' ``--against REV`` use it."""
+    tree = Path(tempfile.mkdtemp(prefix=prefix)) / "old"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), rev],
+                   check=True)  # fmt: skip
+    kept = _renders_cache(rev)
+    try:
+        _link_renders(tree, kept)
+        yield tree
+    finally:
+        _keep_renders(tree, kept)
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                       check=False)  # fmt: skip
+
+
 def _median(v: list[float]) -> float:
     return statistics.median(v) if v else float("nan")
 
@@ -217,13 +237,7 @@ def main() -> int:
     if not args.against:
         ap.error("--against REV is required")
     methods = [m for m in args.methods.split(",") if m]
-    tmp = Path(tempfile.mkdtemp(prefix="ffinit-bench-"))
-    tree = tmp / "old"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree),
-                    args.against], check=True)  # fmt: skip
-    kept = _renders_cache(args.against)
-    try:
-        _link_renders(tree, kept)
+    with old_tree(args.against) as tree:
         setup = (args.seq, args.model, args.clock, args.prediction)
         old, new = Worker(tree, *setup), Worker(ROOT, *setup)
         t_all = new.t_ns
@@ -247,10 +261,6 @@ def main() -> int:
                             timing[name][m][key].append(v)
         old.close()
         new.close()
-    finally:
-        _keep_renders(tree, kept)
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                       check=False)  # fmt: skip
     print(f"{args.seq}, model {args.model}: {len(times)} windows x {args.rounds} rounds, "
           f"old = {args.against}, new = working tree; medians in ms ({args.clock} clock, "
           f"prediction: {args.prediction})")  # fmt: skip

@@ -75,27 +75,15 @@ def _run_tree(tree: Path, argv: list[str]) -> dict[str, float]:
 
 def against(rev: str, rounds: int, argv: list[str]) -> int:
     """Old (rev) and new (this tree) in alternation, each its own bench_ui.py."""
-    import subprocess
-    import tempfile
-
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_speed import _keep_renders, _link_renders, _renders_cache
+    from bench_speed import old_tree
 
-    tree = Path(tempfile.mkdtemp(prefix="ffinit-bench-ui-")) / "old"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), rev],
-                   check=True)  # fmt: skip
-    kept = _renders_cache(rev)
     runs: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
-    try:
-        _link_renders(tree, kept)
+    with old_tree(rev, "ffinit-bench-ui-") as tree:
         for r in range(rounds):
             order = [("old", tree), ("new", ROOT)]
             for name, root in order if r % 2 == 0 else order[::-1]:
                 runs[name].append(_run_tree(root, argv))
-    finally:
-        _keep_renders(tree, kept)
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                       check=False)  # fmt: skip
     print(f"old = {rev}, new = working tree, {rounds} rounds alternated, bench_ui.py "
           f"{' '.join(argv)}; medians over rounds of each run's median, ms")  # fmt: skip
     print(f"  {'case':<34}{'old':>9}{'new':>9}{'new/old':>9}")

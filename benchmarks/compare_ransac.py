@@ -107,24 +107,15 @@ def main() -> int:
     if not args.against:
         ap.error("--against REV is required")
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench_speed import _keep_renders, _link_renders, _renders_cache
+    from bench_speed import old_tree
 
     tmp = Path(tempfile.mkdtemp(prefix="ffinit-compare-ransac-"))
-    tree = tmp / "old"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree),
-                    args.against], check=True)  # fmt: skip
-    kept = _renders_cache(args.against)
-    try:
-        _link_renders(tree, kept)
+    with old_tree(args.against, "ffinit-compare-ransac-") as tree:
         for name, root in (("old", tree), ("new", ROOT)):
             cmd = [sys.executable, str(ROOT / "benchmarks" / "compare_ransac.py"),
                    "--worker", str(tmp / f"{name}.pkl"), "--seqs", args.seqs,
                    "--every", str(args.every)]  # fmt: skip
             subprocess.run(cmd, cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, check=True)
-    finally:
-        _keep_renders(tree, kept)
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
-                       check=False)  # fmt: skip
     runs = {}
     for name in ("old", "new"):
         with open(tmp / f"{name}.pkl", "rb") as f:
