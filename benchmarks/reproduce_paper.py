@@ -649,6 +649,16 @@ def load_older(base: Path, folder: Path, run: Run) -> RunResult | None:
     return None
 
 
+def older_partial(base: Path, folder: Path) -> Path | None:
+    """The newest run folder of the same parameters, stopped early, that an older core
+    (another fingerprint folder) left (None when there is none)."""
+    found = sorted(base.glob(f"*/runs/{folder.name}/attempts.csv"), key=lambda q: q.stat().st_mtime)
+    for path in reversed(found):
+        if path.parent != folder:
+            return path.parent
+    return None
+
+
 def make_source(run: Run, seqs: dict[str, str], cache: Path) -> StridedSource:
     """The evaluation's attempt source for a run (its sequences by path)."""
     return StridedSource(
@@ -1109,12 +1119,16 @@ def main(argv: list[str] | None = None) -> int:
                 if got is not None:
                     res[r.name] = got
     for r in runs:  # runs stopped early and not computed now: their finished units
-        if r.name in res or r in todo or not (folder(r) / "attempts.csv").is_file():
+        if r.name in res or r in todo:
             continue
+        where = folder(r)
+        if not (where / "attempts.csv").is_file() and args.older:
+            where = older_partial(base, where)  # the newest one of an older core
         paths = rendered_paths(GROUPS[r.group], args.quick, base)
-        if paths is not None:
-            got = load_partial(folder(r), r, make_source(r, paths, cache), r.track and tracking)
+        if where is not None and (where / "attempts.csv").is_file() and paths is not None:
+            got = load_partial(where, r, make_source(r, paths, cache), r.track and tracking)
             if got is not None:
+                got.older_code = "" if where == folder(r) else f"core {where.parent.parent.name}"
                 res[r.name] = got
     print(f"[reproduce] {mode}: {len(res)} runs done, {len(todo)} to compute; work {base}; "
           f"tracking {'on for the runs that ask' if tracking else 'not available'}",
