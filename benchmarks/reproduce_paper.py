@@ -29,6 +29,7 @@ import functools
 import hashlib
 import inspect
 import json
+import os
 import subprocess
 import sys
 import time
@@ -466,7 +467,11 @@ class PoolEngine:
                 yield u, work(u)
             return
         if self.pool is None:  # first run, or the last one was stopped
-            self.pool = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"))
+            from ffinit_core.session_pool import die_with_owner
+
+            self.pool = ProcessPoolExecutor(self.jobs, mp_context=get_context("spawn"),
+                                            initializer=die_with_owner,
+                                            initargs=(os.getpid(),))  # fmt: skip
         pending = {self.pool.submit(work, u): u for u in units}
         try:
             while pending:

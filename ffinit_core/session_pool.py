@@ -125,14 +125,15 @@ class WorkerFailure:
 
 
 # ---------------------------------------------------------------------- worker side
-def _die_with_owner(owner_pid: int) -> None:
+def die_with_owner(owner_pid: int) -> None:
     """End this worker when the owner dies, however hard (kill -9, a test failing mid-way).
 
     The kernel SIGKILLs it when its parent dies (``PR_SET_PDEATHSIG``): the owner with spawn,
     the fork server with forkserver. But the fork server only exits once every worker has
     closed its copy of the server's "alive" pipe, so a worker busy with a task would keep it
     (and itself) alive: a daemon thread also watches the owner (a pidfd, readable when the
-    owner exits; else a poll every half second) and ends the worker at once."""
+    owner exits; else a poll every half second) and ends the worker at once. Also the
+    initializer of the evaluation's process pools (eval.engine, reproduce_paper)."""
     try:
         import ctypes
 
@@ -166,7 +167,7 @@ def _die_with_owner(owner_pid: int) -> None:
 
 def _worker_main(conn: Any, spec: SessionSpec, owner_pid: int) -> None:
     """Build the session, then answer (fn, task) messages until None or EOF."""
-    _die_with_owner(owner_pid)
+    die_with_owner(owner_pid)
     try:
         session: InitializerSession | BaseException = spec.build()
     except Exception as exc:  # noqa: BLE001 - every task reports it

@@ -127,3 +127,46 @@ def test_no_worker_outlives_its_owner(tmp_path, how):
     finally:
         if owner.poll() is None:
             owner.kill()
+
+
+def report_and_nap(seconds: float) -> float:
+    """A unit of work for LocalEngine: prints its worker's pid, then sleeps."""
+    print(os.getpid(), flush=True)
+    time.sleep(seconds)
+    return seconds
+
+
+ENGINE_OWNER = """
+import sys
+sys.path[:0] = [{tests!r}, {root!r}]
+from ffinit_core.eval.engine import LocalEngine
+from test_session_pool import report_and_nap
+
+if __name__ == "__main__":
+    for _ in LocalEngine(2).map(report_and_nap, [60.0, 60.0]):
+        pass
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_no_evaluation_worker_outlives_a_killed_run(tmp_path):
+    """ffinit-eval's LocalEngine pool (spawned workers): when the run is SIGKILLed while both
+    workers are busy, the workers end too (PR_SET_PDEATHSIG and the owner watch), within 10 s
+    instead of finishing their minute-long units as orphans."""
+    script = tmp_path / "engine_owner.py"
+    script.write_text(textwrap.dedent(ENGINE_OWNER.format(tests=str(TESTS), root=str(ROOT))))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    owner = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                             env=env)  # fmt: skip
+    try:
+        pids = [int(owner.stdout.readline()) for _ in range(2)]  # both units have started
+        assert all(_ppid(p) == owner.pid for p in pids)
+        owner.send_signal(signal.SIGKILL)
+        owner.wait(30)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not all(_gone(p) for p in pids):
+            time.sleep(0.1)
+        assert all(_gone(p) for p in pids), [p for p in pids if not _gone(p)]
+    finally:
+        if owner.poll() is None:
+            owner.kill()

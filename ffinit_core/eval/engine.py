@@ -22,6 +22,7 @@ ray is imported here only, and only when a RayEngine connects: the core runs wit
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -30,6 +31,7 @@ from multiprocessing import get_context
 from typing import Any, Protocol, TypeVar
 
 from ffinit_core.errors import ConfigError, FFInitError
+from ffinit_core.session_pool import die_with_owner
 
 U = TypeVar("U")
 R = TypeVar("R")
@@ -85,7 +87,10 @@ class LocalEngine:
             for unit in units:
                 yield unit, work(unit)
             return
-        with ProcessPoolExecutor(max_workers=self.jobs, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            max_workers=self.jobs, mp_context=get_context("spawn"),
+            initializer=die_with_owner, initargs=(os.getpid(),),
+        ) as pool:  # fmt: skip
             pending = {pool.submit(_call, work, u): u for u in units}
             try:
                 while pending:
