@@ -41,14 +41,6 @@ CASES = (
 RATIO_TARGET = 1.0
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _run_tree(tree: Path, argv: list[str]) -> dict[str, float]:
     """Medians per case of one run of tree's own bench_ui.py on tree's code only."""
     import os
@@ -103,6 +95,7 @@ def main() -> int:
     import viser
 
     from app.cli_viz import rerun_urls, start_rerun_server
+    from app.net import free_ports
     from app.recording import RecordingBook, new_stream
     from app.rerun_sink import RerunSink
     from app.viser_panel import VizPanel
@@ -133,7 +126,7 @@ def main() -> int:
     if args.no_rerun_server:
         rec.memory_recording()
     else:
-        gp, wp = _free_port(), _free_port()
+        gp, wp = free_ports(2)
         proc = start_rerun_server("127.0.0.1", gp, wp)
         rec.set_sinks(rr.GrpcSink(rerun_urls("127.0.0.1", gp, wp)[0]), default_blueprint=overview())
     sink = RerunSink(rec, sequence=seq, grid=grid, book=book)

@@ -26,7 +26,6 @@ import io
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -39,18 +38,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
-
-
-def _free_ports(n: int) -> list[int]:
-    socks, ports = [], []
-    for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-        ports.append(s.getsockname()[1])
-    for s in socks:
-        s.close()
-    return ports
 
 
 def viewer_attempt(page, read_marker) -> int | None:
@@ -116,9 +103,10 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
     sys.path.insert(0, str(ROOT))
     from playwright.sync_api import sync_playwright
 
+    from app.net import free_ports
     from app.viewer_marker import read_marker
 
-    port, grpc, web = _free_ports(3)
+    port, grpc, web = free_ports(3)
     cmd = [
         sys.executable, "-m", "app.cli_viz", "--seq", seq, "--port", str(port),
         "--rerun-port", str(grpc), "--rerun-web-port", str(web), "--viewer-marker",

@@ -21,17 +21,13 @@ from pathlib import Path
 
 import pytest
 
+from app.net import free_ports
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux process model"),
 ]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def children(pid: int) -> list[int]:
@@ -82,7 +78,8 @@ def listening(pids: set[int]) -> list[tuple[int, str, int]]:
 
 @pytest.fixture(scope="module")
 def viz():
-    ports = {"--port": free_port(), "--rerun-port": free_port(), "--rerun-web-port": free_port()}
+    names = ("--port", "--rerun-port", "--rerun-web-port")
+    ports = dict(zip(names, free_ports(3), strict=True))
     args = [a for kv in ports.items() for a in (kv[0], str(kv[1]))]
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli_viz", "--seq", "room1", "--no-overview", *args],
