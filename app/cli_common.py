@@ -17,7 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from ffinit_core.errors import ConfigError, FFInitError
-from ffinit_core.options import OPTIONS, OptionSpec, describe, parse_assignment, resolve_config
+from ffinit_core.options import (
+    OPTIONS,
+    OptionSpec,
+    describe,
+    parse_assignment,
+    read_config_file,
+    resolve_config,
+)
 
 #: argparse dest of an option's flag
 DEST = "opt_{}"
@@ -79,7 +86,10 @@ def add_option_arguments(parser: argparse.ArgumentParser, exclude: tuple[str, ..
 
 
 def option_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """{canonical name: value} from the option flags, then ``--set`` (checked)."""
+    """{canonical name: value} from the option flags, then ``--set``; these and the values of
+    ``--config`` checked. Call it before a sequence loads: a first load renders the images."""
+    if getattr(args, "config", None) is not None:
+        read_config_file(args.config)  # a bad file or value: a ConfigError naming it
     out = {}
     for name in OPTIONS:
         value = getattr(args, DEST.format(name), None)

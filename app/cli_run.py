@@ -66,10 +66,9 @@ def run_attempt(args: argparse.Namespace) -> tuple[dict, object]:
     from ffinit_core.session_pool import resolve_jobs
 
     jobs = resolve_jobs(getattr(args, "jobs", None))  # a bad --jobs before any work
+    overrides = option_overrides(args)  # bad options, too
     seq = load_sequence(args.seq, args.data_root)
-    session = InitializerSession(
-        seq, base=option_overrides(args), config_file=args.config, cache_dir=args.cache
-    )
+    session = InitializerSession(seq, base=overrides, config_file=args.config, cache_dir=args.cache)
     cfg = session.config()
     if cfg.window.window_s > seq.duration_s:
         raise ConfigError(

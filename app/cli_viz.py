@@ -205,12 +205,13 @@ def _session(args: argparse.Namespace, sink: Any):
     from ffinit_core.camera import model_grid_for
     from ffinit_core.session import InitializerSession, load_sequence
 
+    overrides = option_overrides(args)  # bad options before the sequence loads (renders)
     sequence = load_sequence(args.seq, args.data_root)
     grid = model_grid_for(sequence)
     if sink is not None:
         sink.sequence, sink.grid = sequence, grid
     session = InitializerSession(
-        sequence, base=option_overrides(args), config_file=args.config, cache_dir=args.cache
+        sequence, base=overrides, config_file=args.config, cache_dir=args.cache
     )
     config = session.config()
     session.model(config)

@@ -71,3 +71,15 @@ def sim_seq(sim_dir):
     from ffinit_core.io.asl import read_sequence
 
     return lambda **kwargs: read_sequence(sim_dir(**kwargs))
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Render the room1 sample once, before the first test (and before xdist starts its
+    workers; their sessions skip this). Many tests load it by name; without this the first of
+    them renders it, on its own clock and with the progress in its captured output (CI, fresh
+    machine: a one-line-error test read 217 lines of render progress)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    from ffinit_core.sim.samples import ensure_rendered
+
+    ensure_rendered(ROOT / "sample_data" / "room1", progress=False)

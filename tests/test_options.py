@@ -114,6 +114,28 @@ def test_eval_and_viz_report_the_same_range(capsys, tmp_path):
     assert "window=99" in line and "[0.1, 10]" in line
 
 
+@pytest.mark.parametrize("main", [cli_run.main, cli_viz.main], ids=["run", "viz"])
+@pytest.mark.parametrize("bad", [["--set", "K=100000"], ["--config", "BAD"]], ids=["set", "file"])
+def test_a_bad_value_is_reported_before_the_sequence_loads(
+    capsys, tmp_path, monkeypatch, main, bad
+):
+    """A first load renders the sequence (minutes); a bad value must not wait for it (CI found
+    ``--set`` checked only after the load, its error line behind 200 lines of progress)."""
+    import ffinit_core.session
+
+    def must_not_load(*_a, **_k):
+        raise AssertionError("the sequence was loaded before the options were checked")
+
+    monkeypatch.setattr(ffinit_core.session, "load_sequence", must_not_load)
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("grid: 9\n")
+    argv = [a if a != "BAD" else str(cfg) for a in bad]
+    at = ["--t", "5"] if main is cli_run.main else []
+    line = _one_line_error(capsys, main, ["--seq", "room1", *at, *argv])
+    want = ("K=100000", "[1, 2000]") if bad[0] == "--set" else (str(cfg), "grid=9", "[1, 5]")
+    assert all(w in line for w in want), line
+
+
 def test_resolver_layers_defaults_profile_file_overrides(tmp_path):
     euroc = resolve_config("euroc")
     assert euroc.accept.min_rotation_deg == DATASET_PROFILES["euroc"]["min_rotation"] == 5.0
