@@ -518,15 +518,22 @@ def _defaults_hash(drop: Iterable[str] = ()) -> str:
     return _hash(cfgs)
 
 
+#: Core modules that run or explain attempts without changing one's numbers (worker pools,
+#: the counterfactual explanation and its tables): left out of the run fingerprint, so that
+#: a change there does not recompute hours of runs.
+NOT_NUMBERS = ("session_pool.py", "explain.py", "eval/engine.py", "eval/causes.py")
+
+
 @functools.cache
 def run_fingerprint(track: bool) -> str:
     """What a run's numbers depend on. Initialization only: the core's sources but the
     harness (eval/: it runs the protocol, it does not change an attempt) and tracking
     (track/), with the default options instead of options.py. A tracked run adds track/,
     eval/ and the tracking options. So merging the tracker recomputes the tracked runs only."""
-    base = code_fingerprint(skip=("track", "eval", "options.py")) + _defaults_hash(("track",))
+    base = code_fingerprint(skip=("track", "eval", "options.py", *NOT_NUMBERS))
+    base += _defaults_hash(("track",))
     if track:
-        base += code_fingerprint(("track", "eval")) + _defaults_hash()
+        base += code_fingerprint(("track", "eval"), skip=NOT_NUMBERS) + _defaults_hash()
     return hashlib.sha1(base.encode()).hexdigest()[:10]
 
 
@@ -548,9 +555,8 @@ class StridedSource(PipelineSource):
     every: int = 1
 
     def session(self, label: str) -> Any:
-        """As PipelineSource's, with a prediction cache folder per sequence: the cache keys
-        a window by model, grid and keyframe times only, and the synthetic degraded
-        sequences share their timestamps (the entries' thumbnail check is the only guard)."""
+        """As PipelineSource's, with a prediction cache folder per sequence (each sequence's
+        entries together, so one can be deleted alone)."""
         cache = None if self.cache_dir is None else str(Path(self.cache_dir) / label)
         key = (self.seqs.get(label, label), self.data_root, cache)
         if key not in _SESSIONS:
@@ -664,10 +670,12 @@ def older_partial(base: Path, folder: Path) -> Path | None:
     return None
 
 
-def make_source(run: Run, seqs: dict[str, str], cache: Path) -> StridedSource:
-    """The evaluation's attempt source for a run (its sequences by path)."""
+def make_source(run: Run, seqs: dict[str, str], cache: Path | None) -> StridedSource:
+    """The evaluation's attempt source for a run (its sequences by path; ``cache`` None:
+    predictions are emulated each time, not stored)."""
     return StridedSource(
-        model=f"emulator:{run.model}", overrides=dict(run.overrides), cache_dir=str(cache),
+        model=f"emulator:{run.model}", overrides=dict(run.overrides),
+        cache_dir=None if cache is None else str(cache),
         seqs={q: seqs[q] for q in GROUPS[run.group]}, every=run.attempt_every,
     )  # fmt: skip
 
@@ -709,7 +717,7 @@ def load_partial(folder: Path, run: Run, source: Any, track: bool) -> RunResult 
     return RunResult(run, segs, atts, float("nan"), track, planned_segments=planned)
 
 
-def compute(run: Run, folder: Path, seqs: dict[str, str], cache: Path, engine: Any,
+def compute(run: Run, folder: Path, seqs: dict[str, str], cache: Path | None, engine: Any,
             progress: bool, track: bool) -> RunResult | None:  # fmt: skip
     """run_protocol over the run's sequences (resumes a partial folder), then its tables;
     past the engine's deadline the finished units only (RunResult.planned_segments set)."""
@@ -1093,6 +1101,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="also report runs finished by an older core (flagged with its commit)",
     )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="emulate predictions each time instead of storing them (~16 MB per window: the "
+        "full reproduction's cache outgrew a 66 GB disk)",
+    )
     p.add_argument("--no-compute", action="store_true", help="only write the document")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -1106,7 +1120,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_dir(base / run_fingerprint(r.track and tracking), r)
 
     doc = args.doc or (base / "reproduction.md" if args.quick else DOC)
-    cache = base / "cache" / code_fingerprint(PREDICTION_CODE)
+    cache = None if args.no_cache else base / "cache" / code_fingerprint(PREDICTION_CODE)
     chosen = [
         r for r in runs if not args.only or any(fnmatch.fnmatch(r.name, g) for g in args.only)
     ]

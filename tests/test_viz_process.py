@@ -44,12 +44,16 @@ def children(pid: int) -> list[int]:
 
 
 def alive(pid: int) -> bool:
-    """Running (a zombie awaiting its reaper counts as gone)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
+    """Running: any of its threads not yet a zombie. The thread-group leader of a killed
+    multi-threaded process (rerun) shows Z while its other threads are still exiting, and
+    those still hold its sockets (a CI run bound the web port in that gap: in use)."""
+    states = []
+    for stat in Path(f"/proc/{pid}/task").glob("*/stat"):
+        try:
+            states.append(stat.read_text().rsplit(")", 1)[1].split()[0])
+        except (OSError, IndexError):
+            continue
+    return any(state != "Z" for state in states)
 
 
 def listening(pids: set[int]) -> list[tuple[int, str, int]]:
@@ -124,7 +128,14 @@ def test_sigkill_of_the_app_leaves_no_rerun_child(viz):
     while any(alive(k) for k in rerun) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(alive(k) for k in rerun), f"rerun child outlived the app: {rerun}"
-    # its ports are free again (a new session can start on them)
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(("127.0.0.1", ports["--rerun-web-port"]))
+    # its ports are free again (a new session can start on them): within the same seconds
+    while True:
+        with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("127.0.0.1", ports["--rerun-web-port"]))
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+        time.sleep(0.1)
