@@ -6,13 +6,14 @@
 
 Every number of ours comes from the product's evaluation: ``ffinit_core.eval.runner.
 run_protocol`` (the protocol of ffinit-eval, DESIGN §7) over the twins of the paper's
-sequences (sample_data/twin_*, the degraded set office_01 .. outdoor_04), with the registered
-methods, the emulated model behind the prediction cache, and ``write_tables`` for each run's
-own summary.md. A *run* is one configuration (model, options, methods) over one group of
-sequences, in its own folder under the work dir; the runner resumes it unit by unit, and a
-finished run (``done.json``, written last and atomically) is skipped. The folder names carry a
-hash of the run's parameters and of the core's source, so a code change recomputes instead of
-mixing results. One process pool serves every run (sessions are opened once per worker).
+sequences (sample_data/twin_*, the degraded set office_01 .. outdoor_04), with the
+registered methods, the emulated model (behind the prediction cache unless --no-cache), and
+``write_tables`` for each run's own summary.md. A *run* is one configuration (model,
+options, methods) over one group of sequences, in its own folder under the work dir; the
+runner resumes it unit by unit, and a finished run (``done.json``, written last and
+atomically) is skipped. The folder names carry a hash of the run's parameters and of the
+core's source (NOT_NUMBERS aside), so a code change recomputes instead of mixing results.
+One process pool serves every run (sessions are opened once per worker).
 
 Tracking (issue 12): when the evaluation reports the paper's success (``success_tracked``,
 Win. / Traj. ATE), SR is the paper's; before that the SR cells are today's self-declared
@@ -889,7 +890,8 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
         "paper's one initialization per sequence, attempts at every 3rd frame, i.e. 10 Hz, "
         "to bound the cost of methods that never initialize; its ✓ is the paper's success "
         "over the rest of the sequence, where the paper judged drift by eye), the emulated "
-        "model behind the prediction cache. Errors are means of |error| over the "
+        "model (its predictions cached unless `--no-cache`: an emulated window is cheaper to "
+        "predict again than to store). Errors are means of |error| over the "
         "initialized segments, pooled over the group's sequences; a linear table's mean "
         "column is the mean of our three sequences against the mean of the paper's cells "
         "for the same three (the paper's Average is over six). T_tot over the initialized "
