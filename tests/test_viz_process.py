@@ -46,7 +46,7 @@ def children(pid: int) -> list[int]:
 def alive(pid: int) -> bool:
     """Running: any of its threads not yet a zombie. The thread-group leader of a killed
     multi-threaded process (rerun) shows Z while its other threads are still exiting, and
-    those still hold its sockets (a CI run bound the web port in that gap: in use)."""
+    those still hold its sockets (a fresh-clone run under -n 2 found the web port in use)."""
     states = []
     for stat in Path(f"/proc/{pid}/task").glob("*/stat"):
         try:
