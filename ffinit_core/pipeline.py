@@ -87,6 +87,7 @@ def initialize(
     t_stage: dict[str, float] = {}
     log_checks = checks.CheckLog()
     order = checks.WINDOW_CHECKS
+    ctx = None
     try:
         with checks.recording(log_checks):
             method = get_method(config.method)
@@ -115,7 +116,8 @@ def initialize(
     except Exception:  # noqa: BLE001
         log.exception("scoring failed")
     result.timing_ms = {k: float(v) for k, v in t_stage.items()}
-    result.timing_ms["total"] = 1e3 * (time.perf_counter() - t_all)
+    charged = ctx.charged_ms if ctx is not None else 0.0  # shared tracks, as if computed here
+    result.timing_ms["total"] = 1e3 * (time.perf_counter() - t_all) + charged
     notify(tuple(observers or ()), "result", result)
     return result
 
@@ -156,6 +158,7 @@ def _prepare(
     ctx = AttemptContext(
         sequence, config, win, stage.preint, sequence.calib, model_grid_for(sequence), result,
         observers, model, t_stage, cancel,
+        charge_shared=windows is not None and windows.charge_hits,
     )  # fmt: skip
     ctx.checkpoint("window")  # the UI's running stage; a token set meanwhile stops here
     ctx.report("preintegration", stage.preint)

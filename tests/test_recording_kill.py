@@ -156,9 +156,10 @@ def test_kill_during_record_all_keeps_the_previous_file(seq3, tmp_path):
         time.sleep(rng.uniform(0.2, 0.9) * run_s)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=60)
-        if proc.returncode == 0:  # finished first: a complete new recording
-            assert _entities(target) == complete
+        if proc.returncode == 0 or _digest(target) != previous:
+            # finished first, or killed between the rename and the exit (a loaded machine
+            # runs slower than the timed first run): a complete new recording, never half
+            assert _entities(target) == complete, "the recording changed and is not complete"
             previous = _digest(target)
             continue
-        assert _digest(target) == previous, "the previous recording changed"
-        _only_final_or_temporaries(tmp_path, target)
+        _only_final_or_temporaries(tmp_path, target)  # killed before the rename: intact

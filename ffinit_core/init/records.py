@@ -190,6 +190,10 @@ class Window:
     max_imu_gap_s: float | None = None  # largest IMU gap inside the window (the gap gate)
     n_frames: int | None = None  # camera frames in the window (the frame-count gate)
     load: Any = field(default=None, repr=False, compare=False)
+    #: what the methods of one window derive alike from its frames, computed by the first
+    #: and reused by the others (a WindowMemo shares the window): tracker options ->
+    #: (FrameTracks, ms it took); AttemptContext.frame_tracks
+    shared_tracks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def keyframe_images(self) -> np.ndarray | Failure | None:
         """The keyframe images, loaded on the first call (then kept); the loader's Failure

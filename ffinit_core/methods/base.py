@@ -43,6 +43,9 @@ from ffinit_core.types import Calibration, Preintegration
 
 log = logging.getLogger(__name__)
 
+#: tracker option sets whose frame tracks a window keeps (AttemptContext.frame_tracks)
+SHARED_TRACKS = 2
+
 
 def notify(observers: Sequence[Any], stage: str, record: Any) -> None:
     """Hand a stage record to every observer (one that raises is logged and skipped)."""
@@ -144,6 +147,10 @@ class AttemptContext:
     _tracks: Tracks | None = None
     _frame_tracks: FrameTracks | None = None
     _depth: np.ndarray | None = None
+    #: frame tracks another method computed on this window are charged the time they took
+    #: (the evaluation: each method's runtime as if it ran alone; session charge_memo_hits)
+    charge_shared: bool = False
+    charged_ms: float = 0.0  # what those reused tracks were charged (added to the total)
 
     # ------------------------------------------------------------------ book-keeping
     def report(self, stage: str, record: Any) -> None:
@@ -233,9 +240,32 @@ class AttemptContext:
         window, raw frames or the model grid as ``tracker_images`` says (computed once; time,
         image decoding included, charged to timing_key)."""
         if self._frame_tracks is None:
-            self._frame_tracks = self.timed(timing_key, self._track_window)
+            self._frame_tracks = self.timed(timing_key, self._shared_frame_tracks, timing_key)
             self.report("frame_tracks", self._frame_tracks)
         return self._frame_tracks
+
+    def _shared_frame_tracks(self, timing_key: str) -> FrameTracks:
+        """The window's tracks for these tracker options: computed here, or reused from
+        another method's attempt on the same window (the tracker is deterministic, so a hit
+        is what a new run would give; the arrays are read-only). At most
+        ``SHARED_TRACKS`` option sets per window are kept."""
+        shared = self.window.shared_tracks
+        key = self.config.tracker
+        if key in shared:
+            tracks, ms = shared[key]
+            if self.charge_shared:
+                self.t_stage[timing_key] = self.t_stage.get(timing_key, 0.0) + ms
+                self.charged_ms += ms
+            return tracks
+        t0 = time.perf_counter()
+        tracks = self._track_window()
+        ms = 1e3 * (time.perf_counter() - t0)
+        for arr in (tracks.ids, tracks.frame_index, tracks.t_ns, tracks.pixels, tracks.uv):
+            arr.flags.writeable = False
+        shared[key] = (tracks, ms)
+        while len(shared) > SHARED_TRACKS:
+            shared.pop(next(iter(shared)))
+        return tracks
 
     def _track_window(self) -> FrameTracks:
         frames = self.sequence.frames

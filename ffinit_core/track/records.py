@@ -53,6 +53,9 @@ class SensorData:
     imu: ImuData
     noise: ImuNoise
     gravity: float = 9.81
+    #: the VIO's feature runs kept for other trackers starting at the same frame
+    #: (vio.FrameFeatures; a few, least recently used dropped)
+    feature_runs: dict = field(default_factory=dict, repr=False, compare=False)
 
     def image(self, i: int) -> np.ndarray:
         return self.images([int(i)])[0]

@@ -44,6 +44,57 @@ def klt_options(config: InitConfig) -> TrackerOptions:
     )
 
 
+#: feature runs a SensorData keeps (FrameFeatures), least recently used dropped
+FEATURE_RUNS = 2
+
+
+class FrameFeatures:
+    """The VIO's KLT from camera frame f0 on, fed one frame at a time on demand and kept.
+
+    A frame's tracks depend only on the frames since f0 and the options, never on the
+    smoother, so trackers starting at the same frame (several methods initialized at the
+    same time, as in an evaluation segment) share one run: the same (ids, pixels) each would
+    compute, bit for bit. ``at(row)`` also gives the (wall, cpu) ms that frame's feed took
+    when it was computed, so each tracker reports its KLT time as if it ran alone.
+    """
+
+    def __init__(self, data: SensorData, f0: int, options: TrackerOptions):
+        self.data, self.f0 = data, int(f0)
+        self.klt = FeatureTracker(options, data.camera, history=False)
+        self.rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._images: dict[int, np.ndarray] = {}
+
+    def at(self, row: int, last_frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ids, px, ms [wall, cpu]) of frame f0 + row (fed now if not yet; images decoded
+        PREFETCH at a time, never past last_frame)."""
+        while len(self.rows) <= row:
+            f = self.f0 + len(self.rows)
+            if f not in self._images:
+                batch = list(range(f, min(f + PREFETCH, last_frame + 1)))
+                self._images = dict(zip(batch, self.data.images(batch), strict=True))
+            tic = now()
+            self.klt.feed(self._images.pop(f), f, int(self.data.frame_t_ns[f]))
+            ids, px = self.klt.live()
+            self.rows.append((ids, px, 1e3 * (now() - tic)))
+        ids, px, ms = self.rows[row]
+        return ids.copy(), px.copy(), ms
+
+
+def frame_features(data: SensorData, f0: int, options: TrackerOptions) -> FrameFeatures:
+    """The data's feature run from frame f0 with these options (a new one if none).
+    Keyed by the image source too: a copy of the data with other images (a test's blanked
+    frames, a substituted ingredient) shares the dict but never the runs."""
+    runs = data.feature_runs
+    key = (int(f0), options, data.images)
+    if key in runs:
+        runs[key] = runs.pop(key)  # most recently used last
+    else:
+        runs[key] = FrameFeatures(data, f0, options)
+        while len(runs) > FEATURE_RUNS:
+            runs.pop(next(iter(runs)))
+    return runs[key]
+
+
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, p
@@ -77,21 +128,14 @@ def run_vio(
         "update": np.zeros((n, 2)),
     }  # fmt: skip
     params = combined_params(data.noise, data.gravity)
-    klt = FeatureTracker(klt_options(config), data.camera, history=False)
+    features = frame_features(data, frames[0], klt_options(config)) if frames else None
     sm = VioSmoother(data.camera.K, data.T_I_C, opts)
     lost = failures.LostMonitor(opts.lost_min_tracks, opts.lost_frames)
     failure, failed_at = None, None
     last_kf_t = int(start.t_ns[-1])
-    images: dict[int, np.ndarray] = {}
     for row, f in enumerate(frames):
-        if f not in images:
-            batch = frames[row : row + PREFETCH]
-            images = dict(zip(batch, data.images(batch), strict=True))
         t_ns = int(data.frame_t_ns[f])
-        tic = now()
-        klt.feed(images.pop(f), f, t_ns)
-        ids, px = klt.live()
-        out["klt"][row] = 1e3 * (now() - tic)
+        ids, px, out["klt"][row] = features.at(row, frames[-1])
         out["tracks"][row] = ids.size
         is_kf = row % opts.keyframe_every == 0
         try:
