@@ -876,8 +876,9 @@ def document(res: Results, info: dict, doc_path: Path) -> str:
         f"this invocation {info['wall_s'] / 60:.1f} min wall with `--jobs {info['jobs']}`"
         + (", two runs at once" if info.get("overlap", 1) > 1 else "")
         + ", "
-        f"the runs' own compute {compute_s / 60:.1f} min "
-        f"(a resumed or reused run counts its last computation). "
+        f"the runs' own walls add up to {compute_s / 60:.1f} min "
+        f"(a resumed or reused run counts its last computation; two runs computed at once "
+        f"both count the time they shared). "
         f"{len(res)} of {len(info['planned'])} planned runs present"
         + (
             f"; **partial** (stopped at the deadline, their finished segments only): "
