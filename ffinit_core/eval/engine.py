@@ -40,6 +40,8 @@ R = TypeVar("R")
 RAY_EXTRA = 'pip install "ffinit[cluster]"'
 #: Seconds between two looks at the cluster's nodes for the progress bar.
 DESCRIBE_EVERY_S = 5.0
+#: how long an interrupted map keeps cancelling the tasks that have not ended (s)
+CANCEL_WAIT_S = 5.0
 
 
 class ClusterError(FFInitError):
@@ -231,9 +233,23 @@ class RayEngine:
                 (ref,), _ = ray.wait(list(pending), num_returns=1)
                 unit = pending.pop(ref)
                 yield unit, self._get(ref, name(unit))
-        finally:
-            for ref in pending:  # interrupted, or a unit failed: nothing keeps running
+        finally:  # interrupted, or a unit failed: nothing keeps running
+            self._cancel(list(pending))
+
+    def _cancel(self, refs: list[Any]) -> None:
+        """Force-cancel the tasks, then again every 0.5 s those not ended, for up to
+        CANCEL_WAIT_S. Seen once in the test suite (ray 2.61): a task cancelled while it
+        waited in a worker's queue ("Cancelling a task that's not running" in the worker's
+        log) left that worker busy with its CPU held for two more minutes; a cancel of a
+        task that has started since kills its worker."""
+        ray = self._ray
+        deadline = time.monotonic() + CANCEL_WAIT_S
+        while refs:
+            for ref in refs:
                 ray.cancel(ref, force=True)
+            if time.monotonic() > deadline:
+                return
+            _, refs = ray.wait(refs, num_returns=len(refs), timeout=0.5)
 
     def _get(self, ref: Any, what: str) -> Any:
         ray = self._ray
