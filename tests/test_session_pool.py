@@ -50,7 +50,8 @@ def test_a_raising_task_is_its_failure_and_the_worker_goes_on():
 
 def test_a_dying_worker_is_its_task_failure_and_is_restarted():
     with SessionPool(SessionSpec(None), 2) as pool:
-        before = {p for p, _ in pool.run(pid_of, [0, 0])}
+        pool.run(pid_of, [0, 0])
+        before = set(pool.pids())
         out = pool.run(boom, ["exit", 2, 3, "exit", 5])
         assert [isinstance(x, WorkerFailure) for x in out] == [True, False, False, True, False]
         assert out[0].kind == "WorkerDied" and "exit code 7" in out[0].message
@@ -58,8 +59,13 @@ def test_a_dying_worker_is_its_task_failure_and_is_restarted():
         assert pool.restarts == 2
         after = pool.run(pid_of, [0, 0, 0, 0])
         assert all(has for _, has in after)  # the new workers built their sessions
-        assert len(set(pool.pids())) == 2 and not set(pool.pids()) & before
-        assert {p for p, _ in after} <= set(pool.pids())
+        # which worker takes which task is the scheduler's: both exits may hit one worker and
+        # its replacement, so at least one of the two first workers is gone, not both
+        now = set(pool.pids())
+        assert len(now) == 2 and len(before) == 2 and now - before
+        assert {p for p, _ in after} <= now
+        for pid in now:
+            os.kill(pid, 0)  # alive (raises otherwise)
 
 
 def test_jobs_must_be_positive():
