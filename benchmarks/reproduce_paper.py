@@ -1202,15 +1202,14 @@ def main(argv: list[str] | None = None) -> int:
         info["overlap"] = overlap
         with PoolEngine(args.jobs, deadline) as engine:
 
-            def one(r: Run) -> None:
-                if overlap == 1:
-                    engine.deadline = deadline
-                    if engine.late():
-                        print(f"[reproduce] deadline passed: {r.name} not run", flush=True)
-                        return
-                    if args.run_budget is not None:
-                        end = time.time() + 60.0 * args.run_budget
-                        engine.deadline = end if deadline is None else min(deadline, end)
+            def one(r: Run) -> None:  # (two at once only without deadline and budget)
+                engine.deadline = deadline
+                if engine.late():
+                    print(f"[reproduce] deadline passed: {r.name} not run", flush=True)
+                    return
+                if args.run_budget is not None:
+                    end = time.time() + 60.0 * args.run_budget
+                    engine.deadline = end if deadline is None else min(deadline, end)
                 t0 = time.perf_counter()
                 print(f"[reproduce] {r.name} ...", flush=True)
                 try:
