@@ -66,15 +66,30 @@ def test_methods_of_one_window_share_its_tracks_and_get_what_they_would_alone(se
         assert together[m].timing_ms["total"] >= ms
 
 
-def test_without_the_charge_a_reused_window_costs_only_its_lookup(seq_dir):
-    """The app (charge_memo_hits off): re-running a window with another method is fast."""
+def test_without_the_charge_a_reused_window_is_tracked_once_and_not_charged(seq_dir, monkeypatch):
+    """The app (charge_memo_hits off): re-running a window with another method does not track
+    it again and is charged nothing for it (counted calls, not timed)."""
+    from ffinit_core.methods.base import AttemptContext
+
+    calls, charged = [], []
+    track, shared = AttemptContext._track_window, AttemptContext._shared_frame_tracks
+
+    def counted(self):
+        calls.append(1)
+        return track(self)
+
+    def recorded(self, key):
+        out = shared(self, key)
+        charged.append(self.charged_ms)
+        return out
+
+    monkeypatch.setattr(AttemptContext, "_track_window", counted)
+    monkeypatch.setattr(AttemptContext, "_shared_frame_tracks", recorded)
     session = open_session(seq_dir)
     t_new = int(session.attempt_times()[3])
-    first = session.attempt(t_new, method="dep_const")
-    ((_, ms),) = first.window.shared_tracks.values()
-    again = session.attempt(t_new, method="dep_ab")
-    assert again.timing_ms["sampling"] < first.timing_ms["sampling"]
-    assert again.timing_ms["sampling"] < ms
+    for method in ("dep_const", "dep_ab"):
+        session.attempt(t_new, method=method)
+    assert len(calls) == 1 and charged == [0.0, 0.0]
 
 
 @pytest.fixture(scope="module")
