@@ -510,8 +510,24 @@ class TrackOptions(_Group):
         lo_open=True,
     )  # fmt: skip
     prior_inflation: float = opt(
-        1.0, "factor on the initializer's covariance used as the prior (1: trust it, as "
-        "OpenVINS)", name="track_prior_inflation", lo=0.0, hi=1e6, lo_open=True,
+        1.0, "uniform factor on the whole prior covariance, after the per-block factors",
+        name="track_prior_inflation", lo=0.0, hi=1e6, lo_open=True,
+    )  # fmt: skip
+    inflation_ori: float = opt(
+        1.0, "factor on the prior's orientation variances (OpenVINS init_dyn_inflation_ori: "
+        "10 in the dataset profiles)", name="track_inflation_ori", lo=0.0, hi=1e6, lo_open=True,
+    )  # fmt: skip
+    inflation_vel: float = opt(
+        1.0, "factor on the prior's velocity variances (OpenVINS init_dyn_inflation_vel: 100)",
+        name="track_inflation_vel", lo=0.0, hi=1e6, lo_open=True,
+    )  # fmt: skip
+    inflation_bg: float = opt(
+        1.0, "factor on the prior's b_g variances (OpenVINS init_dyn_inflation_bg: 10)",
+        name="track_inflation_bg", lo=0.0, hi=1e6, lo_open=True,
+    )  # fmt: skip
+    inflation_ba: float = opt(
+        1.0, "factor on the prior's b_a variances (OpenVINS init_dyn_inflation_ba: 100)",
+        name="track_inflation_ba", lo=0.0, hi=1e6, lo_open=True,
     )  # fmt: skip
     lost_min_tracks: int = opt(
         15, "track.lost: fewer KLT tracks than this for track_lost_frames frames in a row",
@@ -552,6 +568,11 @@ GROUPS: dict[str, type] = {
     "track": TrackOptions,  # issue 12
 }
 
+#: The tracker's prior as OpenVINS builds it: init_dyn_inflation_{ori,vel,bg,ba} of
+#: config/{euroc_mav,tum_vi,rs_d455}/estimator_config.yaml (the same in all three).
+OPENVINS_INFLATION = {"track_inflation_ori": 10.0, "track_inflation_vel": 100.0,
+                      "track_inflation_bg": 10.0, "track_inflation_ba": 100.0}  # fmt: skip
+
 #: Dataset profiles: the defaults of DESIGN.md §5 that differ between TUM-VI and EuRoC.
 DATASET_PROFILES: dict[str, dict[str, Any]] = {
     "tumvi": {
@@ -561,6 +582,7 @@ DATASET_PROFILES: dict[str, dict[str, Any]] = {
         "max_linear_residual": 0.1,
         "smoothness": 100.0,
         "max_reproj_residual": 0.55,
+        **OPENVINS_INFLATION,
     },
     "euroc": {
         "min_rotation": 5.0,
@@ -569,6 +591,7 @@ DATASET_PROFILES: dict[str, dict[str, Any]] = {
         "max_linear_residual": 0.06,
         "smoothness": 30.0,
         "max_reproj_residual": 0.6,
+        **OPENVINS_INFLATION,
     },
 }
 #: The profile of sequences from other rigs (their thresholds are TUM-VI's until measured).

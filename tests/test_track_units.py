@@ -116,7 +116,7 @@ def test_the_prior_marginals_are_the_initializer_covariance():
     T = np.eye(4)
     T[:3, 3] = [1.0, 2.0, 3.0]
     sm.start(0, T, np.array([0.1, 0.0, 0.0]), np.zeros(3), np.zeros(3), cov)
-    s = sm.smoother
+    s = sm.solver.smoother
     np.testing.assert_allclose(s.marginalCovariance(X(0)), cov[0:6, 0:6], rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(s.marginalCovariance(V(0)), cov[6:9, 6:9], rtol=1e-6, atol=1e-12)
     ba_bg = np.r_[12:15, 9:12]

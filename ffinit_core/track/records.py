@@ -87,6 +87,9 @@ class TrackResult:
     timing_ms: dict = field(default_factory=dict)
     failure: Failure | None = None
     failed_at: int | None = None
+    #: times gtsam's Cholesky threw on a positive definite system and the smoother went on
+    #: with QR (``solver.FixedLagSolver``)
+    solver_fallbacks: int = 0
 
     @property
     def tracked(self) -> np.ndarray:

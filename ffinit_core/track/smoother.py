@@ -27,6 +27,7 @@ import gtsam
 import numpy as np
 
 from ffinit_core.options import TrackOptions
+from ffinit_core.track.solver import FixedLagSolver
 from ffinit_core.track.timing import now
 from ffinit_core.track.triangulation import triangulate
 from ffinit_core.types import NS_PER_S
@@ -49,6 +50,24 @@ def B(k: int) -> int:
 
 def L(j: int) -> int:
     return gtsam.symbol("l", j)
+
+
+#: the prior's blocks in the project order and the option inflating each (position: none,
+#: as OpenVINS's DynamicInitializer)
+INFLATED_BLOCKS = ((slice(0, 3), "inflation_ori"), (slice(6, 9), "inflation_vel"),
+                   (slice(9, 12), "inflation_bg"), (slice(12, 15), "inflation_ba"))  # fmt: skip
+
+
+def prior_covariance(cov: np.ndarray, opts: TrackOptions) -> np.ndarray:
+    """The start prior's covariance [15,15] from the initializer's, as OpenVINS builds it:
+    each diagonal block (orientation, velocity, b_g, b_a) times its factor, the
+    cross-covariances kept (the sum of the covariance and a PSD block diagonal: still
+    positive definite), then all of it times track_prior_inflation."""
+    out = np.array(cov, float, copy=True)
+    for block, name in INFLATED_BLOCKS:
+        out[block, block] *= float(getattr(opts, name))
+    out *= float(opts.prior_inflation)
+    return 0.5 * (out + out.T)
 
 
 def joint_prior(
@@ -98,21 +117,21 @@ class VioSmoother:
         self.T_I_C = np.asarray(T_I_C, float)
         self.body_P_cam = gtsam.Pose3(self.T_I_C)
         self.noise = _noise(opts)
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(opts.relinearize_threshold)
-        params.relinearizeSkip = 1
-        params.findUnusedFactorSlots = True  # marginalized slots are reused: bounded memory
-        self.smoother = gtsam.IncrementalFixedLagSmoother(opts.lag_s, params)
+        self.solver = FixedLagSolver(opts.lag_s, opts.relinearize_threshold)
         self.k = -1
         self.t0_ns = 0
         self.kf_t: dict[int, float] = {}  # keyframe in the window -> time [s]
-        self.estimate = gtsam.Values()  # the latest estimate of every key in the window
         self.tracks: dict[int, list[tuple[int, np.ndarray]]] = {}  # track id -> (kf, px)
         self.landmark_of: dict[int, int] = {}  # track id -> landmark index
         self.lm_time: dict[int, float] = {}  # landmark in the window -> newest observation [s]
         self.next_lm = 0
         self.last_build_ms = np.zeros(2)  # (wall, cpu) of the last factor construction
         self.last_update_ms = np.zeros(2)  # (wall, cpu): update(s) + calculateEstimate
+
+    @property
+    def estimate(self) -> gtsam.Values:
+        """The latest estimate of every key in the window."""
+        return self.solver.estimate
 
     def t_s(self, t_ns: int) -> float:
         return (int(t_ns) - self.t0_ns) / NS_PER_S
@@ -131,7 +150,7 @@ class VioSmoother:
         pose = gtsam.Pose3(np.asarray(T_G_I, float))
         bias = gtsam.imuBias.ConstantBias(np.asarray(b_a, float), np.asarray(b_g, float))
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(joint_prior(pose, v, bias, np.asarray(cov, float) * self.opts.prior_inflation))
+        graph.add(joint_prior(pose, v, bias, prior_covariance(cov, self.opts)))
         values = gtsam.Values()
         values.insert(X(0), pose)
         values.insert(V(0), np.asarray(v, float))
@@ -233,8 +252,5 @@ class VioSmoother:
 
     def _update(self, graph, values, stamps) -> None:
         tic = now()
-        self.smoother.update(graph, values, stamps)
-        for _ in range(self.opts.extra_iterations):
-            self.smoother.update()
-        self.estimate = self.smoother.calculateEstimate()
+        self.solver.update(graph, values, stamps, self.opts.extra_iterations)
         self.last_update_ms = 1e3 * (now() - tic)

@@ -179,4 +179,5 @@ def run_vio(
         p_G_I=out["p"], q_G_I=out["q"], v_G_I=out["v"], b_g=out["bg"], b_a=out["ba"],
         is_keyframe=out["kf"], num_tracks=out["tracks"], num_obs=out["obs"],
         num_landmarks=out["lms"], timing_ms=timing, failure=failure, failed_at=failed_at,
+        solver_fallbacks=sm.solver.fallbacks,
     )  # fmt: skip
