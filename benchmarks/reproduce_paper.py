@@ -538,7 +538,7 @@ def _defaults_hash(drop: Iterable[str] = ()) -> str:
 #: Core modules that run or explain attempts without changing one's numbers (worker pools,
 #: the counterfactual explanation and its tables): left out of the run fingerprint, so that
 #: a change there does not recompute hours of runs.
-NOT_NUMBERS = ("session_pool.py", "explain.py", "eval/engine.py", "eval/causes.py")
+NOT_NUMBERS = ("session_pool.py", "explain", "eval/engine.py", "eval/causes.py")
 
 
 @functools.cache

@@ -53,8 +53,6 @@ OWNER_POLL_S = 0.5
 REAP_WAIT_S = 5.0
 #: Seconds close() waits for a worker to stop by itself before it is killed.
 CLOSE_WAIT_S = 2.0
-#: Modules the fork server imports once, so a (re)started worker forks with them loaded.
-PRELOAD = ("ffinit_core.explain",)
 
 
 def default_jobs() -> int:
@@ -213,8 +211,6 @@ class SessionPool:
         self.jobs = resolve_jobs(jobs)
         methods = mp.get_all_start_methods()
         self.ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-        if self.ctx.get_start_method() == "forkserver":
-            self.ctx.set_forkserver_preload(list(PRELOAD))
         self.restarts = 0  # workers started again after one died
         self.tasks_run = 0
         self._lock = threading.Lock()
@@ -236,6 +232,17 @@ class SessionPool:
         """The worker processes' ids (started on the first run)."""
         return [w.process.pid for w in self._workers]
 
+    def _preload(self, fn: Callable[[Any, Any], Any]) -> None:
+        """Before the first worker starts: the fork server imports this module (the session,
+        the pipeline) and fn's, when fn is of this package (a test's or a script's module is
+        the worker's to import), once, so a (re)started worker forks with them loaded. It
+        has no effect once the process's fork server runs."""
+        if self._workers or self.ctx.get_start_method() != "forkserver":
+            return
+        package = __name__.partition(".")[0]
+        mods = [__name__] + [fn.__module__] * fn.__module__.startswith(f"{package}.")
+        self.ctx.set_forkserver_preload(mods)
+
     def _ensure(self) -> None:
         while len(self._workers) < self.jobs:
             self._workers.append(self._start())
@@ -254,6 +261,7 @@ class SessionPool:
         if self._closed:
             raise RuntimeError("the session pool is closed")
         with self._lock:
+            self._preload(fn)
             self._ensure()
             results: list[Any] = [None] * len(tasks)
             todo = deque(range(len(tasks)))

@@ -5,7 +5,9 @@ dependency; only ``if TYPE_CHECKING:`` blocks are skipped, they are annotations)
 unit of the same or a lower layer below, and the module graph has no cycle. So: the core
 never imports a UI (app, layouts, rerun, viser); types and geometry (camera, imu) import
 nothing of init; io never imports the simulator (the simulator registers itself); init
-never imports baselines or methods; features never imports init.
+never imports baselines or methods; features never imports init. No module names another
+of the project by a string (a forkserver preload, an ``import_module``): a hidden arrow the
+graph would not see.
 """
 
 from __future__ import annotations
@@ -176,3 +178,52 @@ def test_the_checks_see_a_forbidden_edge():
     lazy = _imports(CORE / "methods" / "base.py", "ffinit_core.methods.base")
     assert "ffinit_core.models.factory.make_model" in lazy  # inside AttemptContext.prediction
     assert LAYERS[_unit("ffinit_core.io.catalog")] < LAYERS[_unit("ffinit_core.sim.samples")]
+
+
+#: The project's packages: a string naming one of their modules is a hidden import.
+PROJECT = ("ffinit_core", "app", "layouts")
+
+
+def _project_modules() -> set[str]:
+    root = CORE.parent
+    out = set()
+    for package in PROJECT:
+        for path in (root / package).rglob("*.py"):
+            parts = list(path.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out.add(".".join(parts))
+    return out
+
+
+def _module_name_strings(source: str, modules: set[str]) -> list[str]:
+    """String constants (docstrings aside) that name a module of the project."""
+    tree = ast.parse(source)
+    docs = set()
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr):
+            docs.add(id(body[0].value))
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str)
+        and id(node) not in docs and node.value.partition(":")[0] in modules
+    ]  # fmt: skip
+
+
+def test_no_module_is_named_by_a_string():
+    modules = _project_modules()
+    bad = []
+    for package in PROJECT:
+        for path in (CORE.parent / package).rglob("*.py"):
+            bad += [f"{path.relative_to(CORE.parent)}: {s!r}"
+                    for s in _module_name_strings(path.read_text(), modules)]  # fmt: skip
+    assert not bad, bad
+
+
+def test_the_string_check_sees_a_module_name():
+    """The check flags a preload list naming a module, not a docstring that mentions one."""
+    modules = _project_modules()
+    src = '"""Uses ffinit_core.explain."""\nPRELOAD = ("ffinit_core.explain",)\n'
+    assert _module_name_strings(src, modules) == ["ffinit_core.explain"]

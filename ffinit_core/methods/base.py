@@ -113,6 +113,8 @@ class Method:
     name: what users type (``--method``, ``--methods``); label: how tables name it;
     run(ctx): the method's stages after the window and the preintegration;
     uses_prediction / uses_tracks: which inputs it reads (the UI and the docs say so);
+    samples_point_maps: its attempt samples the point maps and runs RANSAC
+    (stages.feature_free_linear): the explanation's samples and RANSAC substitutions apply;
     checks: its acceptance checks in pipeline order after the window's (names of
     ``init.checks.CHECKS``; a method may leave it empty: its failing check is still
     recorded, only the "not reached" ones are not listed).
@@ -123,6 +125,7 @@ class Method:
     run: Callable[[AttemptContext], None]
     uses_prediction: bool
     uses_tracks: bool
+    samples_point_maps: bool = False
     doc: str = ""
     checks: tuple[str, ...] = ()
 

@@ -20,7 +20,7 @@ def run(ctx: AttemptContext) -> None:
 
 
 METHOD = Method(
-    "ff", "Ours (FF)", run, uses_prediction=True, uses_tracks=False,
+    "ff", "Ours (FF)", run, uses_prediction=True, uses_tracks=False, samples_point_maps=True,
     doc="feature-free linear system + feature-free VI-BA (scales and IMU states only)",
     checks=LINEAR_CHECKS + REFINED_CHECKS,
 )  # fmt: skip

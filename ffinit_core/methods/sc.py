@@ -23,7 +23,7 @@ def run(ctx: AttemptContext) -> None:
 
 
 METHOD = Method(
-    "sc", "Ours (SC)", run, uses_prediction=True, uses_tracks=True,
+    "sc", "Ours (SC)", run, uses_prediction=True, uses_tracks=True, samples_point_maps=True,
     doc="feature-free linear system + scale-constrained VI-BA on KLT landmarks",
     checks=LINEAR_CHECKS + ("obs.too_few_tracks",) + REFINED_CHECKS,
 )  # fmt: skip

@@ -1,0 +1,122 @@
+"""The verdict: which substitution (or pair) explains the failure, or removes most of the
+error of a success (the rule is in the package doc)."""
+
+from __future__ import annotations
+
+import math
+
+from ffinit_core.explain.results import Outcome, Trial
+from ffinit_core.init.metrics import ERROR_KEYS
+
+#: Causes in the order of the verdict's tie-break without truth: what a user can change first.
+CAUSE_TIER = {"samples": 0, "ransac": 0, "motion": 0, "biases": 1, "noise": 1, "model": 1}
+CAUSE_TEXT = {
+    "model": "the model",
+    "biases": "the IMU biases",
+    "noise": "the IMU noise",
+    "samples": "the samples",
+    "ransac": "RANSAC",
+    "motion": "the motion",
+}
+#: A substitution "removes most of the error" of a success when it removes this share.
+MOST = 0.5
+#: Failure categories in pipeline order (a later one is progress).
+STAGE_ORDER = {"obs": 0, "lin": 1, "nl": 2, "cov": 3, "error": -1}
+
+
+def delta(base: Outcome, o: Outcome) -> dict:
+    out = {}
+    for k in (*ERROR_KEYS, "gravity_deg"):
+        a = base.gravity_deg if k == "gravity_deg" else base.errors.get(k)
+        b = o.gravity_deg if k == "gravity_deg" else o.errors.get(k)
+        out[k] = None if a is None or b is None else b - a
+    return out
+
+
+def _removed(base: Outcome, t: Trial) -> float | None:
+    """Share of the original gravity error the trial removes (None without truth)."""
+    g0, g = base.gravity_deg, t.gravity_deg
+    if g0 is None or g is None or g0 <= 0 or not t.outcome.success:
+        return None
+    return (g0 - g) / g0
+
+
+def settled(base: Outcome, trials: list[Trial]) -> bool:
+    """A single substitution already answers: it fixes the failure / removes most error."""
+    if not base.success:
+        return any(t.outcome.success for t in trials)
+    if base.gravity_deg is None:
+        return True  # nothing to attribute on a success without truth
+    return any((_removed(base, t) or 0.0) >= MOST for t in trials)
+
+
+def _rank(t: Trial) -> tuple:
+    tier = max(CAUSE_TIER.get(c, 1) for c in t.cause.split("+"))
+    g = t.gravity_deg
+    return (len(t.names), math.inf if g is None else g, tier)
+
+
+def _cause_text(t: Trial) -> str:
+    parts = [CAUSE_TEXT.get(c, c) for c in t.cause.split("+")]
+    return parts[0] if len(parts) == 1 else " and ".join(parts) + " together"
+
+
+def _gravity_change(base: Outcome, t: Trial) -> str:
+    g0, g = base.gravity_deg, t.gravity_deg
+    if g is None:
+        return ""
+    if g0 is None:
+        return f", gravity {g:.2f}°"
+    return f", gravity {g0:.2f}° → {g:.2f}°"
+
+
+def decide(base: Outcome, trials: list[Trial]) -> tuple[str, tuple[str, ...], str]:
+    """(cause, substitution names, verdict text) of the package doc's rule."""
+    if not trials:
+        return "unattributed", (), "no substitution was possible"
+    if not base.success:
+        fixed = sorted((t for t in trials if t.outcome.success), key=_rank)
+        if fixed:
+            best = fixed[0]
+            others = [t.label for t in fixed[1:] if len(t.names) == len(best.names)]
+            also = f" (also: {', '.join(others)})" if others else ""
+            text = (f"explained by {_cause_text(best)}: with {best.label} the attempt "
+                    f"succeeds{_gravity_change(base, best)}{also}")  # fmt: skip
+            return best.cause, best.names, text
+        closest = max(trials, key=lambda t: (STAGE_ORDER.get(t.outcome.category, -1),
+                                             -_rank(t)[1]))  # fmt: skip
+        return (
+            "unexplained",
+            (),
+            (
+                f"not explained by one or two substitutions (still failing {base.reason}); "
+                f"closest: {closest.label} ({closest.outcome.check_text()})"
+            ),
+        )
+    if base.gravity_deg is None:
+        return "unattributed", (), "success; without ground truth no error to attribute"
+    scored = [(r, t) for t in trials if (r := _removed(base, t)) is not None]
+    for size in (1, 2):
+        best = max((p for p in scored if len(p[1].names) == size), default=None,
+                   key=lambda p: p[0])  # fmt: skip
+        if best is not None and best[0] >= MOST:
+            r, t = best
+            return (
+                t.cause,
+                t.names,
+                (
+                    f"most of the error is {_cause_text(t)}'s: with {t.label} "
+                    f"{100 * r:.0f} % of it goes{_gravity_change(base, t)}"
+                ),
+            )
+    if scored:
+        r, t = max(scored, key=lambda p: p[0])
+        return (
+            "spread",
+            (),
+            (
+                f"success; no one or two substitutions remove most of the error (largest share: "
+                f"{t.label}, {100 * max(r, 0.0):.0f} %{_gravity_change(base, t)})"
+            ),
+        )
+    return "spread", (), "success; no substituted attempt succeeded to compare with"
