@@ -24,9 +24,9 @@ import numpy as np
 
 from ffinit_core.init.records import CATEGORY_DOC, InitResult
 from ffinit_core.types import NS_PER_S
+from layouts.entities import BOX
 
-#: Plot box (pixels): width, height and the inner margins left, right, top, bottom.
-BOX = (360.0, 170.0)
+#: Inner margins of the plot box (layouts.entities.BOX): left, right, top, bottom (pixels).
 MARGIN = (46.0, 10.0, 30.0, 24.0)
 CURVE = (40, 110, 240)
 THRESHOLD = (220, 40, 40)
@@ -34,14 +34,6 @@ BAR = (150, 150, 150)
 BAD = (220, 40, 40)
 AXIS = (120, 120, 120)
 TEXT = (60, 60, 60)
-#: Evidence categories in pipeline order (the check categories) and the plots of each.
-CATEGORIES = ("obs", "lin", "nl", "cov")
-PLOTS: dict[str, tuple[str, ...]] = {
-    "obs": ("rotation", "gyro", "accel", "counts"),
-    "lin": ("singular_values", "ransac"),
-    "nl": ("residual_frames", "residual_regions", "cost"),
-    "cov": ("eigenvalues",),
-}
 
 
 @dataclass(frozen=True)

@@ -126,3 +126,25 @@ def entity_name(label: str) -> str:
     """``why/<slug>`` of a substituted attempt (``the true biases`` -> ``why/the_true_biases``)."""
     slug = re.sub(r"[^0-9a-zA-Z]+", "_", label).strip("_").lower() or "attempt"
     return f"why/{slug}"
+
+
+class WhyRecorder:
+    """observers_for of a "why?" (explain_view.run_explain): opens one Rerun attempt per
+    substituted attempt and closes the previous one; ``close()`` ends the last."""
+
+    def __init__(self, panel: Any, t_new_ns: int, params: dict[str, Any]):
+        self.panel, self.t_new_ns, self.params = panel, int(t_new_ns), params
+        self.open = False
+
+    def __call__(self, label: str) -> tuple[Any, ...]:
+        sink = self.panel.sink
+        self.close()
+        attempt = self.panel.next_attempt_index()
+        sink.begin_attempt(attempt, self.t_new_ns, {**self.params, "why": label})
+        self.open = True
+        return (sink,)
+
+    def close(self) -> None:
+        if self.open:
+            self.panel.sink.end_attempt()
+            self.open = False

@@ -7,7 +7,7 @@ and never a half one, and a saved ``.rrd`` is complete because its own stream is
 
 The book is what a session keeps of its attempts (the live stream hands its data to the
 viewer's server and forgets it): measured on room1, about 0.6 MB of RSS per attempt, 0.45 MB
-of it the point clouds and keyframe images (``app.entities.HEAVY``). To stay bounded in a
+of it the point clouds and keyframe images (``layouts.entities.HEAVY``). To stay bounded in a
 long session the book keeps those of the newest ``keep_heavy`` attempts only (older
 attempts keep parameters, outcome, errors, timings, gravity arrows, frusta and the scale
 grid), and at most ``max_ops`` log ops in all, dropping the oldest attempts beyond.
@@ -21,15 +21,16 @@ import threading
 import uuid
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import rerun as rr
 
-from app.entities import is_heavy
 from ffinit_core.errors import ConfigError
 from ffinit_core.io.atomic import atomic_path
 from layouts.blueprints import APPLICATION_ID
+from layouts.entities import is_heavy
 
 #: Units (attempts) whose point clouds and images the book keeps (~0.45 MB each on room1).
 KEEP_HEAVY_UNITS = 200
@@ -192,3 +193,18 @@ def column(batches: list[Any], name: str) -> list[Any]:
         if name in batch.schema.names:
             rows.extend(batch.column(name).to_pylist())
     return rows
+
+
+def default_save_path(sequence: Any) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return Path("recordings") / f"ffinit-{getattr(sequence, 'name', 'seq')}-{stamp}.rrd"
+
+
+def unused_path(path: Path) -> Path:
+    """path, or path-1, path-2, ... : the first that does not exist (never overwrite)."""
+    k = 1
+    candidate = path
+    while candidate.exists():
+        candidate = path.with_name(f"{path.stem}-{k}{path.suffix}")
+        k += 1
+    return candidate

@@ -1,6 +1,6 @@
 """Rerun sink: an observer of the initializer that logs every stage under the entity tree.
 
-The paths are an API (``app.entities``, docs/app.md): layouts, tests and users' scripts rely
+The paths are an API (``layouts.entities``, docs/app.md): layouts, tests and users' scripts rely
 on them. The 3D content is the attempt's ``AttemptScene`` (app/scene.py), built here once
 when the result arrives and kept (``scene_for``) so the viser panel draws the same object.
 The checks, their evidence (app/evidence.py) and a title saying which attempt, window and
@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from app import entities as E
 from app.check_table import checks_markdown
 from app.evidence import evidence_plots, fmt, layout, legend_markdown
 from app.recording import LogOp, RecordingBook, StreamTarget
@@ -48,6 +47,7 @@ from app.scene import (
 )
 from app.viewer_marker import marker_image
 from ffinit_core.init.records import Failure, InitResult, LinearSystem, RansacResult, Window
+from layouts import entities as E
 
 CLASS_INLIER, CLASS_OUTLIER = 0, 1
 FRUSTUM_DEPTH_M = 0.15
@@ -157,7 +157,7 @@ class RerunSink:
         window = params.get("window_index")
         where = f" · window {window}" if window is not None else ""
         self._head = f"attempt {self.attempt}{where} · t = {self.sensor_time_s(t_new_ns):.2f} s"
-        if params.get("why"):  # a substituted attempt of a "why?" (app.viser_panel.WhyRecorder)
+        if params.get("why"):  # a substituted attempt of a "why?" (app.explain_view.WhyRecorder)
             self._head += f" · why: {params['why']}"
         text = json.dumps(_jsonable(params), sort_keys=True)
         self._emit(

@@ -22,7 +22,6 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -30,268 +29,26 @@ import numpy as np
 import viser
 
 from app.check_table import checks_html
-from app.evidence import CATEGORIES, evidence_plots, fmt, fmt_ms, legend_html, svg
+from app.controls import CONTROLS, HANDLE_NAMES, clamp, option_control
+from app.evidence import legend_html
+from app.explain_view import WhyRecorder
 from app.history import PanelHistory
-from app.overview import OUTCOME_COLORS, OverviewJob, counts, outcome_of, strip_html
-from app.scene import (
-    METHOD_COLORS,
-    AttemptScene,
-    attempt_scene,
-    compare_gravity,
-    region_scales,
-    track_paths,
-    track_text,
-)
+from app.overview import OverviewJob, counts, strip_html
+from app.panel_html import compare_html, evidence_html, provenance_note, status_html
+from app.recording import default_save_path, unused_path
+from app.scene import AttemptScene, attempt_scene, compare_gravity, track_paths
 from app.viser_scene import SCENE_STRIDE, draw_attempt
 from app.worker import AttemptOutcome, LatestWorker, Request, run_request
-from ffinit_core.errors import ConfigError
 from ffinit_core.methods.base import CancelToken
-from ffinit_core.options import OPTIONS, OptionSpec
+from ffinit_core.options import OPTIONS
 from ffinit_core.session import InitializerSession
 
-SYNTHETIC_NOTE = (
-    "**Synthetic data, emulated model.** The sequences are rendered by the simulator and the "
-    "point maps come from an emulator of a feed-forward model (no real network runs here)."
-)
-#: The options the panel has a control for, in order, with their labels; each control's
-#: kind, range, step and cast come from the option table (ffinit_core/options.py).
-CONTROLS: dict[str, str] = {
-    "K": "K (points / frame)",
-    "window": "window length [s]",
-    "keyframes": "keyframes",
-    "grid": "grid n",
-    "ransac": "RANSAC",
-    "ransac_iterations": "iterations",
-    "ransac_threshold": "threshold",
-    "conf_threshold": "confidence threshold",
-    "method": "method",
-    "model": "model profile",
-    "seed": "seed",
-    # acceptance thresholds: how close a check came, and what would pass
-    "min_rotation": "min rotation [deg]",
-    "ransac_min_inliers": "min RANSAC inliers",
-    "max_reproj_residual": "max residual [px]",
-}
-#: Handle attributes that keep their earlier names (h_window is the window-index slider).
-HANDLE_NAMES = {"window": "window_s", "grid": "grid_n"}
-#: Options shown as sliders (small ranges); other numbers are fields bounded by the range.
-SLIDERS = ("window", "keyframes", "grid")
 NO_JUMP = "—"
 MAX_JUMP_OPTIONS = 300
 #: A newer request replaces (cancels) a running attempt older than this (seconds).
 SUPERSEDE_S = 1.0
 #: How often the running indicator is refreshed (seconds).
 TICK_S = 0.25
-#: Keeps the status folder (``#ffinit-status`` and the Cancel button) at the top of the
-#: scrolling panel: the folder is made sticky, its ancestors inside the scroll area lose
-#: their ``overflow: hidden`` (which would stop a sticky child from sticking).
-PIN_CSS = (
-    "<style>"
-    ".mantine-ScrollArea-viewport div:has(.mantine-Paper-root #ffinit-status)"
-    "{overflow:visible !important}"
-    ".mantine-ScrollArea-viewport .mantine-Paper-root:has(#ffinit-status)"
-    "{position:sticky;top:0;z-index:20;background:#fff;box-shadow:0 2px 4px #0002}"
-    "</style>"
-)
-
-
-def model_profiles() -> tuple[str, ...]:
-    """Emulator profile names (the model dropdown)."""
-    from ffinit_core.models.factory import EMULATOR_PROFILES
-
-    return tuple(EMULATOR_PROFILES)
-
-
-def provenance_note(synthetic: bool, model: str, cached: bool = False) -> str:
-    """Say plainly where the data and the point maps come from.
-
-    ``cached``: a prediction cache folder is in use, where a plain model name replays the
-    cached predictions and only ``emulator:<profile>`` runs the emulator
-    (ffinit_core.models.factory.make_model).
-    """
-    emulated = model.removeprefix("emulator:") in model_profiles() and (
-        not cached or model.startswith("emulator:")
-    )
-    if synthetic and emulated:
-        return SYNTHETIC_NOTE
-    data = "Synthetic data" if synthetic else "Real data"
-    pred = "emulated model" if emulated else f"model predictions replayed from the cache ({model})"
-    return f"**{data}, {pred}.**"
-
-
-# ---------------------------------------------------------------------- what the panel shows
-def _verdict(outcome: AttemptOutcome) -> tuple[str, str, str, str, str]:
-    """(outcome kind, colour, title, reason, message) of an outcome."""
-    res = outcome.result
-    if res is None:
-        return "error", "#000", "ERROR", "bad request", outcome.error or ""
-    if res.success:
-        return "success", OUTCOME_COLORS["success"], "SUCCESS", "", ""
-    f = res.failure
-    kind = outcome_of(res)
-    title = "CANCELLED" if kind == "cancelled" else f"FAILED · {f.category}"
-    message = f.message
-    if f.measured is not None and f.threshold is not None:
-        margin = f.measured - f.threshold
-        message += (
-            f" (measured {fmt(f.measured)}, threshold {fmt(f.threshold)}, "
-            f"margin {'+' if margin > 0 else ''}{fmt(margin)})"
-        )
-    return kind, OUTCOME_COLORS.get(kind, "#000"), title, f.reason, message
-
-
-def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int = 0) -> str:
-    """The pinned status: SUCCESS / FAILED · category / CANCELLED and the reason in large
-    letters, the message with measured, threshold and margin, which attempt, window and time
-    it is, what runs now, the errors (linear / refined) and per-stage timings."""
-    busy = (
-        f'<div id="ffinit-running" style="font-size:0.85em;color:#1565c0">{html.escape(running)}'
-        f"{f' · {queued} queued' if queued else ''}</div>"
-        if running or queued
-        else '<div id="ffinit-running" style="font-size:0.85em;color:#888">idle</div>'
-    )
-    attrs = f'data-running="{int(bool(running))}" data-queued="{int(queued)}"'
-    if outcome is None:
-        return (
-            f'{PIN_CSS}<div id="ffinit-status" data-attempt="-1" {attrs}>'
-            f"waiting for the first attempt…{busy}</div>"
-        )
-    res = outcome.result
-    kind, color, title, reason, message = _verdict(outcome)
-    head = f"attempt {outcome.attempt} · window {outcome.window_index}"
-    if res is not None:
-        head += f" · t = {res.t_new_s:.2f} s · {res.method} · {res.model}"
-        head += f" · total {fmt_ms((res.timing_ms or {}).get('total'))}"
-    rows = ""
-    if res is not None:
-        e = res.errors or {}
-        for key, unit, label in (
-            ("gravity_deg", "°", "gravity"),
-            ("velocity_mps", "m/s", "velocity"),
-            ("scale_pct", "%", "scale"),
-        ):
-            rows += (
-                f"<tr><td>{label}</td><td>{fmt(e.get(key + '_linear'), unit)}</td>"
-                f"<td>{fmt(e.get(key + '_refined'), unit)}</td></tr>"
-            )
-    timing = ""
-    if res is not None and res.timing_ms:
-        timing = " · ".join(f"{k} {fmt_ms(v)}" for k, v in res.timing_ms.items())
-    return (
-        f'{PIN_CSS}<div id="ffinit-status" data-attempt="{outcome.attempt}" '
-        f'data-window="{outcome.window_index}" data-outcome="{kind}" '
-        f'data-reason="{html.escape(reason)}" {attrs}>'
-        f'<div style="font-size:2.1em;font-weight:800;color:{color};line-height:1.1">{title}</div>'
-        f'<div style="font-size:1.25em;font-weight:600;color:{color}">{html.escape(reason)}</div>'
-        f'<div style="font-size:0.95em">{html.escape(message or "")}</div>'
-        f'<div style="font-size:0.8em;color:#555">{html.escape(head)}</div>{busy}'
-        "<table style='width:100%;font-size:0.85em'>"
-        "<tr><th></th><th>linear</th><th>refined</th></tr>"
-        f"{rows}</table>"
-        f"{track_html(outcome)}"
-        f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div></div>'
-    )
-
-
-def track_html(outcome: AttemptOutcome) -> str:
-    """The tracked line of the status (track toggle): ``tracked · Traj. ATE ...`` in green,
-    the track's failure in red, or the tracker's error; "" when nothing was tracked."""
-    if outcome.track is None and outcome.track_error is None:
-        return ""
-    if outcome.track is None:
-        kind, color, text = "error", "#000", f"track error: {outcome.track_error}"
-    else:
-        failure = outcome.track.failure
-        kind = "tracked" if failure is None else failure.reason
-        color = "#2ca02c" if failure is None else "#d62728"
-        text = track_text(outcome.track)
-    return (
-        f'<div id="ffinit-track" data-track="{html.escape(kind)}" '
-        f'style="font-size:0.95em;font-weight:600;color:{color}">{html.escape(text)}</div>'
-    )
-
-
-def compare_html(compare: dict[str, Any] | None) -> str:
-    """Every method on the window: outcome, gravity, velocity, scale, total time, and the
-    check that failed (with its margin)."""
-    if not compare:
-        return ""
-    out = [
-        "<table id='ffinit-compare' style='width:100%;font-size:0.75em'><tr><th>method</th>"
-        "<th>outcome</th><th>gravity</th><th>velocity</th><th>scale</th><th>total</th>"
-        "<th>failing check</th></tr>"
-    ]
-    for method, r in compare.items():
-        stage = "refined" if r.refined is not None else "linear"
-        e = r.errors or {}
-        kind = outcome_of(r)
-        failed = r.failed_check()
-        if failed is not None:
-            margin = failed.margin
-            check = failed.name + (f" ({'+' if margin > 0 else ''}{fmt(margin)})" if margin else "")
-        else:
-            check = "" if r.success else (r.failure.reason if r.failure else "")
-        out.append(
-            f"<tr data-method='{method}'>"
-            f"<td style='color:rgb{METHOD_COLORS.get(method, (0, 0, 0))}'>{method}</td>"
-            f"<td style='color:{OUTCOME_COLORS.get(kind, '#000')}'>{html.escape(kind)}</td>"
-            f"<td>{fmt(e.get(f'gravity_deg_{stage}'), '°')}</td>"
-            f"<td>{fmt(e.get(f'velocity_mps_{stage}'), 'm/s')}</td>"
-            f"<td>{fmt(e.get(f'scale_pct_{stage}'), '%')}</td>"
-            f"<td>{fmt_ms((r.timing_ms or {}).get('total'))}</td>"
-            f"<td>{html.escape(check)}</td></tr>"
-        )
-    out.append("</table>")
-    return "".join(out)
-
-
-def scales_html(result: Any) -> str:
-    """The n x n regional scales as a grid with their error against the truth: readable at
-    any n (the 3D labels overlap from n = 4 on)."""
-    n = int((result.params or {}).get("grid", 0) or 0)
-    if result.refined is None and result.linear is None or n < 1:
-        return ""
-    scales = region_scales(result, n)
-    truth = result.truth.scale if result.truth is not None else None
-    cells = []
-    for ia in range(n):
-        row = []
-        for ib in range(n):
-            j = ia * n + ib
-            text = f"s{j} {fmt(scales[j])}"
-            if truth:
-                text += f" ({100 * (scales[j] / truth - 1):+.1f}%)"
-            row.append(f"<td style='border:1px solid #ddd;padding:1px 3px'>{text}</td>")
-        cells.append("<tr>" + "".join(row) + "</tr>")
-    return (
-        "<div style='font-size:0.7em;color:#555'>regional scales (refined, vs truth)</div>"
-        f"<table id='ffinit-scales' style='font-size:0.7em;border-collapse:collapse'>"
-        f"{''.join(cells)}</table>"
-    )
-
-
-def evidence_html(result: Any, attempt: int) -> str:
-    """The evidence plots of every category; the category of the failing check is open."""
-    if result is None:
-        return ""
-    failed = result.failed_check()
-    open_cat = failed.category if failed is not None else None
-    by_cat: dict[str, list[str]] = {c: [] for c in CATEGORIES}
-    for plot in evidence_plots(result):
-        by_cat[plot.category].append(svg(plot, f"attempt {attempt} · "))
-    parts = []
-    for cat in CATEGORIES:
-        extra = scales_html(result) if cat == "nl" else ""
-        if not by_cat[cat] and not extra:
-            continue
-        attr = " open" if cat == open_cat else ""
-        parts.append(
-            f'<details data-category="{cat}"{attr}><summary>{cat}</summary>'
-            + "".join(by_cat[cat])
-            + extra
-            + "</details>"
-        )
-    return f'<div id="ffinit-evidence">{"".join(parts)}</div>'
 
 
 @dataclass
@@ -302,28 +59,6 @@ class Running:
     request: Request
     token: CancelToken
     started: float
-
-
-class WhyRecorder:
-    """observers_for of a "why?" (explain_view.run_explain): opens one Rerun attempt per
-    substituted attempt and closes the previous one; ``close()`` ends the last."""
-
-    def __init__(self, panel: VizPanel, t_new_ns: int, params: dict[str, Any]):
-        self.panel, self.t_new_ns, self.params = panel, int(t_new_ns), params
-        self.open = False
-
-    def __call__(self, label: str) -> tuple[Any, ...]:
-        sink = self.panel.sink
-        self.close()
-        attempt = self.panel.next_attempt_index()
-        sink.begin_attempt(attempt, self.t_new_ns, {**self.params, "why": label})
-        self.open = True
-        return (sink,)
-
-    def close(self) -> None:
-        if self.open:
-            self.panel.sink.end_attempt()
-            self.open = False
 
 
 class VizPanel:
@@ -421,8 +156,9 @@ class VizPanel:
             self.h_next_fail = gui.add_button("next failure →")
             self.h_failures = gui.add_dropdown("jump to failure", (NO_JUMP,), initial_value=NO_JUMP)
         with gui.add_folder("Initializer"):
+            methods = self.session.methods()
             self._controls = {
-                name: self._option_control(OPTIONS[name], label, cfg.get(name))
+                name: option_control(gui, OPTIONS[name], label, cfg.get(name), methods)
                 for name, label in CONTROLS.items()
             }
             self.h_input_note = gui.add_markdown("")
@@ -466,27 +202,6 @@ class VizPanel:
                 )
             panel.dock_right()
             panel.set_width(720)
-
-    def _option_control(self, spec: OptionSpec, label: str, value: Any) -> Any:
-        """The control of one option: its kind and bounds from the option table (a slider
-        and a number field of the same option share the same range and step)."""
-        gui = self.server.gui
-        hint = f"{spec.doc} ({spec.expected()})"
-        if spec.kind is bool:
-            return gui.add_checkbox(label, bool(value), hint=hint)
-        if spec.name in ("method", "model") or spec.choices:
-            options = {
-                "method": self.session.methods(),
-                "model": model_profiles(),
-            }.get(spec.name, spec.choices)
-            if value not in options:
-                options = (value, *options)
-            return gui.add_dropdown(label, tuple(options), initial_value=value, hint=hint)
-        step = spec.step or (1 if spec.kind is int else None)
-        lo, hi = _bounds(spec)
-        if spec.name in SLIDERS and lo is not None and hi is not None:
-            return gui.add_slider(label, lo, hi, step, value, hint=hint)
-        return gui.add_number(label, value, min=lo, max=hi, step=step, hint=hint)
 
     def _provenance(self, model: str) -> str:
         seq = self.session.sequence
@@ -867,46 +582,6 @@ class VizPanel:
         self.worker.stop()
 
 
-def _bounds(spec: OptionSpec) -> tuple[float | None, float | None]:
-    """The control's range: the option's, with an open lower bound moved in by one step."""
-    lo, hi = spec.lo, spec.hi
-    if lo is not None and spec.lo_open:
-        lo = lo + (spec.step or (1 if spec.kind is int else 1e-6))
-    return lo, hi
-
-
-def clamp(spec: OptionSpec, value: Any, last_valid: Any) -> tuple[Any, str]:
-    """(value held to the option's range, message or ""): a number outside the range goes to
-    the nearest end, an integer option is rounded, anything unreadable goes back to the last
-    valid value. The message names the option, the value and the range."""
-    try:
-        return spec.check(value), ""
-    except ConfigError:
-        pass
-    if spec.kind in (int, float):
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            v = float("nan")
-        if np.isfinite(v):
-            lo, hi = _bounds(spec)
-            fixed = v
-            if lo is not None:
-                fixed = max(fixed, lo)
-            if hi is not None:
-                fixed = min(fixed, hi)
-            fixed = int(round(fixed)) if spec.kind is int else fixed
-            try:
-                fixed = spec.check(fixed)
-                return (
-                    fixed,
-                    f"{spec.name} = {fmt(v)} is outside {spec.expected()}: set to {fmt(fixed)}",
-                )
-            except ConfigError:
-                pass
-    return last_valid, f"{spec.name} = {value!r} is not {spec.expected()}: kept {last_valid!r}"
-
-
 def _model_grid(sequence: Any) -> Any:
     """The model-grid camera (frusta in the scene), or None for a sequence without one."""
     try:
@@ -915,18 +590,3 @@ def _model_grid(sequence: Any) -> Any:
         return model_grid_for(sequence)
     except Exception:  # noqa: BLE001 - frusta are drawn with a default field of view
         return None
-
-
-def default_save_path(sequence: Any) -> Path:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return Path("recordings") / f"ffinit-{getattr(sequence, 'name', 'seq')}-{stamp}.rrd"
-
-
-def unused_path(path: Path) -> Path:
-    """path, or path-1, path-2, ... : the first that does not exist (never overwrite)."""
-    k = 1
-    candidate = path
-    while candidate.exists():
-        candidate = path.with_name(f"{path.stem}-{k}{path.suffix}")
-        k += 1
-    return candidate

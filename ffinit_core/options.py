@@ -131,6 +131,33 @@ class OptionSpec:
             raise ConfigError(self.name, value, self.expected())
         return v
 
+    def bounds(self) -> tuple[float | None, float | None]:
+        """The range a control offers: the option's, an open lower bound moved in by one
+        step (the UI step, else 1 for an integer, 1e-6)."""
+        lo, hi = self.lo, self.hi
+        if lo is not None and self.lo_open:
+            lo = lo + (self.step or (1 if self.kind is int else 1e-6))
+        return lo, hi
+
+    def nearest(self, value: Any) -> Any:
+        """The valid value nearest a number outside the range: the nearer end of
+        ``bounds()``, rounded for an integer option; a ConfigError when there is none (a
+        value that is not a finite number, an option that is not a number)."""
+        if self.kind not in (int, float):
+            raise ConfigError(self.name, value, self.expected())
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(self.name, value, self.expected()) from None
+        if not math.isfinite(v):
+            raise ConfigError(self.name, value, self.expected())
+        lo, hi = self.bounds()
+        if lo is not None:
+            v = max(v, lo)
+        if hi is not None:
+            v = min(v, hi)
+        return self.check(int(round(v)) if self.kind is int else v)
+
 
 def _g(x: float) -> str:
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e12 else f"{x:g}"

@@ -1,6 +1,6 @@
 """Rerun blueprints of the visual debugger, defined in code (the .rbl files are generated).
 
-Four layouts over the entity tree of ``app.entities`` (documented in docs/app.md):
+Four layouts over the entity tree of ``layouts.entities`` (documented in docs/app.md):
 - ``overview``: which attempt, window and time is shown (a title), the 3D scene with the
   keyframe frusta and their images, the images with their samples, the checks table, the
   outcome log, the evidence of each check category, error / timing / margin plots;
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import rerun.blueprint as rrb
 
-from app import entities as E
-from app.evidence import BOX, PLOTS
+from layouts import entities as E
+from layouts.entities import BOX, PLOTS
 
 APPLICATION_ID = "ffinit"
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from app import entities as E
 from app.recording import new_stream, read_rrd_bytes
 from app.rerun_sink import RerunSink
 from ffinit_core.init.records import Failure
+from layouts import entities as E
 from layouts.blueprints import LAYOUTS
 
 try:  # pytest's rootdir or the tests folder on sys.path

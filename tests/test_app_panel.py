@@ -9,9 +9,10 @@ import pytest
 import viser
 
 from app.overview import counts, run_overview, strip_html
+from app.panel_html import status_html
 from app.recording import RecordingBook, column, new_stream, read_rrd
 from app.rerun_sink import RerunSink
-from app.viser_panel import VizPanel, status_html
+from app.viser_panel import VizPanel
 from app.worker import LatestWorker, Request, run_request
 from ffinit_core.session import InitializerSession
 

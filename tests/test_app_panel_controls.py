@@ -13,9 +13,10 @@ import time
 import pytest
 import viser
 
+from app.controls import CONTROLS, clamp
 from app.evidence import fmt, fmt_ms
 from app.overview import config_id
-from app.viser_panel import CONTROLS, NO_JUMP, VizPanel, clamp
+from app.viser_panel import NO_JUMP, VizPanel
 from app.worker import LatestWorker, Request
 from ffinit_core.options import OPTIONS
 from ffinit_core.session import InitializerSession

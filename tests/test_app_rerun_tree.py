@@ -13,12 +13,12 @@ import json
 import numpy as np
 import pytest
 
-from app.evidence import PLOTS
 from app.recording import new_stream, read_rrd_bytes
 from app.rerun_sink import RerunSink
 from app.worker import run_request
 from ffinit_core.camera import model_grid_for
 from ffinit_core.session import InitializerSession
+from layouts.entities import PLOTS
 
 
 def rows(batches, name):

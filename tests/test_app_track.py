@@ -18,10 +18,11 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from app.overview import OverviewJob
+from app.panel_html import track_html
 from app.recording import RecordingBook, new_stream, read_rrd_bytes
 from app.rerun_sink import RerunSink
 from app.scene import track_paths
-from app.viser_panel import VizPanel, track_html
+from app.viser_panel import VizPanel
 from app.worker import run_request
 from ffinit_core.session import open_session
 from ffinit_core.types import NS_PER_S

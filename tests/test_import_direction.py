@@ -5,7 +5,8 @@ dependency; only ``if TYPE_CHECKING:`` blocks are skipped, they are annotations)
 unit of the same or a lower layer below, and the module graph has no cycle. So: the core
 never imports a UI (app, layouts, rerun, viser); types and geometry (camera, imu) import
 nothing of init; io never imports the simulator (the simulator registers itself); init
-never imports baselines or methods; features never imports init. No module names another
+never imports baselines or methods; features never imports init. The layouts never import
+the app (the entity paths live in layouts/entities.py, below both). No module names another
 of the project by a string (a forkserver preload, an ``import_module``): a hidden arrow the
 graph would not see.
 """
@@ -119,6 +120,15 @@ def test_the_core_never_imports_a_user_interface():
     assert not bad, bad
 
 
+def test_the_layouts_never_import_the_app():
+    root = CORE.parent
+    bad = []
+    for path in (root / "layouts").rglob("*.py"):
+        name = ".".join(path.relative_to(root).with_suffix("").parts)
+        bad += [f"{name} -> {imp}" for imp in _imports(path, name) if imp.split(".")[0] == "app"]
+    assert not bad, bad
+
+
 def test_imports_point_down_the_layers():
     bad = []
     for module, targets in _graph().items():
@@ -178,6 +188,8 @@ def test_the_checks_see_a_forbidden_edge():
     lazy = _imports(CORE / "methods" / "base.py", "ffinit_core.methods.base")
     assert "ffinit_core.models.factory.make_model" in lazy  # inside AttemptContext.prediction
     assert LAYERS[_unit("ffinit_core.io.catalog")] < LAYERS[_unit("ffinit_core.sim.samples")]
+    blueprint = _imports(CORE.parent / "layouts" / "blueprints.py", "layouts.blueprints")
+    assert "layouts.entities.BOX" in blueprint  # an edge inside layouts is seen
 
 
 #: The project's packages: a string naming one of their modules is a hidden import.

@@ -1,7 +1,9 @@
 """The Rerun entity tree of the visual debugger: one table of paths, an API kept stable.
 
-The sink logs only these paths, the layouts (layouts/blueprints.py) take their view origins
-and contents from them, and docs/app.md's entity table names exactly them (tested). A path
+The sink (app/rerun_sink.py) logs only these paths, the layouts (layouts/blueprints.py) take
+their view origins and contents from them, and docs/app.md's entity table names exactly them
+(tested). It lives below both (``layouts`` never imports ``app``), with the evidence plots'
+names and pixel box, which the sink draws in and the layouts' views frame. A path
 is a template: ``{i}`` is a keyframe index, ``{stage}`` a pipeline stage (timing), ``{method}``
 an initialization method, ``{check}`` a check's name (its failure reason), ``{plot}`` an evidence
 plot, ``{config}`` a configuration id (overview); the placeholders in ``CHOICES`` take one of a
@@ -19,6 +21,15 @@ ESTIMATE_STAGES = ("linear", "refined")
 COMPARE_METRICS = (*ERROR_METRICS, "total_ms")
 EVIDENCE_CATEGORIES = ("obs", "lin", "nl", "cov")
 AFFINE_PARAMS = ("scale", "shift")  # the baselines' depth affine z = a d + b
+#: The evidence plots of each category (the ``{plot}`` of ``EVIDENCE``, app/evidence.py).
+PLOTS: dict[str, tuple[str, ...]] = {
+    "obs": ("rotation", "gyro", "accel", "counts"),
+    "lin": ("singular_values", "ransac"),
+    "nl": ("residual_frames", "residual_regions", "cost"),
+    "cov": ("eigenvalues",),
+}
+#: An evidence plot's pixel box: width, height (its view's visual bounds).
+BOX = (360.0, 170.0)
 
 #: Placeholder -> its values; any other placeholder is free (see ``FREE``).
 CHOICES: dict[str, tuple[str, ...]] = {
