@@ -547,7 +547,7 @@ def run_fingerprint(track: bool) -> str:
     harness (eval/: it runs the protocol, it does not change an attempt) and tracking
     (track/), with the default options instead of options.py. A tracked run adds track/,
     eval/ and the tracking options. So merging the tracker recomputes the tracked runs only."""
-    base = code_fingerprint(skip=("track", "eval", "options.py", *NOT_NUMBERS))
+    base = code_fingerprint(skip=("track", "eval", "options", *NOT_NUMBERS))
     base += _defaults_hash(("track",))
     if track:
         base += code_fingerprint(("track", "eval"), skip=NOT_NUMBERS) + _defaults_hash()
