@@ -288,7 +288,8 @@ class TrackOptions(OptionGroup):
     )  # fmt: skip
     lag_s: float = opt(1.5, "fixed-lag smoother window", "s", name="track_lag", lo=0.1, hi=30.0)
     max_features: int = opt(
-        150, "KLT features kept alive, replenished every frame", name="track_features",
+        200, "KLT features kept alive, replenished every frame (OpenVINS num_pts)",
+        name="track_features",
         lo=10, hi=2000,
     )  # fmt: skip
     min_distance_px: float = opt(
@@ -319,9 +320,10 @@ class TrackOptions(OptionGroup):
         2.0, "a new landmark's largest reprojection error", "px", name="track_max_reproj",
         lo=0.0, hi=100.0, lo_open=True,
     )  # fmt: skip
-    gate_px: float = opt(
-        10.0, "an observation this far from its landmark's predicted projection ends the "
-        "association", "px", name="track_gate", lo=0.0, hi=1000.0, lo_open=True,
+    chi2_multiplier: float = opt(
+        1.0, "an observation of a landmark is kept when its innovation passes this times "
+        "chi2(2 dof, 95 %) (OpenVINS up_msckf_chi2_multipler)", name="track_chi2_multiplier",
+        lo=0.0, hi=1e6, lo_open=True,
     )  # fmt: skip
     min_depth_m: float = opt(
         0.1, "nearest landmark depth", "m", name="track_min_depth", lo=0.0, hi=100.0,
@@ -332,8 +334,13 @@ class TrackOptions(OptionGroup):
         lo_open=True,
     )  # fmt: skip
     extra_iterations: int = opt(
-        1, "extra iSAM2 iterations per keyframe", name="track_extra_iterations", lo=0, hi=10
+        0, "extra iSAM2 iterations per keyframe", name="track_extra_iterations", lo=0, hi=10
     )
+    qr_fallback: bool = opt(
+        True, "when gtsam's Cholesky throws on the positive definite VIO system, go on with "
+        "QR elimination (track/solver.py); off: the throw is track.diverged",
+        name="track_qr_fallback",
+    )  # fmt: skip
     relinearize_threshold: float = opt(
         0.01, "iSAM2 relinearization threshold", name="track_relinearize", lo=0.0, hi=10.0,
         lo_open=True,

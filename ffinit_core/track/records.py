@@ -68,8 +68,9 @@ class TrackResult:
     t_ns [K]; p_G_I [K,3], q_G_I [K,4] (x,y,z,w), v_G_I [K,3], b_g, b_a [K,3]: the online
     estimate (the newest state right after frame k: what one would fly on; IMU-propagated
     from the last keyframe for the others); is_keyframe [K]; num_tracks [K] KLT tracks
-    alive; num_obs [K] landmark observations added at a keyframe (0 else); num_landmarks [K]
-    in the window; timing_ms {klt, factors, update} [K] wall clock each, with ``_cpu``
+    alive; num_obs [K] landmark observations added at a keyframe (0 else); num_rejected [K]
+    observations of landmarks the χ² gate refused there; num_landmarks [K] in the window;
+    timing_ms {klt, factors, update, propagate} [K] wall clock each, with ``_cpu``
     twins (process CPU time). failure: track.diverged / track.lost (category ``track``), the
     loop stops there (failed_at: its row); track.ate needs the truth (``evaluate``).
     """
@@ -84,6 +85,7 @@ class TrackResult:
     num_tracks: np.ndarray
     num_obs: np.ndarray
     num_landmarks: np.ndarray
+    num_rejected: np.ndarray | None = None
     timing_ms: dict = field(default_factory=dict)
     failure: Failure | None = None
     failed_at: int | None = None

@@ -3,10 +3,9 @@
 Variables: per keyframe k, X(k) = T_G_Ik (Pose3), V(k) = v_G_Ik, B(k) (ConstantBias, vector
 [b_a, b_g]); per landmark l, L(l) = P_G (Point3). Factors:
 
-- the start prior on X(0), V(0), B(0): one joint Gaussian with the initializer's 15x15
-  covariance (cross-correlations kept), a LinearContainerFactor around the start state.
-  Like OpenVINS's filter the tracker trusts the initializer's covariance: inflating it lets
-  the tracker absorb a wrong start (docs/tracking.md);
+- the start prior on X(0), V(0), B(0): one joint Gaussian, the initializer's 15x15
+  covariance inflated per block as OpenVINS inflates it (``prior_covariance``;
+  cross-correlations kept), a LinearContainerFactor around the start state;
 - CombinedImuFactor between consecutive keyframes (the bias random walk is inside);
 - GenericProjectionFactorCal3_S2 (body_P_sensor = T_I_C, so the pose key is the IMU pose)
   per landmark observation, robust (Cauchy or Huber) on track_sigma px, Block reweighting
@@ -17,8 +16,10 @@ Timestamps: a keyframe's keys at its time, a landmark at its newest observation;
 update the smoother marginalizes every key with timestamp < newest − lag (strict), so a
 landmark lives as long as it is observed and leaves with the last keyframe that saw it.
 A track becomes a landmark when it has track_min_obs keyframe observations inside the window
-and triangulates (``triangulation``), with all of them at once; later observations add one
-factor each after a gate (track_gate px) against the IMU-predicted pose.
+and triangulates (``triangulation``, all candidates of a keyframe at once), with all of them;
+later observations add one factor each after the χ² gate (``gate``) against the
+IMU-predicted pose. The solver is ``solver.FixedLagSolver`` (Cholesky, QR where gtsam's
+Cholesky misreads the system).
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ import gtsam
 import numpy as np
 
 from ffinit_core.options import TrackOptions
+from ffinit_core.track.gate import GateCovariance, chi2_gate, project
 from ffinit_core.track.solver import FixedLagSolver
 from ffinit_core.track.timing import now
-from ffinit_core.track.triangulation import triangulate
+from ffinit_core.track.triangulation import triangulate_many
 from ffinit_core.types import NS_PER_S
 
 #: covariance order of the project (rot, pos, vel, b_g, b_a) -> gtsam's (rot, pos, vel, b_a, b_g)
@@ -117,14 +119,16 @@ class VioSmoother:
         self.T_I_C = np.asarray(T_I_C, float)
         self.body_P_cam = gtsam.Pose3(self.T_I_C)
         self.noise = _noise(opts)
-        self.solver = FixedLagSolver(opts.lag_s, opts.relinearize_threshold)
+        self.solver = FixedLagSolver(opts.lag_s, opts.relinearize_threshold, opts.qr_fallback)
         self.k = -1
         self.t0_ns = 0
         self.kf_t: dict[int, float] = {}  # keyframe in the window -> time [s]
         self.tracks: dict[int, list[tuple[int, np.ndarray]]] = {}  # track id -> (kf, px)
         self.landmark_of: dict[int, int] = {}  # track id -> landmark index
         self.lm_time: dict[int, float] = {}  # landmark in the window -> newest observation [s]
+        self.lm_info: dict[int, np.ndarray] = {}  # landmark -> information of its P [3,3]
         self.next_lm = 0
+        self.gate_cov: GateCovariance | None = None
         self.last_build_ms = np.zeros(2)  # (wall, cpu) of the last factor construction
         self.last_update_ms = np.zeros(2)  # (wall, cpu): update(s) + calculateEstimate
 
@@ -150,7 +154,9 @@ class VioSmoother:
         pose = gtsam.Pose3(np.asarray(T_G_I, float))
         bias = gtsam.imuBias.ConstantBias(np.asarray(b_a, float), np.asarray(b_g, float))
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(joint_prior(pose, v, bias, prior_covariance(cov, self.opts)))
+        prior = prior_covariance(cov, self.opts)
+        graph.add(joint_prior(pose, v, bias, prior))
+        self.gate_cov = GateCovariance(prior, np.asarray(T_G_I, float)[:3, :3])
         values = gtsam.Values()
         values.insert(X(0), pose)
         values.insert(V(0), np.asarray(v, float))
@@ -165,15 +171,18 @@ class VioSmoother:
         ids: np.ndarray,
         px: np.ndarray,
     ) -> dict:
-        """One keyframe: the IMU factor from the previous one, observations of the live
-        tracks (ids [n], px [n,2]), new landmarks; one smoother update. Returns counts."""
+        """One keyframe: the IMU factor from the previous one, gated observations of the live
+        tracks (ids [n], px [n,2]) that are landmarks, new landmarks; one smoother update.
+        Returns counts (obs, new_landmarks, landmarks, rejected)."""
         tic = now()
         opts = self.opts
         kp, k = self.k, self.k + 1
         t = self.t_s(t_ns)
         e = self.estimate
         bias = e.atConstantBias(B(kp))
-        pred = pim.predict(gtsam.NavState(e.atPose3(X(kp)), e.atVector(V(kp))), bias)
+        nav = gtsam.NavState(e.atPose3(X(kp)), e.atVector(V(kp)))
+        pred = pim.predict(nav, bias)
+        self.gate_cov.predict(pim, nav, bias)
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         values.insert(X(k), pred.pose())
@@ -184,66 +193,129 @@ class VioSmoother:
         self.k = k
         self.kf_t[k] = t
         T_pred = pred.pose().matrix()
-        T_C = T_pred @ self.T_I_C
-        n_obs = n_new = 0
-        seen = set()
-        candidates = []
-        for tid, uv in zip(ids.tolist(), np.asarray(px, float), strict=True):
-            seen.add(tid)
-            self.tracks.setdefault(tid, []).append((k, uv))
-            lm = self.landmark_of.get(tid)
-            if lm is None or lm not in self.lm_time:
-                candidates.append(tid)
-                continue
-            P_C = T_C[:3, :3].T @ (e.atPoint3(L(lm)) - T_C[:3, 3])
-            ok = P_C[2] > opts.min_depth_m
-            if ok:
-                ok = np.linalg.norm((self.K @ P_C)[:2] / P_C[2] - uv) < opts.gate_px
-            if ok:
-                graph.add(self._projection(uv, k, lm))
-                stamps[L(lm)] = t
-                self.lm_time[lm] = t
-                n_obs += 1
-            else:  # the association broke: the track's history restarts here
-                self.landmark_of.pop(tid)
-                self.tracks[tid] = [(k, uv)]
-        for tid in [x for x in self.tracks if x not in seen]:  # tracks lost since
+        ids = np.asarray(ids, np.int64)
+        px = np.asarray(px, float).reshape(-1, 2)
+        live = set(ids.tolist())
+        for tid in [x for x in self.tracks if x not in live]:  # lost since
             del self.tracks[tid]
             self.landmark_of.pop(tid, None)
-        poses = {j: e.atPose3(X(j)).matrix() for j in self.kf_t if j != k}
-        poses[k] = T_pred
-        for tid in candidates:
-            obs = [(j, uv) for j, uv in self.tracks[tid] if j in poses]
-            if len(obs) < opts.min_observations:
-                continue
-            T_G_C = np.stack([poses[j] @ self.T_I_C for j, _ in obs])
-            P = triangulate(
-                T_G_C[:, :3, :3], T_G_C[:, :3, 3], np.stack([uv for _, uv in obs]), self.K,
-                opts.min_parallax_deg, opts.max_reproj_px, opts.min_depth_m, opts.max_depth_m,
-            )  # fmt: skip
-            if P is None:
-                continue
-            lm = self.next_lm
-            self.next_lm += 1
-            values.insert(L(lm), P)
-            for j, uv in obs:
-                graph.add(self._projection(uv, j, lm))
-            stamps[L(lm)] = t
-            self.lm_time[lm] = t
-            self.landmark_of[tid] = lm
-            n_obs += len(obs)
-            n_new += 1
+        for tid, uv in zip(ids.tolist(), px, strict=True):
+            self.tracks.setdefault(tid, []).append((k, uv))
+        lm_of = np.array([self.landmark_of.get(tid, -1) for tid in ids.tolist()], np.int64)
+        lm_of[[lm >= 0 and lm not in self.lm_time for lm in lm_of.tolist()]] = -1
+        old = lm_of >= 0
+        n_obs, rejected, meas = self._observe(graph, stamps, k, t, T_pred, ids[old], px[old],
+                                              lm_of[old])  # fmt: skip
+        n_new, new_obs, new_meas = self._new_landmarks(graph, values, stamps, k, t, T_pred,
+                                                       ids[~old])  # fmt: skip
+        A = np.concatenate([meas[0], new_meas[0]])
+        S = np.concatenate([meas[1], new_meas[1]])
+        self.gate_cov.update(A, S)
         # what this update marginalizes (the smoother's rule: timestamp < t - lag)
         cut = t - opts.lag_s
         for j in [j for j, tj in self.kf_t.items() if tj < cut]:
             del self.kf_t[j]
         for lm in [lm for lm, tl in self.lm_time.items() if tl < cut]:
             del self.lm_time[lm]
+            self.lm_info.pop(lm, None)
         for tid in list(self.tracks):  # observations of keyframes that left the window
             self.tracks[tid] = [(j, uv) for j, uv in self.tracks[tid] if j in self.kf_t]
         self.last_build_ms = 1e3 * (now() - tic)
         self._update(graph, values, stamps)
-        return {"obs": n_obs, "new_landmarks": n_new, "landmarks": len(self.lm_time)}
+        return {"obs": n_obs + new_obs, "new_landmarks": n_new,
+                "landmarks": len(self.lm_time), "rejected": rejected}  # fmt: skip
+
+    def _landmark_positions(self, lms: np.ndarray) -> np.ndarray:
+        """P_G [n,3] of landmarks lms [n] from the estimate (one extraction for all)."""
+        keys = np.array(self.estimate.keys(), dtype=np.uint64)
+        index = (keys & np.uint64((1 << 56) - 1)).astype(np.int64)
+        is_lm = (keys >> np.uint64(56)) == ord("l")
+        # Point3 and Vector3 are one type: extractPoint3 gives the landmarks (keys 'l...')
+        # first, then the velocities ('v...'), each in key order
+        P_all = gtsam.utilities.extractPoint3(self.estimate)[: int(is_lm.sum())]
+        row = {int(j): i for i, j in enumerate(index[is_lm])}
+        return P_all[[row[int(lm)] for lm in lms]]
+
+    def _observe(self, graph, stamps, k, t, T_pred, ids, px, lms):
+        """Gate and add the new observations (px [n,2]) of landmarks lms [n]: (accepted,
+        rejected, (A, S without the pose term) of the accepted for the gate covariance)."""
+        opts = self.opts
+        empty = (np.zeros((0, 2, 6)), np.zeros((0, 2, 2)))
+        if len(lms) == 0:
+            return 0, 0, empty
+        P = self._landmark_positions(lms)
+        uv, z, A, Bm = project(T_pred, self.T_I_C, self.K, P)
+        cov_P = np.linalg.inv(np.stack([self.lm_info[int(lm)] for lm in lms]))
+        ok, S = chi2_gate(px - uv, A, Bm, self.gate_cov.pose(), cov_P, opts.sigma_px,
+                          opts.chi2_multiplier)  # fmt: skip
+        ok &= z > opts.min_depth_m
+        info = np.einsum("nji,njk->nik", Bm, Bm) / opts.sigma_px**2
+        for i, (tid, lm) in enumerate(zip(ids.tolist(), lms.tolist(), strict=True)):
+            if ok[i]:
+                graph.add(self._projection(px[i], k, lm))
+                stamps[L(lm)] = t
+                self.lm_time[lm] = t
+                self.lm_info[lm] = self.lm_info[lm] + info[i]
+            else:  # the association broke: the track's history restarts here
+                self.landmark_of.pop(tid)
+                self.tracks[tid] = [(k, px[i])]
+        S_ok = S[ok] - A[ok] @ self.gate_cov.pose() @ A[ok].transpose(0, 2, 1)
+        return int(ok.sum()), int((~ok).sum()), (A[ok], S_ok)
+
+    def _new_landmarks(self, graph, values, stamps, k, t, T_pred, ids):
+        """Triangulate the candidate tracks ids (not landmarks) with at least
+        track_min_obs keyframe observations in the window, all at once; add the ones that
+        pass with all their observations. Returns (landmarks, observations, (A, S) of the
+        new keyframe's observations for the gate covariance)."""
+        opts = self.opts
+        empty = (np.zeros((0, 2, 6)), np.zeros((0, 2, 2)))
+        cands = [tid for tid in ids.tolist() if len(self.tracks[tid]) >= opts.min_observations]
+        if not cands:
+            return 0, 0, empty
+        e = self.estimate
+        poses_I = {j: e.atPose3(X(j)).matrix() for j in self.kf_t if j != k}
+        poses_I[k] = T_pred
+        poses = {j: T @ self.T_I_C for j, T in poses_I.items()}
+        n = max(len(self.tracks[tid]) for tid in cands)
+        m = len(cands)
+        T_C = np.tile(np.eye(4), (m, n, 1, 1))
+        uv = np.zeros((m, n, 2))
+        mask = np.zeros((m, n), bool)
+        for i, tid in enumerate(cands):
+            obs = self.tracks[tid]
+            T_C[i, : len(obs)] = [poses[j] for j, _ in obs]
+            uv[i, : len(obs)] = [p for _, p in obs]
+            mask[i, : len(obs)] = True
+        P, ok = triangulate_many(
+            T_C[..., :3, :3], T_C[..., :3, 3], uv, mask, self.K, opts.min_parallax_deg,
+            opts.max_reproj_px, opts.min_depth_m, opts.max_depth_m,
+        )  # fmt: skip
+        new = np.flatnonzero(ok)
+        if new.size == 0:
+            return 0, 0, empty
+        # each new landmark's information given the poses: Σ Bᵀ B / σ² over its observations
+        T_I = np.stack([poses_I[j] for i in new for j, _ in self.tracks[cands[i]]])
+        P_rep = np.repeat(P[new], mask[new].sum(axis=1), axis=0)
+        _, _, _, Bj = project(T_I, self.T_I_C, self.K, P_rep)
+        owner = np.repeat(np.arange(new.size), mask[new].sum(axis=1))
+        info = np.zeros((new.size, 3, 3))
+        np.add.at(info, owner, np.einsum("nji,njk->nik", Bj, Bj) / opts.sigma_px**2)
+        n_obs = 0
+        for i, lm_info in zip(new.tolist(), info, strict=True):
+            tid, lm = cands[i], self.next_lm
+            self.next_lm += 1
+            values.insert(L(lm), P[i])
+            for j, p in self.tracks[tid]:
+                graph.add(self._projection(p, j, lm))
+            self.lm_info[lm] = lm_info
+            stamps[L(lm)] = t
+            self.lm_time[lm] = t
+            self.landmark_of[tid] = lm
+            n_obs += len(self.tracks[tid])
+        _, _, A, Bm = project(T_pred, self.T_I_C, self.K, P[new])
+        S = Bm @ np.linalg.inv(info) @ Bm.transpose(0, 2, 1) + opts.sigma_px**2 * np.eye(2)
+        n_new = int(new.size)
+        return n_new, n_obs, (A, S)
 
     def _projection(self, uv: np.ndarray, k: int, lm: int) -> gtsam.GenericProjectionFactorCal3_S2:
         return gtsam.GenericProjectionFactorCal3_S2(

@@ -32,10 +32,12 @@ def is_indeterminant(exc: Exception) -> bool:
 
 class FixedLagSolver:
     """An ``IncrementalFixedLagSmoother`` (lag_s, relinearization threshold, one
-    relinearization check per update, reused factor slots) that falls back to QR."""
+    relinearization check per update, reused factor slots) that falls back to QR (unless
+    fallback is False: gtsam's exception then propagates, as before the fallback)."""
 
-    def __init__(self, lag_s: float, relinearize_threshold: float):
+    def __init__(self, lag_s: float, relinearize_threshold: float, fallback: bool = True):
         self.lag_s = float(lag_s)
+        self.fallback = bool(fallback)
         self.relinearize_threshold = float(relinearize_threshold)
         self.factorization = CHOLESKY
         self.smoother = self._new(CHOLESKY)
@@ -61,7 +63,7 @@ class FixedLagSolver:
         try:
             self._iterate(graph, values, stamps, extra_iterations)
         except RuntimeError as exc:
-            if self.factorization == QR or not is_indeterminant(exc):
+            if self.factorization == QR or not self.fallback or not is_indeterminant(exc):
                 raise
             self._rebuild(QR, self._carried(self.smoother), self._stamps(stamps))
             self.fallbacks += 1

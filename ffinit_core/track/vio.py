@@ -124,8 +124,10 @@ def run_vio(
         "p": np.full((n, 3), np.nan), "q": np.full((n, 4), np.nan), "v": np.full((n, 3), np.nan),
         "bg": np.full((n, 3), np.nan), "ba": np.full((n, 3), np.nan),
         "kf": np.zeros(n, bool), "tracks": np.zeros(n, int), "obs": np.zeros(n, int),
+        "rejected": np.zeros(n, int),
         "lms": np.zeros(n, int), "klt": np.zeros((n, 2)), "factors": np.zeros((n, 2)),
-        "update": np.zeros((n, 2)),
+        "update": np.zeros((n, 2)), "propagate": np.zeros((n, 2)),
+        "R": np.full((n, 3, 3), np.nan),
     }  # fmt: skip
     params = combined_params(data.noise, data.gravity)
     features = frame_features(data, frames[0], klt_options(config)) if frames else None
@@ -151,33 +153,41 @@ def run_vio(
                 out["factors"][row] = 1e3 * t_imu + sm.last_build_ms
                 out["update"][row] = sm.last_update_ms
                 out["obs"][row], out["lms"][row] = info["obs"], info["landmarks"]
+                out["rejected"][row] = info["rejected"]
             if is_kf:
                 last_kf_t = t_ns
                 T, v, bg, ba = sm.newest()
-            else:
+            else:  # the online state between keyframes: the IMU from the last one (one
+                # piece per sample interval: only the keyframes' factors need the spline)
+                tic = now()
                 T0, v0, bg, ba = sm.newest()
-                pim = preintegrate(data.imu, last_kf_t, t_ns, bg, ba, params)
+                pim = preintegrate(data.imu, last_kf_t, t_ns, bg, ba, params, substeps=1)
                 state = pim.predict(
                     gtsam.NavState(gtsam.Pose3(T0), v0), gtsam.imuBias.ConstantBias(ba, bg)
                 )
                 T, v = state.pose().matrix(), np.asarray(state.velocity())
+                out["propagate"][row] = 1e3 * (now() - tic)
         except RuntimeError as exc:  # gtsam: indeterminant system, a key it lost, ...
             failure, failed_at = failures.solver_failure(exc), row
             break
         out["kf"][row] = is_kf
         out["p"][row], out["v"][row] = T[:3, 3], v
-        out["q"][row] = Rotation.from_matrix(T[:3, :3]).as_quat()
+        out["R"][row] = T[:3, :3]
         out["bg"][row], out["ba"][row] = bg, ba
         failure = failures.diverged(T[:3, 3], v, bg, ba, opts) or lost.update(ids.size)
         if failure is not None:
             failed_at = row
             break
-    timing = {k: out[k][:, 0] for k in ("klt", "factors", "update")}
-    timing |= {f"{k}_cpu": out[k][:, 1] for k in ("klt", "factors", "update")}
+    done = np.isfinite(out["R"][:, 0, 0])
+    if np.any(done):
+        out["q"][done] = Rotation.from_matrix(out["R"][done]).as_quat()
+    parts = ("klt", "factors", "update", "propagate")
+    timing = {k: out[k][:, 0] for k in parts} | {f"{k}_cpu": out[k][:, 1] for k in parts}
     return TrackResult(
         t_ns=data.frame_t_ns[frames].astype(np.int64),
         p_G_I=out["p"], q_G_I=out["q"], v_G_I=out["v"], b_g=out["bg"], b_a=out["ba"],
         is_keyframe=out["kf"], num_tracks=out["tracks"], num_obs=out["obs"],
+        num_rejected=out["rejected"],
         num_landmarks=out["lms"], timing_ms=timing, failure=failure, failed_at=failed_at,
         solver_fallbacks=sm.solver.fallbacks,
     )  # fmt: skip
