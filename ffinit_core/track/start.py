@@ -85,3 +85,19 @@ def tilted(
     R_t = Rotation.from_rotvec(np.radians(deg) * a / np.linalg.norm(a)).as_matrix()
     return TrackStart(start.t_ns, R_t @ start.R_G_I, start.p_G_I @ R_t.T, start.v_G_I @ R_t.T,
                       start.b_g, start.b_a, start.cov)  # fmt: skip
+
+
+def perturbed(
+    start: TrackStart, vel_scale: float = 1.0, tilt_deg: float = 0.0,
+    axis: tuple[float, float, float] = (1, 0, 0),
+) -> TrackStart:  # fmt: skip
+    """The newest keyframe's state perturbed as the OpenVINS peer's make_init_json.py
+    perturbs its external start: velocity times vel_scale, orientation R_G_I turned by
+    tilt_deg about a horizontal axis of G (gravity in the IMU frame tilted by that angle),
+    position, biases and the earlier keyframes unchanged. Only the newest state seeds the
+    tracker, so this is the start the tracker sees; the earlier keyframes stay true."""
+    a = np.asarray(axis, float)
+    R_t = Rotation.from_rotvec(np.radians(tilt_deg) * a / np.linalg.norm(a)).as_matrix()
+    R, v = start.R_G_I.copy(), start.v_G_I.copy()
+    R[-1], v[-1] = R_t @ R[-1], float(vel_scale) * v[-1]
+    return TrackStart(start.t_ns, R, start.p_G_I, v, start.b_g, start.b_a, start.cov)
