@@ -202,9 +202,21 @@ def _evaluate(
     bound = _ate_bound(source, seqs[0], methods[0])
     write_tables(out, run.segments, run.attempts, methods, notes=notes, ate_bound_m=bound)
     write_figures(out, run.segments, run.attempts, methods, bound)
+    _consistency(out, run.attempts, methods)
     if args.explain:
         _explain(out, run.attempts, methods, source, args, engine)
     return run.segments, run.attempts
+
+
+def _consistency(out: Path, attempts: list, methods: list[str]) -> None:
+    """consistency.md and figures/consistency.png: the NEES of every method (issue 25)."""
+    from ffinit_core.eval.consistency import consistency_markdown
+    from ffinit_core.eval.figures import nees_figure
+    from ffinit_core.io.atomic import write_text_atomic
+    from ffinit_core.methods import label
+
+    write_text_atomic(out / "consistency.md", consistency_markdown(attempts, methods, label))
+    nees_figure(attempts, methods, out / "figures" / "consistency.png")
 
 
 def _ate_bound(source: Any, seq: Any, method: str) -> float:

@@ -307,3 +307,33 @@ def sweep_plot(param: str, values: list[str], rows: dict, methods: list[str], pa
     axes[0].set_ylim(0, 105)  # SR on its full scale: a flat 100 % must look flat
     axes[0].legend(fontsize=8)
     return _save(fig, path)
+
+
+def nees_figure(attempts: list[AttemptRecord], methods: list[str], path: Path) -> Path:
+    """Per block, every successful attempt's NEES / dof by method (log scale): 1 is
+    consistent; the dotted line is OpenVINS's fixed variance factor for the block."""
+    from ffinit_core.eval.consistency import BLOCKS, COLUMN, DOF, OPENVINS_FACTOR
+
+    fig = Figure(figsize=(12, 3.4), layout="constrained")
+    axes = fig.subplots(1, len(BLOCKS))
+    rng = np.random.default_rng(0)  # horizontal jitter of the points only
+    for ax, b in zip(axes, BLOCKS, strict=True):
+        shown = False
+        for i, m in enumerate(methods):
+            y = np.array([getattr(a, COLUMN[b]) for a in attempts if a.method == m and a.success
+                          and getattr(a, COLUMN[b]) is not None], float) / DOF[b]  # fmt: skip
+            y = y[np.isfinite(y) & (y > 0)]
+            if y.size:
+                ax.plot(i + rng.uniform(-0.15, 0.15, y.size), y, "o", ms=3, alpha=0.6)
+                ax.plot([i - 0.3, i + 0.3], [y.mean()] * 2, "k-", lw=2)
+                shown = True
+        if not shown:
+            _empty(ax)
+            continue
+        ax.set_yscale("log")
+        ax.axhline(1.0, color="0.3", lw=1)
+        ax.axhline(OPENVINS_FACTOR[b], color="0.3", lw=1, ls=":")
+        ax.set_xticks(range(len(methods)), [_label(m) for m in methods], rotation=30, fontsize=8)
+        ax.set_title(f"{b}: NEES / dof (bar: mean)", fontsize=9)
+    axes[0].set_ylabel("NEES / dof (1: consistent; dotted: OpenVINS's factor)", fontsize=8)
+    return _save(fig, path)

@@ -40,6 +40,9 @@ FAIL_CATEGORIES = ("obs", "lin", "nl", "cov", "error")
 #: track's outcome ("" not tracked, "ok", or track.diverged / track.lost / track.ate /
 #: track.error) and its message and time. Files written before them read back with blanks.
 TRACK_COLUMNS = ("win_ate_m", "traj_ate_m", "traj_ate_deg", "track", "track_message", "track_ms")
+#: NEES of a successful attempt's newest state per block (issue 25, eval/consistency.py):
+#: gravity direction, velocity, b_g, b_a. Files written before them read back with blanks.
+NEES_COLUMNS = ("nees_gravity", "nees_velocity", "nees_bg", "nees_ba")
 #: The track outcome of a window the paper counts as initialized (criterion iii).
 TRACK_OK = "ok"
 
@@ -115,6 +118,10 @@ class AttemptRecord:
     track: str = ""
     track_message: str = ""
     track_ms: float | None = None
+    nees_gravity: float | None = None
+    nees_velocity: float | None = None
+    nees_bg: float | None = None
+    nees_ba: float | None = None
 
     @classmethod
     def columns(cls) -> list[str]:
@@ -123,7 +130,14 @@ class AttemptRecord:
     @classmethod
     def legacy_columns(cls) -> list[str]:
         """The header of attempts.csv before the tracking columns (still read, for resume)."""
-        return [c for c in cls.columns() if c not in TRACK_COLUMNS]
+        return [c for c in cls.columns() if c not in TRACK_COLUMNS + NEES_COLUMNS]
+
+    @classmethod
+    def headers(cls) -> list[list[str]]:
+        """Every attempts.csv header still read: now, before the NEES columns, before the
+        tracking columns."""
+        now = cls.columns()
+        return [now, [c for c in now if c not in NEES_COLUMNS], cls.legacy_columns()]
 
     def to_row(self) -> dict[str, str]:
         """CSV cells: exact float repr, empty for None, timings rounded to 1 µs."""
@@ -169,6 +183,7 @@ class AttemptRecord:
             track=row.get("track", ""),
             track_message=row.get("track_message", ""),
             track_ms=_float(row.get("track_ms", "")),
+            **{k: _float(row.get(k, "")) for k in NEES_COLUMNS},
         )
 
 
@@ -256,6 +271,13 @@ def add_track(rec: AttemptRecord, outcome: Any, ms: float) -> None:
         rec.traj_ate_m = _num(getattr(outcome, "traj_ate_m", None))
         rec.traj_ate_deg = _num(getattr(outcome, "traj_ate_deg", None))
     rec.track_ms = round(float(ms), 3)
+
+
+def add_nees(rec: AttemptRecord, values: dict[str, float] | None) -> None:
+    """Fill a successful attempt's NEES columns from consistency.nees (None: blanks)."""
+    values = values or {}
+    for col, block in zip(NEES_COLUMNS, ("gravity", "velocity", "b_g", "b_a"), strict=True):
+        setattr(rec, col, _num(values.get(block)))
 
 
 def _one_line(text: Any) -> str:

@@ -27,6 +27,7 @@ from ffinit_core.eval.protocol import (
     AttemptRecord,
     Segment,
     SegmentOutcome,
+    add_nees,
     add_track,
     run_segment_methods,
     split_segments,
@@ -154,6 +155,11 @@ def run_unit(
             attempts[m] = recorder.wrap(unit.seq, m, fn)
 
     def on_success(method: str, result: Any, rec: AttemptRecord) -> None:
+        if hasattr(source, "sequence"):  # NEES of the newest state against the truth
+            from ffinit_core.eval.consistency import nees, newest_truth
+
+            truth = newest_truth(source.sequence(unit.seq), rec.t_new_ns)
+            add_nees(rec, nees(result, truth))
         if traj_dir is not None:
             from ffinit_core.eval.trajectories import write_attempt_poses
 

@@ -43,7 +43,7 @@ def read_attempts(path: Path) -> list[AttemptRecord]:
     reader = csv.DictReader(io.StringIO(text))
     if reader.fieldnames is None:
         return []
-    if list(reader.fieldnames) not in (AttemptRecord.columns(), AttemptRecord.legacy_columns()):
+    if list(reader.fieldnames) not in AttemptRecord.headers():
         raise DataError(path, 1, "the attempts.csv header " + ",".join(AttemptRecord.columns()))
     out = []
     for line, row in enumerate(reader, start=2):
