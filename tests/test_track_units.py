@@ -20,7 +20,7 @@ from ffinit_core.track.metrics import (
     ate_rot_deg,
     rot_z,
 )
-from ffinit_core.track.smoother import B, V, VioSmoother, X
+from ffinit_core.track.smoother import B, V, VioSmoother, X, prior_covariance
 from ffinit_core.track.triangulation import triangulate
 from ffinit_core.types import ImuData, ImuNoise
 
@@ -108,20 +108,43 @@ def test_triangulation_refuses_low_parallax_and_outliers():
 
 
 # ---------------------------------------------------------------------- the start prior
-def test_the_prior_marginals_are_the_initializer_covariance():
+INFLATED = TrackOptions(inflation_ori=10.0, inflation_vel=100.0, inflation_bg=10.0,
+                        inflation_ba=100.0, prior_inflation=2.0)  # fmt: skip
+
+
+def _random_cov(seed: int = 3) -> np.ndarray:
+    A = np.random.default_rng(seed).normal(size=(15, 15))
+    return A @ A.T * 1e-4 + np.eye(15) * 1e-6
+
+
+def test_the_prior_is_inflated_per_block_as_openvins():
+    """DynamicInitializer's rule: each diagonal block (orientation, velocity, b_g, b_a) times
+    its factor, position and every cross-covariance untouched; then the uniform factor."""
+    cov = _random_cov()
+    P = prior_covariance(cov, INFLATED)
+    factor = np.repeat([10.0, 1.0, 100.0, 10.0, 100.0], 3)
+    blocks = np.repeat(np.arange(5), 3)
+    same = blocks[:, None] == blocks[None, :]
+    want = 2.0 * np.where(same, cov * factor[:, None], cov)
+    np.testing.assert_allclose(P, want, rtol=1e-12, atol=0)
+    assert np.linalg.eigvalsh(P)[0] > 0  # still a covariance
+
+
+@pytest.mark.parametrize("opts", [TrackOptions(), INFLATED], ids=["trusted", "inflated"])
+def test_the_prior_marginals_are_the_inflated_covariance(opts):
     """Project order (rot, pos, vel, b_g, b_a) in, gtsam's ConstantBias is [b_a, b_g]."""
-    A = np.random.default_rng(3).normal(size=(15, 15))
-    cov = A @ A.T * 1e-4 + np.eye(15) * 1e-6
-    sm = VioSmoother(np.diag([300.0, 300.0, 1.0]), np.eye(4), TrackOptions())
+    cov = _random_cov()
+    want = prior_covariance(cov, opts)
+    sm = VioSmoother(np.diag([300.0, 300.0, 1.0]), np.eye(4), opts)
     T = np.eye(4)
     T[:3, 3] = [1.0, 2.0, 3.0]
     sm.start(0, T, np.array([0.1, 0.0, 0.0]), np.zeros(3), np.zeros(3), cov)
     s = sm.solver.smoother
-    np.testing.assert_allclose(s.marginalCovariance(X(0)), cov[0:6, 0:6], rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(s.marginalCovariance(V(0)), cov[6:9, 6:9], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(s.marginalCovariance(X(0)), want[0:6, 0:6], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(s.marginalCovariance(V(0)), want[6:9, 6:9], rtol=1e-6, atol=1e-12)
     ba_bg = np.r_[12:15, 9:12]
     np.testing.assert_allclose(
-        s.marginalCovariance(B(0)), cov[np.ix_(ba_bg, ba_bg)], rtol=1e-6, atol=1e-12
+        s.marginalCovariance(B(0)), want[np.ix_(ba_bg, ba_bg)], rtol=1e-6, atol=1e-12
     )
 
 

@@ -1,21 +1,35 @@
-"""The tracker on a noise-free synthetic segment against its ground truth (issue 12).
+"""The tracker on a noise-free synthetic segment against its ground truth (issues 12, 25).
 
 A 4 s room render without IMU noise or biases; the tracker starts at t = 1 s from the true
 state (5 keyframes over 0.5 s, the ground truth's biases) with a typical FF covariance as
-the prior and tracks to the end (3 s, 61 frames). Truths: the ground truth; thresholds are
-the issue's targets (< 2 cm from the true start, >= 50 tracks per frame, a 30 % scale error or
-a gravity tilt at least 1.5x the true start's Traj. ATE). Measured here when written
-(docs/tracking.md): 0.24 cm from the truth; x1.3 scale 5.4 cm (x22); 3 deg tilt 1.9 cm (x7.7)
-and 1.6 deg orientation ATE against 0.05 deg. The defaults were chosen on room1 (docs), not on
-this render.
+the prior and tracks to the end (3 s, 61 frames). Every error is taken over the tracker's own
+rows (from the start frame on, aligned on themselves), never over the init window's
+keyframes: a perturbed window would otherwise score its own error whatever the tracker does.
+
+- the true start: under the issue's 2 cm;
+- with the initializer's covariance trusted (no inflation), a wrong start is not absorbed:
+  the error over the last second stays >= 1.5x the true start's;
+- with OpenVINS's per-block inflation (10 / 100 / 10 / 100, the dataset profiles' default),
+  a recoverable start is absorbed: the error over the last second falls to within 1.5x the
+  true start's (as OpenVINS's VIO recovers such starts, docs/tracking.md);
+- an unrecoverable start fails (a 30 deg tilt diverges; a reversed velocity ends over the
+  0.5 m bound), as do blank images (track.lost) and an absurd velocity (track.diverged).
+
+Measured when written: true start 0.32 cm over the tracked rows; trusted, last second 0.22 cm
+(gravity 0.034 deg) true, x1.3 scale 1.1 cm, x0.7 1.5 cm, 3 deg tilt 0.43 cm (0.083 deg);
+inflated, last second 0.40 cm true, velocity x1.3 + 3 deg tilt 0.38 cm, x1.3 scale 0.43 cm. The thresholds are the
+issue's factor 1.5 both ways; the defaults were chosen on room1 and the twins, not here.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from ffinit_core.track import evaluate, failures, start
+from ffinit_core.options import InitConfig
+from ffinit_core.options.config import OPENVINS_INFLATION
+from ffinit_core.track import evaluate, failures, metrics, start
 from ffinit_core.track.inputs import sensor_data
 from ffinit_core.track.vio import run_vio
 from ffinit_core.types import NS_PER_S
@@ -48,27 +62,84 @@ def from_truth(clean, true_start, data):
     return evaluate.track_initialization(clean, true_start, int(clean.frames.t_ns[-1]), data=data)
 
 
-def test_true_start_tracks_to_the_end_under_2cm(from_truth):
+#: the tracker's prior as OpenVINS builds it (the TUM-VI and EuRoC profiles' default)
+INFLATED = InitConfig().replace(**OPENVINS_INFLATION)
+
+
+def _rows_ate(seq, res, last_s: float | None = None, deg: bool = False) -> float:
+    """Position RMSE (m, 4-DoF aligned on those rows) or gravity-direction RMSE (deg) over
+    the tracker's own rows (the last last_s seconds of them)."""
+    ok = res.tracked
+    t = res.t_ns[ok]
+    sel = np.ones(t.size, bool) if last_s is None else t >= t[-1] - int(last_s * NS_PER_S)
+    p, g = res.p_G_I[ok][sel], seq.gt.position(t[sel])
+    if not deg:
+        return metrics.ate_rmse(p, g)
+    # the gravity direction in the body frame: yaw-free, no alignment (a 1 s segment's
+    # yaw alignment would dominate an orientation RMSE)
+    up = Rotation.from_quat(res.q_G_I[ok][sel]).as_matrix()[:, 2, :]
+    up_true = seq.gt.rotation(t[sel]).as_matrix()[:, 2, :]
+    cos = np.clip(np.sum(up * up_true, axis=1), -1.0, 1.0)
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(cos) ** 2))))
+
+
+@pytest.fixture(scope="module")
+def inflated_truth(clean, true_start, data):
+    return run_vio(data, true_start, int(clean.frames.t_ns[-1]), INFLATED)
+
+
+def test_true_start_tracks_to_the_end_under_2cm(clean, from_truth):
     out = from_truth
     assert out.failure is None and out.tracked
     assert out.result.tracked.all() and out.result.duration_s > 2.9
-    assert out.win_ate_m < 1e-9  # the window's keyframes are the truth itself
-    assert out.traj_ate_m < 0.02
+    assert _rows_ate(clean, out.result) < 0.02
     assert out.result.num_tracks.min() >= 50  # replenishment keeps the tracks alive
 
 
 @pytest.mark.parametrize(
     "perturb", [("scale", 1.3), ("scale", 0.7), ("tilt", 3.0)], ids=["x1.3", "x0.7", "tilt3"]
 )
-def test_a_wrong_start_is_not_absorbed(clean, true_start, data, from_truth, perturb):
-    """A tracker that absorbed any init would make the success criterion meaningless."""
+def test_a_wrong_start_is_not_absorbed_with_a_trusted_covariance(
+    clean, true_start, data, from_truth, perturb
+):
+    """With the initializer's covariance trusted as the prior, the tracker keeps a wrong
+    start's error to the end: the last second stays >= 1.5x the true start's."""
     kind, amount = perturb
     bad = start.scaled(true_start, amount) if kind == "scale" else start.tilted(true_start, amount)
-    out = evaluate.track_initialization(clean, bad, int(clean.frames.t_ns[-1]), data=data)
-    assert out.result.failure is None  # it still tracks, but worse
-    assert out.traj_ate_m >= 1.5 * from_truth.traj_ate_m
-    if kind == "tilt":  # the tilt shows in orientation first (the alignment keeps gravity)
-        assert out.traj_ate_deg >= 5.0 * from_truth.traj_ate_deg
+    res = run_vio(data, bad, int(clean.frames.t_ns[-1]))
+    assert res.failure is None  # it still tracks, but worse
+    assert _rows_ate(clean, res, 1.0) >= 1.5 * _rows_ate(clean, from_truth.result, 1.0)
+    if kind == "tilt":  # and in the gravity direction the tracker keeps
+        truth_deg = _rows_ate(clean, from_truth.result, 1.0, deg=True)
+        assert _rows_ate(clean, res, 1.0, deg=True) >= 1.5 * truth_deg
+
+
+@pytest.mark.parametrize(
+    "perturb", [("velocity", (1.3, 3.0)), ("scale", 1.3)], ids=["v1.3+tilt3", "x1.3"]
+)
+def test_a_recoverable_start_is_absorbed_with_openvins_inflation(
+    clean, true_start, data, inflated_truth, perturb
+):
+    """OpenVINS's inflated prior lets the tracker correct a recoverable start: the error over
+    the last second falls to the true start's level (within 1.5x)."""
+    kind, amount = perturb
+    bad = start.perturbed(true_start, *amount) if kind == "velocity" else start.scaled(
+        true_start, amount)  # fmt: skip
+    res = run_vio(data, bad, int(clean.frames.t_ns[-1]), INFLATED)
+    assert res.failure is None and res.tracked.all()
+    assert _rows_ate(clean, res, 1.0) <= 1.5 * _rows_ate(clean, inflated_truth, 1.0)
+
+
+def test_an_unrecoverable_start_fails(clean, true_start, data):
+    """Even with the inflated prior: a 30 deg tilt (gravity 4.9 m/s^2 off) runs away and is
+    track.diverged; a reversed velocity tracks but ends over the 0.5 m bound (track.ate)."""
+    t_end = int(clean.frames.t_ns[-1])
+    tilted = run_vio(data, start.perturbed(true_start, 1.0, 30.0), t_end, INFLATED)
+    assert tilted.failure is not None and tilted.failure.reason == failures.DIVERGED
+    back = evaluate.track_initialization(clean, start.perturbed(true_start, -1.0), t_end,
+                                         INFLATED, data)  # fmt: skip
+    assert back.failure is not None and back.failure.reason == failures.ATE
+    assert _rows_ate(clean, back.result) >= INFLATED.track.ate_bound_m
 
 
 def test_blank_images_are_track_lost(clean, true_start, data):
@@ -111,7 +182,7 @@ def test_track_result_from_a_perfect_initialization(sim_dir, clean, data):
     result = session.attempt(t_new, cfg)
     assert result.failure is None
     out = track_result(clean, result, cfg, data=data)
-    assert out.failure is None and out.traj_ate_m < 0.02
+    assert out.failure is None and _rows_ate(clean, out.result) < 0.02
     assert out.t_ns[-1] == clean.frames.t_ns[-1]  # tracked to the end of the 4 s
     assert out.n_window == 5 and out.error_m.shape == out.t_ns.shape
     result.covariance = None  # no covariance recovered: not a success the tracker can start
