@@ -107,3 +107,29 @@ def checks_markdown(checks: list[Check]) -> str:
             name = f"**{name}**"
         lines.append(f"| {name} | {r.measured} | {r.relation} | {r.margin} | {status} |")
     return "\n".join(lines)
+
+
+def nees_html(nees: dict[str, float] | None) -> str:
+    """The attempt's NEES per block beside its checks (``#ffinit-nees``): NEES, its dof and
+    NEES / dof, red above χ²_dof(95 %) (a covariance too small for its error)."""
+    from scipy.stats import chi2
+
+    from ffinit_core.eval.consistency import DOF
+
+    if not nees:
+        return ""
+    cells = []
+    for block, value in nees.items():
+        dof = DOF[block]
+        bad = value > chi2.ppf(0.95, dof)
+        style = "color:#d62728;font-weight:700" if bad else ""
+        cells.append(
+            f'<tr data-block="{block}" data-nees="{value:.6g}" style="{style}"><td>{block}</td>'
+            f"<td style='text-align:right'>{value:.3g}</td><td>{dof}</td>"
+            f"<td style='text-align:right'>{value / dof:.3g}</td></tr>"
+        )
+    return (
+        '<table id="ffinit-nees" style="width:100%;font-size:0.75em;border-collapse:collapse">'
+        "<tr style='color:#555'><th align=left>NEES (newest state vs truth)</th><th>NEES</th>"
+        "<th>dof</th><th>/ dof</th></tr>" + "".join(cells) + "</table>"
+    )

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.check_table import checks_html
+from app.check_table import checks_html, nees_html
 from app.controls import CONTROLS, HANDLE_NAMES, clamp, option_control
 from app.evidence import legend_html
 from app.explain_view import WhyRecorder
@@ -407,7 +407,9 @@ class VizPanel:
         self._shown = outcome
         self._refresh_status(force=True)
         res = outcome.result
-        self.h_checks.content = checks_html(res.checks) if res is not None else ""
+        self.h_checks.content = (
+            checks_html(res.checks) + nees_html(outcome.nees) if res is not None else ""
+        )
         self.h_compare_table.content = compare_html(outcome.compare)
         self.h_evidence.content = evidence_html(res, outcome.attempt)
         self.draw_scene(scene)

@@ -176,6 +176,9 @@ class AttemptOutcome:
     #: the VIO tracked from a successful attempt (track.records.TrackOutcome) when asked
     track: Any = None
     track_error: str | None = None
+    #: NEES per block of a successful attempt's newest state against the sequence's truth
+    #: (ffinit_core.eval.consistency.nees; None without a truth)
+    nees: dict[str, float] | None = None
 
 
 class StageRecorder:
@@ -253,7 +256,22 @@ def run_request(
         recorder.records,
         tracked,
         track_error,
+        attempt_nees(session, result),
     )
+
+
+def attempt_nees(session: InitializerSession, result: Any) -> dict[str, float] | None:
+    """The core's NEES of a successful attempt against the sequence's truth, or None (no
+    truth there, or it cannot be computed: never an error for the app)."""
+    from ffinit_core.eval.consistency import nees, newest_truth
+
+    if not getattr(result, "success", False):
+        return None
+    try:
+        return nees(result, newest_truth(session.sequence, result.t_new_ns))
+    except Exception:  # noqa: BLE001 - a display extra, the attempt stands
+        log.exception("NEES of the attempt at %d", result.t_new_ns)
+        return None
 
 
 def track_attempt(session: InitializerSession, result: Any, config: Any) -> tuple[Any, str | None]:
