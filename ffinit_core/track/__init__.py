@@ -9,8 +9,11 @@ VINS and its scoring; it has no UI imports (layer 10, above the session, below e
 - ``start``: a ``TrackStart`` from an ``InitResult`` (or from the ground truth, for tests
   and benchmarks);
 - ``inputs``: a sequence's images on the model grid and its IMU as ``SensorData``;
-- ``triangulation``, ``smoother`` (the gtsam graph), ``failures`` (track.diverged /
-  track.lost / track.ate), ``vio`` (the loop over the camera frames);
+- ``triangulation``, ``smoother`` (the gtsam graph, its prior inflated as OpenVINS's),
+  ``gate`` (the χ² gate on landmark observations and the covariance it gates with),
+  ``solver`` (the fixed-lag smoother, QR where gtsam's Cholesky misreads the system),
+  ``failures`` (track.diverged / track.lost / track.ate), ``vio`` (the loop over the camera
+  frames);
 - ``metrics``: the 4-DoF alignment, Win. ATE and Traj. ATE;
 - ``evaluate``: track one initialization and score it against the truth
   (``track_initialization``), what ``ffinit-eval``, ``ffinit-run --track`` and the debugger call.
