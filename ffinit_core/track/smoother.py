@@ -34,6 +34,11 @@ from ffinit_core.track.timing import now
 from ffinit_core.track.triangulation import triangulate_many
 from ffinit_core.types import NS_PER_S
 
+#: a weak prior on each new landmark at its triangulated position: a landmark whose every
+#: observation falls behind its camera (gtsam then gives the projection factor zero
+#: Jacobians) stays determinate instead of making the system singular; against the
+#: observations' information (~(f / depth)² / σ² ≈ 1e4 per m² each) it moves nothing
+LANDMARK_PRIOR_SIGMA_M = 10.0
 #: covariance order of the project (rot, pos, vel, b_g, b_a) -> gtsam's (rot, pos, vel, b_a, b_g)
 TO_GTSAM = np.r_[0:9, 12:15, 9:12]
 
@@ -119,6 +124,7 @@ class VioSmoother:
         self.T_I_C = np.asarray(T_I_C, float)
         self.body_P_cam = gtsam.Pose3(self.T_I_C)
         self.noise = _noise(opts)
+        self.landmark_prior = gtsam.noiseModel.Isotropic.Sigma(3, LANDMARK_PRIOR_SIGMA_M)
         self.solver = FixedLagSolver(opts.lag_s, opts.relinearize_threshold, opts.qr_fallback)
         self.k = -1
         self.t0_ns = 0
@@ -305,6 +311,7 @@ class VioSmoother:
             tid, lm = cands[i], self.next_lm
             self.next_lm += 1
             values.insert(L(lm), P[i])
+            graph.add(gtsam.PriorFactorPoint3(L(lm), P[i], self.landmark_prior))
             for j, p in self.tracks[tid]:
                 graph.add(self._projection(p, j, lm))
             self.lm_info[lm] = lm_info
