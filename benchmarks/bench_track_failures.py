@@ -4,8 +4,9 @@ Runs the evaluation protocol (ffinit-eval's, resumable in --out/<seq>/) on each 
 the given methods, and tracks every segment's successful attempt to the segment's end once
 per tracker variant (in the same unit, on the same InitResult):
 
-- ``trusted``: the initializer's covariance as the prior, no QR fallback (the tracker before
-  issue 25);
+- ``trusted`` (with --variants): the initializer's covariance as the prior, no QR fallback
+  (the prior and solver before issue 25; the old tracker's own counts come from an
+  ffinit-eval run of its commit);
 - ``inflated, Cholesky only``: OpenVINS's per-block inflation, no QR fallback (what issue 25
   measured: Dong-Si 13/14 -> 7/14 on twin_room3, every new failure a throw near x1/b1);
 - ``now``: the defaults (inflation from the dataset profile, QR where Cholesky throws).
@@ -16,6 +17,7 @@ counts the fallbacks to QR of the ``now`` variant.
 
     python benchmarks/bench_track_failures.py --seqs twin_room3 twin_V1_01
            [--methods ff,sc,dongsi,dep_ab,dep_const] [--out results/bench_track_failures]
+           [--variants now,"inflated, Cholesky only",trusted]
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,17 +103,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default=ALL5)
     ap.add_argument("--out", default=str(ROOT / "results" / "bench_track_failures"))
     ap.add_argument("--segment", type=float, default=10.0)
+    ap.add_argument("--variants", default="now,inflated, Cholesky only",
+                    help="comma list of " + ", ".join(VARIANTS) + " (the first is recorded)")
     args = ap.parse_args(argv)
     from ffinit_core.eval.runner import run_protocol
 
     methods = args.methods.split(",")
+    names = [v.strip() for v in re.split(r",(?! )", args.variants)]  # "inflated, Cholesky only"
     print(f"load average at start: {os.getloadavg()}")
     rows = []
     for seq in args.seqs:
         out = Path(args.out) / seq
         out.mkdir(parents=True, exist_ok=True)
         log = out / "variants.jsonl"
-        src = VariantSource(log=str(log))
+        src = VariantSource(log=str(log), variants={v: VARIANTS[v] for v in names})
         label = src.register(seq)
         run_protocol(out, [label], methods, src, segment_s=args.segment, progress=False,
                      track=True)  # fmt: skip
@@ -124,9 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{len(rows)} tracked successes over {', '.join(args.seqs)}")
     print("| variant | method | " + " | ".join(classes) + " | QR fallbacks |")
     print("|---|---|" + "---|" * (len(classes) + 1))
-    for name in VARIANTS:
+    for name in names:
         for m in [*methods, "all"]:
-            sel = [r[name] for r in rows if m == "all" or r["method"] == m]
+            sel = [r[name] for r in rows if (m == "all" or r["method"] == m) and name in r]
             c = Counter(x["class"] for x in sel)
             fb = sum(x["fallbacks"] or 0 for x in sel)
             print(f"| {name} | {m} | " + " | ".join(str(c.get(k, 0)) for k in classes)
