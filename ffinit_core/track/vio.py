@@ -27,6 +27,7 @@ from ffinit_core.track import failures
 from ffinit_core.track.records import SensorData, TrackResult, TrackStart
 from ffinit_core.track.smoother import VioSmoother
 from ffinit_core.track.timing import now
+from ffinit_core.types import ImuData
 
 #: frames decoded together (CameraFrames decodes them on parallel threads)
 PREFETCH = 8
@@ -95,6 +96,17 @@ def frame_features(data: SensorData, f0: int, options: TrackerOptions) -> FrameF
     return runs[key]
 
 
+#: IMU samples kept beyond each end of a preintegration interval (imu.preintegrate's spline
+#: reads 4): the same pieces, without interpolating over the whole recording every time
+IMU_MARGIN = 8
+
+
+def _imu_around(imu: ImuData, t0_ns: int, t1_ns: int) -> ImuData:
+    i0 = max(int(np.searchsorted(imu.t_ns, t0_ns, side="left")) - IMU_MARGIN, 0)
+    i1 = min(int(np.searchsorted(imu.t_ns, t1_ns, side="right")) + IMU_MARGIN, len(imu))
+    return ImuData(imu.t_ns[i0:i1], imu.gyro[i0:i1], imu.accel[i0:i1])
+
+
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, p
@@ -147,7 +159,8 @@ def run_vio(
             elif is_kf:
                 tic = now()
                 _, _, bg, ba = sm.newest()
-                pim = preintegrate(data.imu, last_kf_t, t_ns, bg, ba, params)
+                imu = _imu_around(data.imu, last_kf_t, t_ns)
+                pim = preintegrate(imu, last_kf_t, t_ns, bg, ba, params)
                 t_imu = now() - tic
                 info = sm.add_keyframe(t_ns, pim, ids, px)
                 out["factors"][row] = 1e3 * t_imu + sm.last_build_ms
@@ -161,7 +174,8 @@ def run_vio(
                 # piece per sample interval: only the keyframes' factors need the spline)
                 tic = now()
                 T0, v0, bg, ba = sm.newest()
-                pim = preintegrate(data.imu, last_kf_t, t_ns, bg, ba, params, substeps=1)
+                imu = _imu_around(data.imu, last_kf_t, t_ns)
+                pim = preintegrate(imu, last_kf_t, t_ns, bg, ba, params, substeps=1)
                 state = pim.predict(
                     gtsam.NavState(gtsam.Pose3(T0), v0), gtsam.imuBias.ConstantBias(ba, bg)
                 )
