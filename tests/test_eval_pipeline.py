@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from app.cli_eval import main
+from ffinit_core.errors import ConfigError
 from ffinit_core.eval.report import read_segments
 from ffinit_core.eval.runner import run_protocol
 from ffinit_core.eval.source import PipelineSource
@@ -99,14 +100,20 @@ def test_perfect_inits_track_to_the_segment_end(perfect_run):
     assert rmse == pytest.approx(run.segments[0].traj_ate_m, rel=1e-3, abs=1e-6)
 
 
-def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, capsys):
+@pytest.fixture(scope="module")
+def static_seq(sim_dir, tmp_path_factory):
+    """1.2 s of a camera that never moves (every attempt fails: every attempt time is tried)."""
     gt = _static_gt(tmp_path_factory.mktemp("static_gt") / "static.csv")
-    seq_dir = sim_dir(
+    return sim_dir(
         duration_s=1.2,
         imu_noise=False,
         bias=False,
         trajectory={"type": "replay", "gt_file": str(gt), "start_s": 0.0},
     )
+
+
+def test_static_segment_fails_for_lack_of_rotation(static_seq, tmp_path_factory, capsys):
+    seq_dir = static_seq
     out = tmp_path_factory.mktemp("eval_static")
     argv = ["--seq", str(seq_dir), "--methods", "ff,dongsi", "--model", "perfect",
             "--segment", "1.2", "--out", str(out), "--no-progress"]  # fmt: skip
@@ -122,6 +129,31 @@ def test_static_segment_fails_for_lack_of_rotation(sim_dir, tmp_path_factory, ca
     assert "| Ours (FF) | 1 | 0.0 |" in summary and "| Dong-Si | 1 | 0.0 |" in summary
     for name in ("failure_sources.png", "t_tot.png", "errors.png", "runtime.png"):
         assert (out / "figures" / name).stat().st_size > 1000
+
+
+def test_a_frame_stride_attempts_at_every_nth_camera_frame_only(static_seq, tmp_path):
+    """frame_stride=3 on the static sequence: its attempts are those of the unstrided run
+    that fall on every 3rd camera frame of the sequence (read from its mav0), and run.json
+    records the stride (the unstrided run's does not); a stride of 0 is a ConfigError."""
+    import json
+
+    from ffinit_core.io.catalog import load_sequence
+
+    frames = np.asarray(load_sequence(static_seq).frames.t_ns, dtype=np.int64)
+    times = {}
+    for name, stride in (("every", None), ("strided", 3)):
+        src = PipelineSource(model="perfect", frame_stride=stride)
+        label = src.register(str(static_seq))
+        run = run_protocol(tmp_path / name, [label], ["ff"], src, segment_s=1.2, progress=False)
+        times[name] = [r.t_new_ns for r in run.attempts]
+    every_third = set(frames[::3].tolist())
+    assert len(times["every"]) == 14  # every frame from 0.5 s to 1.15 s
+    assert times["strided"] == [t for t in times["every"] if t in every_third]
+    assert len(times["strided"]) in (4, 5)
+    assert json.loads((tmp_path / "strided" / "run.json").read_text())["attempt_every"] == 3
+    assert "attempt_every" not in json.loads((tmp_path / "every" / "run.json").read_text())
+    with pytest.raises(ConfigError, match="frame_stride"):
+        PipelineSource(frame_stride=0)
 
 
 def test_rrd_holds_every_attempt(sim_dir, tmp_path):

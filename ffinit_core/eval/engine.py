@@ -9,7 +9,10 @@ engine resumes with the other. ``map_actors(factory, items)`` is the stateful va
 the workers take items from a queue (``ffinit-predict``'s model actors).
 
 - ``LocalEngine(jobs)``: jobs = 1 runs here; jobs > 1 a spawned process pool (each process
-  opens its sessions once: ``source.PipelineSource`` keeps them in a module-level cache).
+  opens its sessions once: ``source.PipelineSource`` keeps them in a module-level cache), one
+  per map, or a ``WorkerPool`` kept across maps and shared by engines (``pool=``; maps from
+  several threads at once). ``deadline``: no unit starts past it, the running ones are
+  ended and ``Deadline`` is raised; ``order``: the order units go out in.
 - ``RayEngine(address, jobs, max_retries)``: one Ray task per unit (1 CPU each; a worker
   process keeps its sessions across tasks the same way), at most ``jobs`` in flight (default:
   all, Ray queues them). A task whose worker dies (killed, out of memory, node lost) is
@@ -23,10 +26,11 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from typing import Any, Protocol, TypeVar
 
@@ -42,10 +46,17 @@ RAY_EXTRA = 'pip install "ffinit[cluster]"'
 DESCRIBE_EVERY_S = 5.0
 #: how long an interrupted map keeps cancelling the tasks that have not ended (s)
 CANCEL_WAIT_S = 5.0
+#: Longest wait of a pooled map between two looks at its deadline and its pool's interrupt (s).
+POLL_S = 1.0
 
 
 class ClusterError(FFInitError):
     """Work lost on the cluster beyond its retries (finished units are kept: rerun)."""
+
+
+class Deadline(Exception):
+    """A LocalEngine's deadline passed: no unit was started after it and the running ones
+    were ended; the units yielded before are the caller's."""
 
 
 class Engine(Protocol):
@@ -63,13 +74,93 @@ def _call(work: Callable[[U], R], unit: U) -> R:
     return work(unit)
 
 
-class LocalEngine:
-    """This machine: in this process (jobs = 1) or a pool of ``jobs`` spawned processes."""
+def _spawn_pool(jobs: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                               initializer=die_with_owner, initargs=(os.getpid(),))  # fmt: skip
 
-    def __init__(self, jobs: int = 1):
+
+class WorkerPool:
+    """``jobs`` spawned processes kept across maps (each keeps the sessions it opened), for
+    the LocalEngines given it, from any thread. Started at the first submit; ``stop()`` ends
+    its processes (by id) and the next submit starts new ones; ``interrupt()`` stops it for
+    good: every map on it then raises KeyboardInterrupt."""
+
+    def __init__(self, jobs: int):
         if jobs < 1:
             raise ConfigError("jobs", jobs, "at least 1 worker process")
         self.jobs = int(jobs)
+        self.interrupted = False
+        self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def submit(self, work: Callable[[U], R], units: Iterable[U]) -> dict[Future, U]:
+        """One job per unit (the pool started when it is not running)."""
+        with self._lock:
+            if self.interrupted:
+                raise KeyboardInterrupt()
+            if self._pool is None:
+                self._pool = _spawn_pool(self.jobs)
+            return {self._pool.submit(_call, work, u): u for u in units}
+
+    def pids(self) -> set[int]:
+        """The process ids of its workers (none before the first submit)."""
+        with self._lock:
+            procs = {} if self._pool is None else (getattr(self._pool, "_processes", None) or {})
+            return set(procs)
+
+    def _take(self) -> ProcessPoolExecutor | None:
+        with self._lock:
+            pool, self._pool = self._pool, None
+        return pool
+
+    def stop(self) -> None:
+        """End the processes now, their jobs with them."""
+        pool = self._take()
+        if pool is None:
+            return
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+    def interrupt(self) -> None:
+        """Ctrl-C: end the processes and start no job again."""
+        with self._lock:
+            self.interrupted = True
+        self.stop()
+
+    def close(self) -> None:
+        """Cancel the jobs not started, wait for the running ones."""
+        pool = self._take()
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+class LocalEngine:
+    """This machine: in this process (jobs = 1) or a pool of ``jobs`` spawned processes, a
+    new one per map or the ``pool`` given (then ``jobs`` is the pool's). ``deadline``
+    (``time.time()`` seconds): past it no unit starts, the running ones are ended (the whole
+    pool's) and the map raises ``Deadline``. ``order``: a sort key for the units."""
+
+    def __init__(
+        self,
+        jobs: int = 1,
+        *,
+        pool: WorkerPool | None = None,
+        deadline: float | None = None,
+        order: Callable[[Any], Any] | None = None,
+    ):
+        if jobs < 1:
+            raise ConfigError("jobs", jobs, "at least 1 worker process")
+        self.jobs = int(jobs) if pool is None else pool.jobs
+        self.pool = pool
+        self.deadline = deadline
+        self.order = order
 
     def __enter__(self) -> LocalEngine:
         return self
@@ -80,28 +171,50 @@ class LocalEngine:
     def describe(self) -> str:
         return "local" if self.jobs == 1 else f"local, {self.jobs} processes"
 
+    def late(self) -> bool:
+        """The deadline has passed."""
+        return self.deadline is not None and time.time() > self.deadline
+
     def map(
         self, work: Callable[[U], R], units: Iterable[U], name: Callable[[U], str] = str
     ) -> Iterator[tuple[U, R]]:
         """``work`` over units, in this process or the pool (``name`` is for Ray's errors)."""
-        units = list(units)
-        if self.jobs == 1 or len(units) <= 1:
+        units = list(units) if self.order is None else sorted(units, key=self.order)
+        if self.jobs == 1 or (len(units) <= 1 and self.pool is None):
             for unit in units:
+                if self.pool is not None and self.pool.interrupted:
+                    raise KeyboardInterrupt()
+                if self.late():
+                    raise Deadline()
                 yield unit, work(unit)
             return
-        with ProcessPoolExecutor(
-            max_workers=self.jobs, mp_context=get_context("spawn"),
-            initializer=die_with_owner, initargs=(os.getpid(),),
-        ) as pool:  # fmt: skip
-            pending = {pool.submit(_call, work, u): u for u in units}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        yield pending.pop(fut), fut.result()
-            finally:
-                for fut in pending:
-                    fut.cancel()
+        pool = self.pool or WorkerPool(self.jobs)
+        try:
+            yield from self._pooled(pool, work, units)
+        finally:
+            if pool is not self.pool:
+                pool.close()
+
+    def _pooled(
+        self, pool: WorkerPool, work: Callable[[U], R], units: list[U]
+    ) -> Iterator[tuple[U, R]]:
+        pending = pool.submit(work, units)
+        try:
+            while pending:  # polled: another thread may interrupt the pool, and the jobs
+                # it cancels then never count as done
+                left = POLL_S if self.deadline is None else self.deadline - time.time()
+                done, _ = wait(pending, timeout=min(POLL_S, max(0.0, left)),
+                               return_when=FIRST_COMPLETED)  # fmt: skip
+                for fut in done:
+                    yield pending.pop(fut), fut.result()
+                if pool.interrupted:
+                    raise KeyboardInterrupt()
+                if self.late() and pending:
+                    pool.stop()
+                    raise Deadline()
+        finally:
+            for fut in pending:
+                fut.cancel()
 
     def map_actors(
         self, factory: Callable[[], Callable[[U], R]], items: Iterable[U]

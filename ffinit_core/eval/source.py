@@ -10,12 +10,13 @@ session's prediction memo and are each charged the prediction's compute time.
 from __future__ import annotations
 
 from collections.abc import Sequence as Seq
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ffinit_core.errors import ConfigError
 from ffinit_core.eval.protocol import Attempt
 from ffinit_core.options import InitConfig, resolve_config
 
@@ -32,21 +33,32 @@ def seq_label(seq: str) -> str:
 
 @dataclass(frozen=True)
 class PipelineSource:
-    """``model``: emulator profile or real model name; ``overrides``: option-table values."""
+    """``model``: emulator profile or real model name; ``overrides``: option-table values.
+
+    ``frame_stride`` n: attempts at every n-th camera frame only (windows still take their
+    keyframes from every frame), recorded in ``params()`` as ``attempt_every``; None: every
+    frame, not recorded. ``cache_per_sequence``: the prediction cache of sequence ``label``
+    in ``cache_dir/label`` (each sequence's entries together, so one can be deleted alone).
+    """
 
     model: str = "vggt"
     overrides: dict = field(default_factory=dict)
     data_root: str | None = None
     cache_dir: str | None = None
     seqs: dict = field(default_factory=dict)  # label -> what load_sequence is given
+    frame_stride: int | None = None
+    cache_per_sequence: bool = False
 
     def __post_init__(self) -> None:
         resolve_config(None, None, self.overrides)  # ConfigError early, naming the option
+        if self.frame_stride is not None and (
+            isinstance(self.frame_stride, bool) or not isinstance(self.frame_stride, int)
+            or self.frame_stride < 1
+        ):  # fmt: skip
+            raise ConfigError("frame_stride", self.frame_stride, "an integer >= 1 (or None)")
 
     def with_overrides(self, **changes: Any) -> PipelineSource:
-        return PipelineSource(
-            self.model, {**self.overrides, **changes}, self.data_root, self.cache_dir, self.seqs
-        )
+        return replace(self, overrides={**self.overrides, **changes})
 
     def register(self, seq: str) -> str:
         """Remember how to load ``seq`` (name or path) and return its label."""
@@ -54,14 +66,21 @@ class PipelineSource:
         self.seqs[label] = seq
         return label
 
+    def prediction_cache(self, label: str) -> str | None:
+        """Where ``label``'s predictions are cached (None: not stored)."""
+        if self.cache_dir is None or not self.cache_per_sequence:
+            return self.cache_dir
+        return str(Path(self.cache_dir) / label)
+
     def session(self, label: str) -> Any:
         """The process's session on ``label`` (opened once; options come per attempt)."""
-        key = (self.seqs.get(label, label), self.data_root, self.cache_dir)
+        cache = self.prediction_cache(label)
+        key = (self.seqs.get(label, label), self.data_root, cache)
         if key not in _SESSIONS:
             from ffinit_core.session import open_session
 
             _SESSIONS[key] = open_session(
-                key[0], self.data_root, cache_dir=self.cache_dir, charge_memo_hits=True
+                key[0], self.data_root, cache_dir=cache, charge_memo_hits=True
             )
         return _SESSIONS[key]
 
@@ -76,7 +95,9 @@ class PipelineSource:
         return float(self.session(label).config(self.overrides).window.window_s)
 
     def frame_times(self, label: str) -> np.ndarray:
-        return np.asarray(self.sequence(label).frames.t_ns, dtype=np.int64)
+        """The attempt times: every camera frame's, or every ``frame_stride``-th."""
+        t_ns = np.asarray(self.sequence(label).frames.t_ns, dtype=np.int64)
+        return t_ns if self.frame_stride is None else t_ns[:: self.frame_stride]
 
     def attempt_fn(self, label: str, method: str, observers: Seq[Any] = ()) -> Attempt:
         session = self.session(label)
@@ -110,8 +131,11 @@ class PipelineSource:
 
     def params(self) -> dict:
         """What must not change when a run is resumed (sequences may be added)."""
-        return {
+        out = {
             "model": self.model,
             "overrides": dict(sorted(self.overrides.items())),
             "data_root": self.data_root,
         }
+        if self.frame_stride is not None:
+            out["attempt_every"] = self.frame_stride
+        return out
