@@ -24,11 +24,6 @@ GRAVITY = 9.81
 NS_PER_S = 1_000_000_000
 
 
-def ns_to_s(t_ns: np.ndarray | int) -> np.ndarray | float:
-    """Nanoseconds (int64) to float seconds."""
-    return np.asarray(t_ns, dtype=np.int64) / NS_PER_S
-
-
 @dataclass(frozen=True)
 class ImuNoise:
     """Continuous-time IMU noise densities (Kalibr / OpenVINS convention).

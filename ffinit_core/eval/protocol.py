@@ -12,15 +12,15 @@ and T_tot = L exactly when the first attempt succeeds. The protocol only needs a
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ffinit_core.eval import csv_rows
 from ffinit_core.init.window import attempt_times
 from ffinit_core.track.evaluate import window_ate
 from ffinit_core.types import NS_PER_S
@@ -107,18 +107,18 @@ class AttemptRecord:
     velocity_mps_refined: float | None = None
     scale_pct_linear: float | None = None
     scale_pct_refined: float | None = None
-    time_ms: float | None = None
-    timing_ms: dict = field(default_factory=dict)
+    time_ms: float | None = field(default=None, metadata=csv_rows.MS)
+    timing_ms: dict = field(default_factory=dict, metadata=csv_rows.MS)
     win_ate_m: float | None = None
     traj_ate_m: float | None = None
     traj_ate_deg: float | None = None
     track: str = ""
     track_message: str = ""
-    track_ms: float | None = None
+    track_ms: float | None = field(default=None, metadata=csv_rows.MS)
 
     @classmethod
     def columns(cls) -> list[str]:
-        return [f.name for f in fields(cls)]
+        return csv_rows.columns(cls)
 
     @classmethod
     def legacy_columns(cls) -> list[str]:
@@ -126,64 +126,12 @@ class AttemptRecord:
         return [c for c in cls.columns() if c not in TRACK_COLUMNS]
 
     def to_row(self) -> dict[str, str]:
-        """CSV cells: exact float repr, empty for None, timings rounded to 1 µs."""
-        row = {}
-        for name in self.columns():
-            value = getattr(self, name)
-            if name == "timing_ms":
-                row[name] = json.dumps(
-                    {k: round(float(v), 3) for k, v in sorted(value.items())},
-                    separators=(",", ":"),
-                )
-            elif name in ("time_ms", "track_ms"):
-                row[name] = "" if value is None else f"{value:.3f}"
-            else:
-                row[name] = _cell(value)
-        return row
+        """CSV cells (csv_rows): exact float repr, empty for None, timings to 1 µs."""
+        return csv_rows.to_row(self)
 
     @classmethod
     def from_row(cls, row: dict[str, str]) -> AttemptRecord:
-        def f(name: str) -> float | None:
-            return _float(row[name])
-
-        return cls(
-            seq=row["seq"],
-            method=row["method"],
-            sweep=row["sweep"],
-            segment=int(row["segment"]),
-            attempt=int(row["attempt"]),
-            attempts_in_segment=int(row["attempts_in_segment"]),
-            t_new_ns=int(row["t_new_ns"]),
-            t_new_s=float(row["t_new_s"]),
-            t_start_ns=int(row["t_start_ns"]),
-            success=row["success"] == "1",
-            category=row["category"],
-            reason=row["reason"],
-            message=row["message"],
-            **{k: f(k) for k in ERROR_KEYS},
-            time_ms=f("time_ms"),
-            timing_ms=json.loads(row["timing_ms"]) if row["timing_ms"] else {},
-            win_ate_m=_float(row.get("win_ate_m", "")),
-            traj_ate_m=_float(row.get("traj_ate_m", "")),
-            traj_ate_deg=_float(row.get("traj_ate_deg", "")),
-            track=row.get("track", ""),
-            track_message=row.get("track_message", ""),
-            track_ms=_float(row.get("track_ms", "")),
-        )
-
-
-def _cell(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, float):
-        return "" if math.isnan(value) else repr(value)
-    return str(value)
-
-
-def _float(text: str) -> float | None:
-    return None if text == "" else float(text)
+        return csv_rows.from_row(cls, row)
 
 
 def _num(value: Any) -> float | None:
@@ -389,7 +337,7 @@ class SegmentOutcome:
     fail_cov: int = 0
     fail_error: int = 0
     fail_reasons: str = ""
-    mean_attempt_ms: float | None = None
+    mean_attempt_ms: float | None = field(default=None, metadata=csv_rows.MS)
     win_ate_m: float | None = None
     traj_ate_m: float | None = None
     traj_ate_deg: float | None = None
@@ -398,34 +346,15 @@ class SegmentOutcome:
 
     @classmethod
     def columns(cls) -> list[str]:
-        return [f.name for f in fields(cls)]
+        return csv_rows.columns(cls)
 
     def to_row(self) -> dict[str, str]:
-        row = {}
-        for name in self.columns():
-            value = getattr(self, name)
-            if name == "mean_attempt_ms":
-                row[name] = "" if value is None else f"{value:.3f}"
-            else:
-                row[name] = _cell(value)
-        return row
+        return csv_rows.to_row(self)
 
     @classmethod
     def from_row(cls, row: dict[str, str]) -> SegmentOutcome:
-        kw: dict[str, Any] = {}
-        for f in fields(cls):
-            text = row.get(f.name, "")  # files before the tracking columns: blanks
-            if f.name in ("seq", "method", "sweep", "fail_reasons", "track"):
-                kw[f.name] = text
-            elif f.name == "success":
-                kw[f.name] = text == "1"
-            elif f.name == "success_tracked":
-                kw[f.name] = None if text == "" else text == "1"
-            elif f.name in ("segment", "frames", "attempts") or f.name.startswith("fail_"):
-                kw[f.name] = int(text)
-            else:
-                kw[f.name] = _float(text)
-        return cls(**kw)
+        """A row back (files before the tracking columns: blanks)."""
+        return csv_rows.from_row(cls, row)
 
 
 def summarize_segment(

@@ -14,13 +14,12 @@ from ffinit_core.baselines.feature_ba import (
     DepthFactors,
     depth_start,
     landmark_depths,
-    refine_features,
 )
 from ffinit_core.baselines.records import DepthAffine
 from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.init.landmarks import triangulate_normalized
 from ffinit_core.methods.base import AttemptContext, Method
-from ffinit_core.methods.stages import finish_refined, keyframe_depths, keyframe_tracks
+from ffinit_core.methods.stages import feature_refinement, keyframe_depths, keyframe_tracks
 
 
 def effective_scales(a: np.ndarray, b: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -59,14 +58,8 @@ def run(ctx: AttemptContext) -> None:
     L_G[fill] = tri[fill]
     z = landmark_depths(L_G, sol.R_G_Ii, sol.p_G_Ii, calib)
     factors = DepthFactors(d, depth_start(z, d, shift=True), shift=True)
-    args = ("dep_ab", uv, ctx.preint, sol, L_G, calib, cfg, ctx.pixel_scale(uv), factors,
-            False)  # fmt: skip
-    hook = ctx.iteration_hook("refine")
-    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
-    frames = np.flatnonzero(np.isfinite(ba.a))
-    ctx.report("depth_affine_refined", DepthAffine(frames, ba.a[frames], ba.b[frames], "refined"))
-    ba.refined.scales = effective_scales(ba.a, ba.b, d)
-    finish_refined(ctx, ba.refined)
+    feature_refinement(ctx, "dep_ab", uv, ctx.preint, sol, L_G, factors,
+                       scales=lambda ba: effective_scales(ba.a, ba.b, d))  # fmt: skip
 
 
 METHOD = Method(

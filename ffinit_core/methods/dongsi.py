@@ -8,13 +8,12 @@ observation stage of the timing contract). Its keyframes are the selected poses.
 
 from __future__ import annotations
 
-from ffinit_core.baselines.dongsi import dongsi_linear, in_front, min_measurements, select_poses
-from ffinit_core.baselines.feature_ba import refine_features
+from ffinit_core.baselines.dongsi import min_measurements, select_poses
 from ffinit_core.baselines.records import PoseSelection
 from ffinit_core.imu import rotation_angle_deg
 from ffinit_core.init.checks import REFINED_CHECKS, gate
 from ffinit_core.methods.base import AttemptContext, Method
-from ffinit_core.methods.stages import finish_refined
+from ffinit_core.methods.stages import dongsi_start, feature_refinement
 
 
 def run(ctx: AttemptContext) -> None:
@@ -50,25 +49,8 @@ def run(ctx: AttemptContext) -> None:
     ))  # fmt: skip
     preint = ctx.use_poses(frame_index, rotation)
     uv = tracks.uv[used][:, cols]
-    sol, info = ctx.check(ctx.timed("linear", dongsi_linear, uv, preint, ctx.calib, cfg))
-    res.linear = sol
-    res.linear_info = {
-        "num_samples": int(info["num_features"]),
-        "inlier_ratio": None,
-        "singular_values": info["singular_values"],
-        "cond": info["cond"],
-        "num_poses": int(cols.size),
-        "num_singular_features": info["num_singular"],
-        "mean_residual": info["mean_residual"],
-    }
-    ctx.report("linear_solution", sol)
-    front = ctx.check(in_front(info["landmarks_I0"], ctx.calib, cfg))
-    L_G = info["landmarks_I0"][front] @ sol.R_G_I0.T
-    uv = uv[front]
-    args = ("dongsi", uv, preint, sol, L_G, ctx.calib, cfg, ctx.pixel_scale(uv))
-    hook = ctx.iteration_hook("refine")
-    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
-    finish_refined(ctx, ba.refined)
+    sol, front, L_G = dongsi_start(ctx, uv, preint, num_poses=cols.size)
+    feature_refinement(ctx, "dongsi", uv[front], preint, sol, L_G)
 
 
 METHOD = Method(

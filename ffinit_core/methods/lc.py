@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from ffinit_core.baselines.dongsi import MIN_FEATURE_RATIO
-from ffinit_core.baselines.feature_ba import landmark_depths, refine_features
+from ffinit_core.baselines.feature_ba import landmark_depths
 from ffinit_core.baselines.lc import align, aligned_states, gyro_bias
 from ffinit_core.init.checks import REFINED_CHECKS
 from ffinit_core.init.landmarks import triangulate_normalized
 from ffinit_core.methods.base import AttemptContext, Method, camera_poses_given, no_camera_poses
-from ffinit_core.methods.stages import finish_refined, keyframe_tracks
+from ffinit_core.methods.stages import feature_refinement, keyframe_tracks
 from ffinit_core.models.base import camera_poses
 
 
@@ -47,11 +47,7 @@ def run(ctx: AttemptContext) -> None:
                            linear.R_G_Ii, linear.p_G_Ii, calib)  # fmt: skip
     z0 = landmark_depths(L_G, linear.R_G_Ii[:1], linear.p_G_Ii[:1], calib)[:, 0]
     keep = np.all(np.isfinite(L_G), axis=1) & (ratio > MIN_FEATURE_RATIO) & (z0 > 0)
-    uv = tracks.uv[keep]
-    args = ("lc", uv, preint, linear, L_G[keep], calib, cfg, ctx.pixel_scale(uv))
-    hook = ctx.iteration_hook("refine")
-    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
-    finish_refined(ctx, ba.refined)
+    feature_refinement(ctx, "lc", tracks.uv[keep], preint, linear, L_G[keep])
 
 
 METHOD = Method(

@@ -5,18 +5,31 @@ linear acceptance checks (paper Eq. linear_system_scale; FF and SC share it).
 ``regional_scales``: the scale grid of the refinement. ``finish_refined``: report the
 refined solution, the nl checks, then the covariance of the newest state (every method).
 ``keyframe_tracks`` / ``keyframe_depths``: the continuous tracker's features at the
-keyframes and the model's depth there (LC, Dep.(AB), Dep.(Const.)).
+keyframes and the model's depth there (LC, Dep.(AB), Dep.(Const.)). ``dongsi_start``: Dong-Si's
+closed form and its landmarks in front of the cameras (Dong-Si, Dep.(Const.)).
+``feature_refinement``: the feature VI-BA, then ``finish_refined`` (the baselines).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ffinit_core.baselines.depth import depth_priors, observation_depths
+from ffinit_core.baselines.dongsi import dongsi_linear, in_front
+from ffinit_core.baselines.feature_ba import DepthFactors, FeatureBA, refine_features
+from ffinit_core.baselines.records import DepthAffine
 from ffinit_core.features.tracker import FrameTracks
 from ffinit_core.init import acceptance, linear, ransac, sampling
 from ffinit_core.init.covariance import newest_covariance
-from ffinit_core.init.records import LinearSolution, RefinedSolution, Regions, Samples
+from ffinit_core.init.records import (
+    LinearSolution,
+    Preintegration,
+    RefinedSolution,
+    Regions,
+    Samples,
+)
 from ffinit_core.init.refine_checks import check_refined
 from ffinit_core.init.regions import compute_regions
 from ffinit_core.methods.base import AttemptContext
@@ -94,3 +107,57 @@ def keyframe_depths(ctx: AttemptContext, tracks: FrameTracks, timing_key: str) -
     d, px = ctx.timed(timing_key, observation_depths, tracks.uv, maps, ctx.camera)
     ctx.report("depth_priors", depth_priors(d, px))
     return d
+
+
+def dongsi_start(
+    ctx: AttemptContext, uv: np.ndarray, preint: Preintegration, num_poses: int | None = None
+) -> tuple[LinearSolution, np.ndarray, np.ndarray]:
+    """Dong-Si's closed form on the features uv [T,N,2] (timed as linear), reported as the
+    linear stage (num_poses: Dong-Si's own pose count, with its singular features), and its
+    landmarks in front of the cameras: (solution, front mask [T], landmarks in G)."""
+    cfg, calib = ctx.config, ctx.calib
+    sol, info = ctx.check(ctx.timed("linear", dongsi_linear, uv, preint, calib, cfg))
+    ctx.result.linear = sol
+    poses = {} if num_poses is None else {
+        "num_poses": int(num_poses), "num_singular_features": info["num_singular"],
+    }  # fmt: skip
+    ctx.result.linear_info = {
+        "num_samples": int(info["num_features"]),
+        "inlier_ratio": None,
+        "singular_values": info["singular_values"],
+        "cond": info["cond"],
+        **poses,
+        "mean_residual": info["mean_residual"],
+    }
+    ctx.report("linear_solution", sol)
+    front = ctx.check(in_front(info["landmarks_I0"], calib, cfg))
+    return sol, front, info["landmarks_I0"][front] @ sol.R_G_I0.T
+
+
+def feature_refinement(
+    ctx: AttemptContext,
+    method: str,
+    uv: np.ndarray,
+    preint: Preintegration,
+    start: LinearSolution,
+    landmarks_G: np.ndarray,
+    depth: DepthFactors | None = None,
+    scales: Callable[[FeatureBA], np.ndarray] | None = None,
+) -> None:
+    """The feature VI-BA (baselines.feature_ba.refine_features, timed as refine) from the
+    start states and landmarks, then ``finish_refined``. With depth factors (Dep.(AB),
+    Dep.(Const.)) the scale is the depth's (metric off), the refined per-keyframe affines are
+    reported and ``scales(ba)`` gives the refined solution's scales."""
+    args = (method, uv, preint, start, landmarks_G, ctx.calib, ctx.config, ctx.pixel_scale(uv))
+    if depth is not None:
+        args += (depth, False)
+    hook = ctx.iteration_hook("refine")
+    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
+    if depth is not None:
+        frames = np.flatnonzero(np.isfinite(ba.a))
+        ctx.report(
+            "depth_affine_refined", DepthAffine(frames, ba.a[frames], ba.b[frames], "refined")
+        )
+    if scales is not None:
+        ba.refined.scales = scales(ba)
+    finish_refined(ctx, ba.refined)

@@ -136,14 +136,35 @@ class TorchAdapter:
 
     ``_forward(images, camera) -> dict of numpy arrays`` (the model's raw outputs, batch
     dimension removed); ``convert(raw, camera) -> (points_C0, conf, meta)`` is pure numpy.
+    A subclass's constructor finds its checkpoint (``_checkpoint``: ``--weights``, else
+    ``repo_id`` in the Hugging Face cache, the names ``weight_files`` in this order) before
+    it builds the network, then loads it (``_load``, or ``_use`` for weights of its own).
     """
 
     name = "real"
+    repo_id = ""
+    weight_files: tuple[str, ...] = ("model.safetensors", "model.pt")
 
     def __init__(self, device: str = "auto") -> None:
         self.torch = require_torch(self.name)
         self.device = choose_device(device, self.name)
         self.weights_id = ""
+
+    def _checkpoint(
+        self, weights: Path | str | None, allow_download: bool, repo_id: str | None = None
+    ) -> Path:
+        return resolve_weights(
+            self.name, weights, repo_id or self.repo_id, self.weight_files, allow_download
+        )
+
+    def _load(self, net: Any, checkpoint: Path, strict: bool = True) -> None:
+        """The network with the checkpoint's state dict, on the device, in eval mode."""
+        net.load_state_dict(load_state_dict(checkpoint, self.name), strict=strict)
+        self._use(net, checkpoint.name)
+
+    def _use(self, net: Any, weights_id: str) -> None:
+        self.weights_id = weights_id
+        self.net = net.to(self.device).eval()
 
     def key(self) -> str:
         return f"{self.name}:{self.weights_id}" if self.weights_id else self.name

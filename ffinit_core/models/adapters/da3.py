@@ -31,7 +31,6 @@ from ffinit_core.models.adapters.common import (
     TorchAdapter,
     import_or_explain,
     load_state_dict,
-    resolve_weights,
     to_numpy,
 )
 
@@ -81,13 +80,8 @@ class DA3Adapter(TorchAdapter):
         reg = import_or_explain("depth_anything_3.registry", self.name, PACKAGE_HINT)
         ckpt = None
         if not random_init:
-            ckpt = resolve_weights(
-                self.name,
-                weights,
-                PRESETS.get(preset or DEFAULT_PRESET, PRESETS[DEFAULT_PRESET]),
-                ("model.safetensors", "model.pt"),
-                allow_download,
-            )
+            repo = PRESETS.get(preset or DEFAULT_PRESET, PRESETS[DEFAULT_PRESET])
+            ckpt = self._checkpoint(weights, allow_download, repo)
             preset = preset or _preset_from_config(ckpt.parent)
         preset = preset or DEFAULT_PRESET
         if preset not in reg.MODEL_REGISTRY:
@@ -106,10 +100,7 @@ class DA3Adapter(TorchAdapter):
                 raise ModelUnavailable(
                     self.name, f"weights {ckpt} that fit preset {preset} ({str(exc)[:200]})"
                 ) from exc
-            self.weights_id = f"{preset}:{ckpt.name}"
-        else:
-            self.weights_id = f"{preset}:random"
-        self.net = net.to(self.device).eval()
+        self._use(net, f"{preset}:{ckpt.name if ckpt is not None else 'random'}")
 
     def _forward(self, images: np.ndarray, camera: PinholeGrid) -> dict[str, np.ndarray]:
         torch = self.torch

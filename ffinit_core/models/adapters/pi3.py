@@ -21,13 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ffinit_core.models.adapters import convert as cv
-from ffinit_core.models.adapters.common import (
-    TorchAdapter,
-    import_or_explain,
-    load_state_dict,
-    resolve_weights,
-    to_numpy,
-)
+from ffinit_core.models.adapters.common import TorchAdapter, import_or_explain, to_numpy
 
 if TYPE_CHECKING:  # pragma: no cover
     from ffinit_core.camera import PinholeGrid
@@ -43,6 +37,7 @@ class Pi3XAdapter(TorchAdapter):
     """``pi3``: Pi3X conditioned on the model-grid intrinsics, re-anchored to C0."""
 
     name = "pi3"
+    repo_id = REPO_ID
 
     def __init__(
         self,
@@ -54,14 +49,9 @@ class Pi3XAdapter(TorchAdapter):
         super().__init__(device)
         self.give_intrinsics = give_intrinsics
         models = import_or_explain("pi3.models.pi3x", self.name, PACKAGE_HINT)
-        ckpt = resolve_weights(
-            self.name, weights, REPO_ID, ("model.safetensors", "model.pt"), allow_download
-        )
-        net = models.Pi3X(use_multimodal=give_intrinsics)
+        ckpt = self._checkpoint(weights, allow_download)
         # strict=False as the project's own loader: the multimodal branch may be absent.
-        net.load_state_dict(load_state_dict(ckpt, self.name), strict=False)
-        self.weights_id = ckpt.name
-        self.net = net.to(self.device).eval()
+        self._load(models.Pi3X(use_multimodal=give_intrinsics), ckpt, strict=False)
 
     def _forward(self, images: np.ndarray, camera: PinholeGrid) -> dict[str, np.ndarray]:
         torch = self.torch

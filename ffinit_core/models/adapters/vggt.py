@@ -21,13 +21,7 @@ import numpy as np
 
 from ffinit_core.errors import ConfigError
 from ffinit_core.models.adapters import convert as cv
-from ffinit_core.models.adapters.common import (
-    TorchAdapter,
-    import_or_explain,
-    load_state_dict,
-    resolve_weights,
-    to_numpy,
-)
+from ffinit_core.models.adapters.common import TorchAdapter, import_or_explain, to_numpy
 
 if TYPE_CHECKING:  # pragma: no cover
     from ffinit_core.camera import PinholeGrid
@@ -43,6 +37,8 @@ class VGGTAdapter(TorchAdapter):
     """``vggt``: VGGT-1B point head (default) or depth head + cameras, re-anchored to C0."""
 
     name = "vggt"
+    repo_id = REPO_ID
+    weight_files = ("model.pt", "model.safetensors")
 
     def __init__(
         self,
@@ -57,13 +53,8 @@ class VGGTAdapter(TorchAdapter):
         self.source = source
         models = import_or_explain("vggt.models.vggt", self.name, PACKAGE_HINT)
         self.pose_enc = import_or_explain("vggt.utils.pose_enc", self.name, PACKAGE_HINT)
-        ckpt = resolve_weights(
-            self.name, weights, REPO_ID, ("model.pt", "model.safetensors"), allow_download
-        )
-        net = models.VGGT()
-        net.load_state_dict(load_state_dict(ckpt, self.name))
-        self.weights_id = ckpt.name
-        self.net = net.to(self.device).eval()
+        ckpt = self._checkpoint(weights, allow_download)
+        self._load(models.VGGT(), ckpt)
 
     def _forward(self, images: np.ndarray, camera: PinholeGrid) -> dict[str, np.ndarray]:
         torch = self.torch
