@@ -79,7 +79,6 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
             assert c.measured is None and c.threshold is None, c
             continue
         assert c.measured is not None and np.isfinite(c.measured), c
-        assert c.margin == c.measured - c.threshold
         assert spec.passes(c.measured, c.threshold)
         if c.name == "obs.window_outside":  # the window length less the 1 ms start tolerance
             assert c.threshold == pytest.approx(res.params["window"] - 1e-3, abs=1e-12)
@@ -91,6 +90,14 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
             assert c.threshold == pytest.approx(float(res.params[c.option]), rel=1e-12)
     by = {c.name: c for c in res.checks}
     win = rec.records["window"]
+    # margins from numbers the checks did not make: the stage records and the option table
+    accept = CFG.accept
+    assert by["obs.low_rotation"].margin == pytest.approx(
+        win.rotation_deg - accept.min_rotation_deg, abs=1e-12
+    )
+    assert by["nl.residual"].margin == pytest.approx(
+        res.refined.mean_residual_px - accept.max_reproj_residual_px, abs=1e-12
+    )
     assert by["obs.low_rotation"].measured == win.rotation_deg
     assert by["obs.too_few_frames"].measured == win.n_frames
     assert by["nl.residual"].measured == res.refined.mean_residual_px
@@ -106,27 +113,57 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     assert all(c["passed"] for c in out["checks"])
 
 
+def _window_rotation(seq, t_new_ns: int) -> float:
+    """The window's rotation as its record says when the gate lets it pass (defaults)."""
+    rec = Recorder()
+    initialize(seq, t_new_ns, CFG, observers=(rec,))
+    return rec.records["window"].rotation_deg
+
+
+def _measured(reason: str, rec: Recorder, res, seq) -> float | None:
+    """What a failing check must have measured, from the stages' own records (the refused
+    window's: the same window in an attempt that passes the gate; None: the stage fails
+    before it reports anything the number could be read from)."""
+    r = rec.records
+    return {
+        "obs.low_rotation": lambda: _window_rotation(seq, res.t_new_ns),
+        # a confidence threshold above every cell of the map leaves no sample
+        "obs.too_few_samples": lambda: 0.0 if np.all(r["prediction"].conf < 100.0) else None,
+        "lin.rank_deficient": lambda: float(r["linear_system"].rank),
+        "lin.ransac_inliers": lambda: None,  # RANSAC reports its result only when it passes
+        "lin.residual": lambda: res.linear.mean_residual,
+        "nl.residual": lambda: res.refined.mean_residual_px,
+    }[reason]()
+
+
 @pytest.mark.parametrize(
-    "change,reason",
+    "change,reason,threshold",
     [
-        ({"min_rotation": 300.0}, "obs.low_rotation"),
-        ({"conf_threshold": 100.0}, "obs.too_few_samples"),
-        ({"keyframes": 2}, "lin.rank_deficient"),
-        ({"ransac_threshold": 1e-9}, "lin.ransac_inliers"),
-        ({"max_linear_residual": 1e-12}, "lin.residual"),
-        ({"max_reproj_residual": 1e-3}, "nl.residual"),
+        ({"min_rotation": 300.0}, "obs.low_rotation", 300.0),
+        ({"conf_threshold": 100.0}, "obs.too_few_samples", OPTIONS["min_samples"].default),
+        ({"keyframes": 2}, "lin.rank_deficient", 7),  # 7 unknowns (rank_rtol sets the rank)
+        ({"ransac_threshold": 1e-9}, "lin.ransac_inliers", OPTIONS["ransac_min_inliers"].default),
+        ({"max_linear_residual": 1e-12}, "lin.residual", 1e-12),
+        ({"max_reproj_residual": 1e-3}, "nl.residual", 1e-3),
     ],
 )
-def test_a_failure_marks_its_check_and_the_rest_not_reached(seq, change, reason):
-    res = initialize(seq, _t(seq, 1.2), CFG.replace(**change))
+def test_a_failure_marks_its_check_and_the_rest_not_reached(seq, change, reason, threshold):
+    rec = Recorder()
+    res = initialize(seq, _t(seq, 1.2), CFG.replace(**change), observers=(rec,))
     f = res.failure
     assert f is not None and f.reason == reason
     failed = [c for c in res.checks if c.status == "fail"]
     assert len(failed) == 1 and failed[0] is res.failed_check()
     c = failed[0]
-    # the margin is the Failure's own numbers: measured - threshold
     assert c.name == f.reason and c.measured == f.measured and c.threshold == f.threshold
-    assert c.margin == f.measured - f.threshold
+    # the threshold is the one set (or the table's), the margin measured - threshold of
+    # numbers from outside the check: the stage records
+    assert c.threshold == pytest.approx(threshold, rel=1e-12)
+    measured = _measured(reason, rec, res, seq)
+    if measured is not None:
+        assert c.margin == pytest.approx(measured - threshold, rel=1e-9, abs=1e-12)
+    else:
+        assert c.margin < 0  # below its minimum (the check's direction is >=)
     assert not checks.CHECKS[c.name].passes(c.measured, c.threshold)
     k = res.checks.index(c)
     assert all(x.status == "pass" for x in res.checks[:k])

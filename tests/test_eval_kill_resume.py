@@ -12,7 +12,10 @@ byte, and a run takes seconds. The kill points:
 - ``replace:<name>:N``: just before the N-th rename of an atomic write onto ``name``: the
   final rewrite of attempts.csv, segments.csv, summary.md, two figures, run.json (6 points;
   the temporary file is complete, the target not yet replaced);
-- ``wall:S``: SIGKILL from outside after S seconds (2 random points).
+- ``wall``: SIGKILL from outside at a random moment of the protocol (2 points): a delay
+  drawn between 0 and the reference run's time from its first attempt to its exit, counted
+  from the first attempt (the runner marks it); a kill that finds the run already ended is
+  drawn again with half the delay, and the kill must land (the run ends by SIGKILL).
 
 After every kill: each named output present is either the reference's bytes or (attempts.csv)
 complete units plus at most one torn line. After the resume: every named output equals the
@@ -23,9 +26,11 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -63,6 +68,8 @@ class Scripted:
     def params(self): return {"source": "scripted"}
     def attempt_fn(self, seq, method, observers=()):
         def attempt(t_new):
+            if tick("any") == 1 and os.environ.get("FIRST_ATTEMPT_MARK"):
+                open(os.environ["FIRST_ATTEMPT_MARK"], "w").close()
             if kind == "attempt" and tick("attempt") == int(rest):
                 die()
             time.sleep(0.01)
@@ -116,8 +123,13 @@ POINTS = [
 ]  # fmt: skip
 
 
-def _run(out: Path, kill_at: str = "", wall_s: float | None = None) -> int:
-    env = {**os.environ, "KILL_AT": kill_at, "PYTHONPATH": str(ROOT)}
+def _run(out: Path, kill_at: str = "", wall_s: float | None = None) -> tuple[int, float]:
+    """(exit code, seconds from the first attempt to the exit); wall_s: SIGKILL from outside
+    that long after the first attempt."""
+    mark = out.parent / f".{out.name}.first_attempt"
+    mark.unlink(missing_ok=True)
+    env = {**os.environ, "KILL_AT": kill_at, "PYTHONPATH": str(ROOT),
+           "FIRST_ATTEMPT_MARK": str(mark)}  # fmt: skip
     proc = subprocess.Popen(
         [sys.executable, "-c", RUNNER, *ARGS, "--out", str(out)],
         stdout=subprocess.DEVNULL,
@@ -125,14 +137,18 @@ def _run(out: Path, kill_at: str = "", wall_s: float | None = None) -> int:
         env=env,
         cwd=ROOT,
     )
-    if wall_s is not None:
+    while not mark.exists() and proc.poll() is None:
+        time.sleep(0.005)
+    first = time.monotonic()
+    if wall_s is not None and mark.exists():
         try:
             proc.wait(timeout=wall_s)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
     _, err = proc.communicate(timeout=300)
+    span = time.monotonic() - first
     assert b"Traceback" not in err, err.decode()[-2000:]
-    return proc.returncode
+    return proc.returncode, span
 
 
 def _named_outputs(folder: Path) -> dict[str, bytes]:
@@ -144,14 +160,30 @@ def _named_outputs(folder: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> dict[str, bytes]:
+def reference(tmp_path_factory) -> tuple[dict[str, bytes], float]:
+    """The uninterrupted run's outputs, and its seconds from the first attempt to the exit."""
     out = tmp_path_factory.mktemp("ref") / "out"
-    assert _run(out) == 0
+    code, span = _run(out)
+    assert code == 0
     files = _named_outputs(out)
     # 12 segments x 2 methods, ff 1 attempt and sc 4 per segment
     assert len(complete_units(read_attempts(out / "attempts.csv"))) == 24
     assert len(read_attempts(out / "attempts.csv")) == 12 * 5
-    return files
+    return files, span
+
+
+def _wall_kill(out: Path, span: float) -> str:
+    """SIGKILL from outside at a random moment after the first attempt (see the module doc);
+    the name of the moment that landed."""
+    delay = random.uniform(0.0, span)
+    for _ in range(5):
+        code, _ = _run(out, wall_s=delay)
+        if code == -signal.SIGKILL:
+            return f"wall:{delay:.3f}s"
+        assert code == 0
+        shutil.rmtree(out)  # the run ended first: complete outputs; again, sooner
+        delay /= 2
+    pytest.fail(f"no kill landed before the run ended (last delay {delay:.3f} s of {span:.2f})")
 
 
 def _check_after_kill(out: Path, ref: dict[str, bytes]) -> None:
@@ -172,17 +204,16 @@ def _check_after_kill(out: Path, ref: dict[str, bytes]) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("point", POINTS + ["wall", "wall"])
 def test_kill_9_then_resume_gives_the_uninterrupted_outputs(point, reference, tmp_path):
+    ref, span = reference
     out = tmp_path / "out"
     if point == "wall":  # a random moment of the run, from outside (printed if it fails)
-        wall_s = random.uniform(1.0, 6.0)
-        point = f"wall:{wall_s:.2f}s"
-        _run(out, wall_s=wall_s)
+        point = _wall_kill(out, span)
     else:
-        code = _run(out, kill_at=point)
+        code, _ = _run(out, kill_at=point)
         assert code == -signal.SIGKILL, f"{point}: the kill point was not reached ({code})"
-    _check_after_kill(out, reference)
-    assert _run(out) == 0, point  # the resume: the same command
-    assert _named_outputs(out) == reference, point
+    _check_after_kill(out, ref)
+    assert _run(out)[0] == 0, point  # the resume: the same command
+    assert _named_outputs(out) == ref, point
     left = [p.name for p in out.rglob(".*")]
     assert not left, f"temporary files left after the resume: {left}"
 
@@ -190,19 +221,20 @@ def test_kill_9_then_resume_gives_the_uninterrupted_outputs(point, reference, tm
 @pytest.mark.slow
 def test_three_kills_in_a_row_then_resume(reference, tmp_path):
     """Interrupted again while resuming: each run adds finished units, the last one ends it."""
+    ref, _ = reference
     out = tmp_path / "out"
     for point in ("attempt:10", "attempt:10", "replace:attempts.csv:2"):
-        assert _run(out, kill_at=point) == -signal.SIGKILL
-        _check_after_kill(out, reference)
-    assert _run(out) == 0
-    assert _named_outputs(out) == reference
+        assert _run(out, kill_at=point)[0] == -signal.SIGKILL
+        _check_after_kill(out, ref)
+    assert _run(out)[0] == 0
+    assert _named_outputs(out) == ref
 
 
 def test_kill_points_are_reached_at_the_stated_moments(tmp_path):
     """The final rewrite is the second rename onto attempts.csv (the first is the clean start):
     killed there, attempts.csv still holds the appended rows, in completion order."""
     out = tmp_path / "out"
-    assert _run(out, kill_at="replace:attempts.csv:2") == -signal.SIGKILL
+    assert _run(out, kill_at="replace:attempts.csv:2")[0] == -signal.SIGKILL
     recs = read_attempts(out / "attempts.csv")
     assert len(complete_units(recs)) == 24 and not (out / "summary.md").exists()
     assert [p.name for p in out.glob(".attempts.csv.*")]  # the complete temporary, not renamed

@@ -1,7 +1,8 @@
 """Counterfactual explanations (ffinit_core.explain) on windows whose cause is known by
 construction: every case is a small noise-free simulated sequence with one ingredient
 spoiled on purpose (a gyro bias, a model's pose error, too little rotation, gross outliers),
-so the verdict has one right answer; the errors are checked against the simulator's truth.
+so the right answers are known; each test lists the verdicts it accepts (one, but for the
+bias case: see there), and the errors are checked against the simulator's truth.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import numpy as np
 import pytest
 
 from ffinit_core import imu as imu_mod
-from ffinit_core.explain import TruePosesModel, explain_attempt
+from ffinit_core.explain import Outcome, Trial, TruePosesModel, decide, explain_attempt
+from ffinit_core.explain.verdict import TIE_DEG
 from ffinit_core.models.base import Prediction
 from ffinit_core.models.emulator import Emulator
 from ffinit_core.models.factory import make_model
@@ -68,17 +70,48 @@ def bias_case(clean_seq) -> tuple[InitializerSession, int]:
 
 def test_injected_gyro_bias_is_explained_by_the_biases(clean_seq):
     """A large constant gyro bias added to the IMU and recorded in the truth: linearized at
-    zero the attempt fails or errs; with the true biases it succeeds within 0.2 deg."""
+    zero, the linear rows disagree and RANSAC keeps under 1 % of them (lin.ransac_inliers).
+    Two answers are right: the true biases (the cause) and RANSAC off (what a user can do:
+    with every row kept the attempt succeeds too). Both succeed within 0.2 deg; the verdict
+    names the one with the smaller gravity error, or RANSAC when the two are within
+    verdict.TIE_DEG (the tie rule itself: test_a_tie_within_the_tolerance_goes_to_the_option)."""
     e = explain_attempt(*bias_case(clean_seq))
     assert not e.original.success, e.table()
-    assert e.cause == "biases", e.table()
-    assert e.explained_by == ("biases",)
-    biased = e.trial("biases")
-    assert biased.outcome.success
-    assert biased.outcome.gravity_deg < 0.2
+    assert e.explained_by in {("biases",), ("ransac",)}, e.table()
+    assert e.cause == e.explained_by[0], e.table()
+    for name in ("biases", "ransac"):
+        trial = e.trial(name)
+        assert trial.outcome.success, e.table()
+        assert trial.outcome.gravity_deg < 0.2
     # the IMU is no longer the spec's: regenerating it is refused, with the reason
     why = {n["name"]: n["why"] for n in e.not_possible}
     assert "noise" in why and "spec" in why["noise"]
+
+
+def _success(names: tuple[str, ...], cause: str, gravity: float | None) -> Trial:
+    errors = {} if gravity is None else {"gravity_deg_refined": gravity}
+    return Trial(names, "+".join(names), cause, Outcome(True, errors=errors))
+
+
+def test_a_tie_within_the_tolerance_goes_to_the_option():
+    """The failure-branch rule of verdict.decide on hand-made trials: the smallest gravity
+    error wins unless another success is within TIE_DEG of it, then what a user can act on
+    (RANSAC, samples, the window) beats an ideal (the biases, the model); a pair only when
+    no single succeeds; without truth the tier alone decides."""
+    base = Outcome(False, "lin", "lin.ransac_inliers")
+    biases = _success(("biases",), "biases", 0.100)
+    near = _success(("ransac",), "ransac", 0.100 + 0.5 * TIE_DEG)
+    far = _success(("ransac",), "ransac", 0.100 + 2.0 * TIE_DEG)
+    pair = _success(("samples", "ransac"), "samples+ransac", 0.0)
+    assert decide(base, [biases, near])[1] == ("ransac",)
+    assert decide(base, [near, biases])[1] == ("ransac",)  # order of the trials aside
+    assert decide(base, [biases, far])[1] == ("biases",)
+    assert decide(base, [far, biases, pair])[1] == ("biases",)
+    assert decide(base, [pair])[1] == ("samples", "ransac")
+    blind = [_success(("model",), "model", None), _success(("window",), "motion", None)]
+    assert decide(base, blind)[1] == ("window",)
+    cause, names, text = decide(base, [biases, far])
+    assert cause == "biases" and "(also: ransac)" in text
 
 
 def pose_case(clean_seq) -> tuple[InitializerSession, int]:
@@ -274,15 +307,15 @@ def _without_times(d):
 
 @pytest.mark.parametrize(
     "case, cause",
-    [(bias_case, "biases"), (pose_case, "model"), (rotation_case, "motion"),
-     (outlier_case, "ransac"), (no_truth_case, None)],
+    [(bias_case, ("biases", "ransac")), (pose_case, ("model",)), (rotation_case, ("motion",)),
+     (outlier_case, ("ransac",)), (no_truth_case, None)],
     ids=["biases", "model", "motion", "ransac", "no-truth"],
 )  # fmt: skip
 def test_parallel_explanation_is_the_serial_one(clean_seq, case, cause):
     """The substitutions run in 2 worker processes (each its own session, built from the
     pickled sequence and factory) give the serial explanation: the same verdict, trials,
     outcomes, errors, checks and not-possible list, in the same order (times aside); the
-    verdict is the one known by construction."""
+    verdict is one of those known by construction."""
     from ffinit_core.session_pool import SessionPool, SessionSpec
 
     session, t = case(clean_seq)
@@ -294,7 +327,7 @@ def test_parallel_explanation_is_the_serial_one(clean_seq, case, cause):
         assert pool.tasks_run >= 4  # the original and its chain, the model, window, keyframes
         assert pool.restarts == 0
     if cause is not None:
-        assert serial.cause == cause, serial.table()
+        assert serial.cause in cause, serial.table()
     assert _without_times(parallel.to_dict()) == _without_times(serial.to_dict())
 
 

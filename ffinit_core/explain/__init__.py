@@ -20,9 +20,11 @@ keyframes   motion       twice the keyframes
 
 The verdict names the smallest set of substitutions that turns the failure into a success:
 singles first, then pairs. When several singles succeed, the one that leaves the smallest
-gravity error explains the most (a success far from the truth is a lucky one); without truth,
-the one a user can act on (an option: samples, RANSAC, the window) comes before an ideal no
-real run has (a perfect model, true biases, a noise-free IMU). The others are listed. On a
+gravity error explains the most (a success far from the truth is a lucky one); errors within
+``verdict.TIE_DEG`` (0.01 deg) of the smallest are a tie, and so is every success without
+truth: then the one a user can act on (an option: samples, RANSAC, the window) comes before
+an ideal no real run has (a perfect model, true biases, a noise-free IMU). The others are
+listed. On a
 success the verdict names the single (else pair) that removes most (>= half) of the gravity
 error. Pairs run only when no single answers. A substitution the data do not allow (no
 ground truth, no spec, a method that samples no point maps) is listed with the reason and

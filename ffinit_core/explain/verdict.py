@@ -8,7 +8,8 @@ import math
 from ffinit_core.explain.results import Outcome, Trial
 from ffinit_core.init.metrics import ERROR_KEYS
 
-#: Causes in the order of the verdict's tie-break without truth: what a user can change first.
+#: Causes in the order of the verdict's tie-break (gravity errors within TIE_DEG, or no
+#: truth): what a user can change first.
 CAUSE_TIER = {"samples": 0, "ransac": 0, "motion": 0, "biases": 1, "noise": 1, "model": 1}
 CAUSE_TEXT = {
     "model": "the model",
@@ -20,6 +21,9 @@ CAUSE_TEXT = {
 }
 #: A substitution "removes most of the error" of a success when it removes this share.
 MOST = 0.5
+#: Successes whose gravity errors differ by at most this (deg, the table's resolution) fix
+#: the failure equally well: the tier decides between them, then the smaller error.
+TIE_DEG = 0.01
 #: Failure categories in pipeline order (a later one is progress).
 STAGE_ORDER = {"obs": 0, "lin": 1, "nl": 2, "cov": 3, "error": -1}
 
@@ -50,10 +54,26 @@ def settled(base: Outcome, trials: list[Trial]) -> bool:
     return any((_removed(base, t) or 0.0) >= MOST for t in trials)
 
 
+def _tier(t: Trial) -> int:
+    return max(CAUSE_TIER.get(c, 1) for c in t.cause.split("+"))
+
+
+def _gravity(t: Trial) -> float:
+    return math.inf if t.gravity_deg is None else t.gravity_deg
+
+
 def _rank(t: Trial) -> tuple:
-    tier = max(CAUSE_TIER.get(c, 1) for c in t.cause.split("+"))
-    g = t.gravity_deg
-    return (len(t.names), math.inf if g is None else g, tier)
+    return (len(t.names), _gravity(t), _tier(t))
+
+
+def best_fix(fixed: list[Trial]) -> Trial:
+    """Of the successes (ranked by ``_rank``), the fewest substitutions, then the smallest
+    gravity error, where errors within TIE_DEG of the smallest are a tie that the tier
+    breaks (then the error); without truth all tie, and the tier decides."""
+    fewest = [t for t in fixed if len(t.names) == len(fixed[0].names)]
+    g0 = _gravity(fewest[0])
+    tied = [t for t in fewest if _gravity(t) <= g0 + TIE_DEG]
+    return min(tied, key=lambda t: (_tier(t), _gravity(t)))
 
 
 def _cause_text(t: Trial) -> str:
@@ -77,8 +97,8 @@ def decide(base: Outcome, trials: list[Trial]) -> tuple[str, tuple[str, ...], st
     if not base.success:
         fixed = sorted((t for t in trials if t.outcome.success), key=_rank)
         if fixed:
-            best = fixed[0]
-            others = [t.label for t in fixed[1:] if len(t.names) == len(best.names)]
+            best = best_fix(fixed)
+            others = [t.label for t in fixed if t is not best and len(t.names) == len(best.names)]
             also = f" (also: {', '.join(others)})" if others else ""
             text = (f"explained by {_cause_text(best)}: with {best.label} the attempt "
                     f"succeeds{_gravity_change(base, best)}{also}")  # fmt: skip
