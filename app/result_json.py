@@ -14,6 +14,7 @@ import numpy as np
 
 from ffinit_core.init.metrics import ERROR_KEYS
 from ffinit_core.init.records import InitResult
+from ffinit_core.types import finite_or_none
 
 #: timing_ms keys of the --json contract (always present there; null when not run).
 TIMING_KEYS = (
@@ -32,23 +33,16 @@ def _vec(v) -> list[float] | None:
     return None if v is None else [float(a) for a in np.asarray(v, float).ravel()]
 
 
-def _num(v) -> float | None:
-    if v is None:
-        return None
-    v = float(v)
-    return v if np.isfinite(v) else None
-
-
 def result_to_json(result: InitResult) -> dict:
     """The ffinit-run --json object (issue 3 contract, refined filled when present)."""
     lin = None
     if result.linear is not None:
         info = result.linear_info or {}
         lin = {
-            "scale": _num(result.linear.scale),
+            "scale": finite_or_none(result.linear.scale),
             "velocity_I0": _vec(result.linear.v_I0),
             "gravity_I0": _vec(result.linear.g_I0),
-            "inlier_ratio": _num(info.get("inlier_ratio")),
+            "inlier_ratio": finite_or_none(info.get("inlier_ratio")),
             "num_samples": int(info.get("num_samples", 0)),
             "singular_values": [float(s) for s in info.get("singular_values", [])],
         }
@@ -56,24 +50,24 @@ def result_to_json(result: InitResult) -> dict:
     if result.refined is not None:
         r = result.refined
         ref = {
-            "scale": _num(r.scale),
+            "scale": finite_or_none(r.scale),
             "scales": _vec(r.scales),
             "velocity_I0": _vec(r.v_I0),
             "gravity_I0": _vec(r.g_I0),
             "iterations": int(r.iterations),
             "converged": bool(r.converged),
-            "mean_residual_px": _num(r.mean_residual_px),
+            "mean_residual_px": finite_or_none(r.mean_residual_px),
             "covariance_diag": _vec(result.covariance.diag) if result.covariance else None,
         }
     truth = None
     if result.truth is not None:
         truth = {
-            "scale": _num(result.truth.scale),
+            "scale": finite_or_none(result.truth.scale),
             "velocity_I0": _vec(result.truth.v_I0),
             "gravity_I0": _vec(result.truth.g_I0),
         }
-    errors = {k: _num((result.errors or {}).get(k)) for k in ERROR_KEYS}
-    timing = {k: _num((result.timing_ms or {}).get(k)) for k in TIMING_KEYS}
+    errors = {k: finite_or_none((result.errors or {}).get(k)) for k in ERROR_KEYS}
+    timing = {k: finite_or_none((result.timing_ms or {}).get(k)) for k in TIMING_KEYS}
     return {
         "seq": result.seq,
         "t_new": float(result.t_new_s),

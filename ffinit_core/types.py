@@ -8,6 +8,7 @@ int64 nanoseconds for keys and files, float64 seconds for arithmetic.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,18 @@ if TYPE_CHECKING:  # pragma: no cover
 
 GRAVITY = 9.81
 NS_PER_S = 1_000_000_000
+
+
+def finite_or_none(value: Any) -> float | None:
+    """The value as a finite float, or None (None, NaN, infinite, or not a number: the
+    errors and check numbers of a result may be any of these, or numpy scalars)."""
+    if value is None:
+        return None
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
 
 
 @dataclass(frozen=True)

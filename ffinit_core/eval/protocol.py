@@ -12,7 +12,6 @@ and T_tot = L exactly when the first attempt succeeds. The protocol only needs a
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -23,7 +22,7 @@ import numpy as np
 from ffinit_core.eval import csv_rows
 from ffinit_core.init.window import attempt_times
 from ffinit_core.track.evaluate import window_ate
-from ffinit_core.types import NS_PER_S
+from ffinit_core.types import NS_PER_S, finite_or_none
 
 #: Errors of an attempt, as InitResult.errors names them.
 ERROR_KEYS = (
@@ -138,13 +137,8 @@ def _num(value: Any) -> float | None:
     """A finite float rounded to 10 significant digits, or None (errors may be None, NaN or
     numpy scalars). Rounding makes a row read back from attempts.csv equal to the row in
     memory, and hides last-digit jitter of the model's true scale between processes."""
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return float(f"{v:.10g}") if math.isfinite(v) else None
+    v = finite_or_none(value)
+    return None if v is None else float(f"{v:.10g}")
 
 
 def record_from_result(

@@ -4,12 +4,12 @@ attempt (``Trial``), the whole explanation (``Explanation``, ``to_dict`` / back)
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from ffinit_core.errors import FFInitError
 from ffinit_core.init.metrics import ERROR_KEYS
+from ffinit_core.types import finite_or_none
 
 
 class SubstitutionNotPossible(FFInitError):
@@ -47,10 +47,10 @@ class Outcome:
             category="" if f is None else f.category,
             reason="" if f is None else f.reason,
             message="" if f is None else f.message,
-            measured=None if f is None else _num(f.measured),
-            threshold=None if f is None else _num(f.threshold),
-            errors={k: _num((result.errors or {}).get(k)) for k in ERROR_KEYS},
-            time_ms=_num((result.timing_ms or {}).get("total")),
+            measured=None if f is None else finite_or_none(f.measured),
+            threshold=None if f is None else finite_or_none(f.threshold),
+            errors={k: finite_or_none((result.errors or {}).get(k)) for k in ERROR_KEYS},
+            time_ms=finite_or_none((result.timing_ms or {}).get("total")),
             checks=checks,
         )
 
@@ -130,16 +130,6 @@ def explanation_from_dict(d: dict) -> Explanation:
     ]
     d["explained_by"] = tuple(d["explained_by"])
     return Explanation(**d)
-
-
-def _num(v: Any) -> float | None:
-    if v is None:
-        return None
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def _fmt(x: float | None, fmt: str = ".2f") -> str:

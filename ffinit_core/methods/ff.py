@@ -7,16 +7,19 @@ from __future__ import annotations
 from ffinit_core.init.checks import LINEAR_CHECKS, REFINED_CHECKS
 from ffinit_core.init.refine_ff import refine_ff
 from ffinit_core.methods.base import AttemptContext, Method
-from ffinit_core.methods.stages import feature_free_linear, finish_refined, regional_scales
+from ffinit_core.methods.stages import (
+    feature_free_linear,
+    finish_refined,
+    refinement,
+    regional_scales,
+)
 
 
 def run(ctx: AttemptContext) -> None:
     inliers, sol = feature_free_linear(ctx)
     regions = regional_scales(ctx, inliers)
     args = (ctx.window, ctx.preint, inliers, sol, regions, ctx.config, ctx.calib, ctx.camera)
-    hook = ctx.iteration_hook("refine")
-    refined = ctx.check(ctx.timed("refine", refine_ff, *args, on_iteration=hook))
-    finish_refined(ctx, refined)
+    finish_refined(ctx, refinement(ctx, refine_ff, *args))
 
 
 METHOD = Method(

@@ -7,7 +7,12 @@ from __future__ import annotations
 from ffinit_core.init.checks import LINEAR_CHECKS, REFINED_CHECKS
 from ffinit_core.init.refine_sc import refine_sc
 from ffinit_core.methods.base import AttemptContext, Method
-from ffinit_core.methods.stages import feature_free_linear, finish_refined, regional_scales
+from ffinit_core.methods.stages import (
+    feature_free_linear,
+    finish_refined,
+    refinement,
+    regional_scales,
+)
 
 
 def run(ctx: AttemptContext) -> None:
@@ -17,9 +22,7 @@ def run(ctx: AttemptContext) -> None:
     regions = regional_scales(ctx, inliers)
     args = (ctx.window, ctx.preint, inliers, sol, regions, tracks, ctx.prediction(),
             ctx.config, ctx.calib, ctx.camera)  # fmt: skip
-    hook = ctx.iteration_hook("refine")
-    refined = ctx.check(ctx.timed("refine", refine_sc, *args, on_iteration=hook))
-    finish_refined(ctx, refined)
+    finish_refined(ctx, refinement(ctx, refine_sc, *args))
 
 
 METHOD = Method(

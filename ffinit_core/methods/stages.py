@@ -7,12 +7,14 @@ refined solution, the nl checks, then the covariance of the newest state (every 
 ``keyframe_tracks`` / ``keyframe_depths``: the continuous tracker's features at the
 keyframes and the model's depth there (LC, Dep.(AB), Dep.(Const.)). ``dongsi_start``: Dong-Si's
 closed form and its landmarks in front of the cameras (Dong-Si, Dep.(Const.)).
-``feature_refinement``: the feature VI-BA, then ``finish_refined`` (the baselines).
+``feature_refinement``: the feature VI-BA, then ``finish_refined`` (the baselines); ``refinement``:
+a refinement timed, traced and checked (every method).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -84,6 +86,13 @@ def regional_scales(ctx: AttemptContext, inliers: Samples) -> Regions:
     return regions
 
 
+def refinement(ctx: AttemptContext, solve: Callable[..., Any], *args: Any) -> Any:
+    """``solve(*args, on_iteration=...)`` timed as refine, its cost per iteration traced
+    (the cancellation checkpoint), a Failure ending the attempt."""
+    hook = ctx.iteration_hook("refine")
+    return ctx.check(ctx.timed("refine", solve, *args, on_iteration=hook))
+
+
 def finish_refined(ctx: AttemptContext, refined: RefinedSolution) -> None:
     """Report the refined solution, run the nl checks, then the covariance stage."""
     ctx.result.refined = refined
@@ -151,8 +160,7 @@ def feature_refinement(
     args = (method, uv, preint, start, landmarks_G, ctx.calib, ctx.config, ctx.pixel_scale(uv))
     if depth is not None:
         args += (depth, False)
-    hook = ctx.iteration_hook("refine")
-    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
+    ba = refinement(ctx, refine_features, *args)
     if depth is not None:
         frames = np.flatnonzero(np.isfinite(ba.a))
         ctx.report(
