@@ -21,8 +21,32 @@ from pathlib import Path  # noqa: E402
 import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The real data beside the repository (README, "Real data"): never copied into it, so a
+#: clone alone has none.
 SHARED_DATA = ROOT.parent / "shared" / "data"
 ROOM1_GT = SHARED_DATA / "tumvi_gt" / "dataset-room1_512_16.csv"
+SHARED_DATA_MISSING = (
+    f"the real data folder {SHARED_DATA} is not here (TUM-VI room1-3 and EuRoC V1 ground "
+    "truth, the TUM-VI calibration, a 2 s EuRoC V1_01 clip; README, 'Real data')"
+)
+
+
+def require_shared_data() -> None:
+    """A test that reads the real data: skipped without the folder, failed under CI (the
+    ``CI`` environment variable set, not ``false`` / ``0``), where it must be there."""
+    if SHARED_DATA.is_dir():
+        return
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+        pytest.fail(f"CI: {SHARED_DATA_MISSING}", pytrace=False)
+    pytest.skip(SHARED_DATA_MISSING)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """``@pytest.mark.shared_data`` (a test, a class, ``pytestmark`` of a module): the test
+    reads ../shared/data; checked before its fixtures, which may read it too."""
+    if item.get_closest_marker("shared_data") is not None:
+        require_shared_data()
 
 
 def sim_spec(

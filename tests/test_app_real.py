@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+import pytest
+from conftest import SHARED_DATA
 
 from app.overview import counts, outcome_of, run_overview
 from app.recording import column, new_stream, read_rrd_bytes
@@ -15,7 +15,7 @@ from ffinit_core.init.window import attempt_times
 from ffinit_core.io.catalog import load_sequence
 from ffinit_core.session import InitializerSession
 
-STATIC_EUROC = Path(__file__).resolve().parents[2] / "shared" / "data" / "euroc_v101_static"
+STATIC_EUROC = SHARED_DATA / "euroc_v101_static"
 
 
 def _record(sequence, window_index: int, params: dict):
@@ -57,6 +57,7 @@ def test_real_attempt_logs_every_entity(sim_seq):
     assert np.allclose(t_est, t_true, atol=1e-6)
 
 
+@pytest.mark.shared_data
 def test_static_real_window_logs_obs_category_and_reason():
     """The real EuRoC V1_01 clip: the drone stands still, the rotation gate must refuse."""
     seq = load_sequence(STATIC_EUROC)

@@ -42,12 +42,14 @@ def samples(tmp_path, monkeypatch):
     return sample_data, rendered, calls
 
 
+@pytest.mark.shared_data
 def test_path_to_folder_or_mav0():
     a = load_sequence(str(EUROC_CLIP))
     b = load_sequence(EUROC_CLIP / "mav0")
     assert len(a.frames) == len(b.frames) == 40 and a.dataset == "euroc"
 
 
+@pytest.mark.shared_data
 def test_real_names_under_data_root(data_root):
     seq = load_sequence("V1_01_easy", data_root=data_root)
     assert seq.dataset == "euroc" and len(seq.frames) == 40
@@ -55,6 +57,7 @@ def test_real_names_under_data_root(data_root):
     assert load_sequence("dataset-room1_512_16", data_root).dataset == "tumvi"
 
 
+@pytest.mark.shared_data
 def test_real_sequence_takes_precedence_over_sample(data_root, samples):
     _, rendered, calls = samples
     assert resolve_sequence("room1", data_root) == data_root / "dataset-room1_512_16"
@@ -65,6 +68,7 @@ def test_real_sequence_takes_precedence_over_sample(data_root, samples):
     assert seq.root == rendered and seq.name == "room1" and seq.synthetic
 
 
+@pytest.mark.shared_data
 def test_sample_with_shipped_frames_is_read_directly(samples):
     sample_data, _, calls = samples
     seq = load_sequence("shipped")
@@ -72,17 +76,20 @@ def test_sample_with_shipped_frames_is_read_directly(samples):
     np.testing.assert_allclose(seq.gt.b_g[0], [0.01, 0.02, 0.03])
 
 
+@pytest.mark.shared_data
 def test_data_root_from_environment(data_root, monkeypatch):
     monkeypatch.setenv(catalog.DATA_ROOT_ENV, str(data_root))
     assert resolve_sequence("V1_01_easy") == data_root / "V1_01_easy"
 
 
+@pytest.mark.shared_data
 def test_list_sequences(data_root, samples):
     names = list_sequences(data_root)
     assert names == ["V1_01_easy", "dataset-room1_512_16", "room1", "shipped"]
     assert list_sequences() == ["room1", "shipped"]
 
 
+@pytest.mark.shared_data
 def test_unknown_name_lists_known_names(data_root, samples):
     with pytest.raises(DataError) as info:
         load_sequence("room9", data_root=data_root)

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from conftest import SHARED_DATA
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SHARED = SHARED_DATA
 EUROC_CLIP = SHARED / "euroc_v101_static"
 TUMVI_CAMCHAIN = SHARED / "calib" / "tumvi_512_camchain-imucam.yaml"
 

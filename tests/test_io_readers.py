@@ -26,6 +26,7 @@ def euroc():
     return read_sequence(EUROC_CLIP)
 
 
+@pytest.mark.shared_data
 def test_euroc_clip_counts_and_rates(euroc):
     assert len(euroc.frames) == 40
     assert np.median(np.diff(euroc.frames.t_ns)) / 1e9 == pytest.approx(0.05, abs=1e-4)
@@ -36,6 +37,7 @@ def test_euroc_clip_counts_and_rates(euroc):
     assert euroc.frames.image_paths[0].name == "1403715273262142976.png"
 
 
+@pytest.mark.shared_data
 def test_euroc_calibration_T_BS_is_T_I_C(euroc):
     calib = euroc.calib
     np.testing.assert_allclose(calib.T_I_C, EUROC_T_BS, atol=1e-12)
@@ -51,6 +53,7 @@ def test_euroc_calibration_T_BS_is_T_I_C(euroc):
     assert calib.camera_rate_hz == 20.0
 
 
+@pytest.mark.shared_data
 def test_euroc_groundtruth_columns(euroc):
     gt = euroc.gt
     assert len(gt) == 42
@@ -63,6 +66,7 @@ def test_euroc_groundtruth_columns(euroc):
     np.testing.assert_allclose(gt.b_a[0], [-0.0180115, 0.0659796, 0.0309774])
 
 
+@pytest.mark.shared_data
 def test_euroc_standing_still(euroc):
     """The drone stands on the floor: |a| = g, gyro = its bias, and the gt orientation
     (quaternions converted to x,y,z,w) rotates the specific force onto +z of G."""
@@ -76,12 +80,14 @@ def test_euroc_standing_still(euroc):
     assert a_G[2] == pytest.approx(9.81, abs=0.05)
 
 
+@pytest.mark.shared_data
 def test_mav0_itself_reads_the_same(euroc):
     seq = read_sequence(EUROC_CLIP / "mav0")
     np.testing.assert_array_equal(seq.imu.accel, euroc.imu.accel)
     assert seq.name == "euroc_v101_static"
 
 
+@pytest.mark.shared_data
 def test_tumvi_camchain_parses_and_inverts():
     calib = read_camchain(TUMVI_CAMCHAIN)
     cam = calib.camera
@@ -108,6 +114,7 @@ def test_tumvi_camchain_parses_and_inverts():
     assert calib.imu_noise.gyro_walk == pytest.approx(2.2e-5)
 
 
+@pytest.mark.shared_data
 def test_kalibr_and_euroc_flavours_agree(tmp_path):
     """One transform written in both directions reads back as the same T_I_C."""
     T_cam_imu = invert_T(EUROC_T_BS)
@@ -145,6 +152,7 @@ def test_opencv_flavour(tmp_path):
     assert "inverted" in calib.source
 
 
+@pytest.mark.shared_data
 def test_tumvi_layout_with_camchain_and_mocap(tmp_path):
     root = write_asl(
         tmp_path / "dataset-room1_512_16", size=(512, 512), gt_cols=8, calib="camchain"
@@ -176,6 +184,7 @@ def test_non_rig_camera_defaults_to_tumvi(tmp_path):
     assert seq.dataset == "tumvi" and not seq.synthetic
 
 
+@pytest.mark.shared_data
 def test_tumvi_mocap_groundtruth_speed():
     gt = read_groundtruth_csv(SHARED / "tumvi_gt" / "dataset-room1_512_16.csv")
     assert gt.v_G_I is None
@@ -190,6 +199,7 @@ def test_tumvi_mocap_groundtruth_speed():
     assert gt.q_G_I[0, 3] == pytest.approx(0.9996498117, abs=1e-6)
 
 
+@pytest.mark.shared_data
 def test_spline_velocity_matches_euroc_file_velocity():
     """EuRoC V1_02 gives velocity in the file: the spline derivative of the positions must agree."""
     gt = read_groundtruth_csv(SHARED / "euroc_gt" / "V1_02_medium.csv")
@@ -202,6 +212,7 @@ def test_spline_velocity_matches_euroc_file_velocity():
     assert np.median(err) < 0.02
 
 
+@pytest.mark.shared_data
 def test_tumvi_export_keeps_camchain_in_dso(tmp_path):
     root = write_asl(
         tmp_path / "dataset-room2_512_16", size=(512, 512), gt_cols=8, calib="camchain"
@@ -224,6 +235,7 @@ def test_tumvi_export_keeps_camchain_in_dso(tmp_path):
         ("euroc_gt/V1_03_difficult.csv", 17),
     ],
 )
+@pytest.mark.shared_data
 def test_every_shared_groundtruth_file_reads(name, cols):
     path = SHARED / name
     gt = read_groundtruth_csv(path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import yaml
 from test_io_helpers import TUMVI_CAMCHAIN
 
@@ -12,6 +13,7 @@ from ffinit_core.io.calib import read_camchain
 from ffinit_core.types import TUMVI_IMU_NOISE
 
 
+@pytest.mark.shared_data
 def test_simulated_tumvi_sequence_reads_back(sim_dir):
     root = sim_dir()
     seq = read_sequence(root)

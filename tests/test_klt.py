@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from ffinit_core.errors import ConfigError
 from ffinit_core.features.klt import Tracks, track_klt
 from ffinit_core.options import KltOptions
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-EUROC_CLIP = SHARED / "euroc_v101_static"
+EUROC_CLIP = SHARED_DATA / "euroc_v101_static"
 
 
 def _texture(h: int, w: int, seed: int = 0) -> np.ndarray:
@@ -123,6 +121,7 @@ def test_tracks_on_a_rendered_window_land_on_the_true_projection(sim_seq):
     assert within / total >= 0.8
 
 
+@pytest.mark.shared_data
 def test_tracks_on_the_real_euroc_clip_stay_put_while_the_drone_stands_still():
     from ffinit_core.io.asl import read_sequence
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from app.result_json import result_to_json
 from ffinit_core.init.records import CATEGORIES, STAGES, Failure, InitResult, Preintegration
@@ -20,7 +21,7 @@ from ffinit_core.sim.generate import spec_imu
 from ffinit_core.types import NS_PER_S, ImuData
 
 ROOT = Path(__file__).resolve().parents[1]
-STATIC_CLIP = ROOT.parent / "shared" / "data" / "euroc_v101_static"
+STATIC_CLIP = SHARED_DATA / "euroc_v101_static"
 KEYS = ("gravity_deg_linear", "velocity_mps_linear", "scale_pct_linear")
 
 
@@ -147,6 +148,7 @@ def test_vggt_profile_errors_finite_and_larger_than_perfect(room1):
     assert np.all(np.median(e_v, axis=0) > 5 * np.median(e_p, axis=0))
 
 
+@pytest.mark.shared_data
 def test_static_euroc_clip_fails_low_rotation():
     from ffinit_core.io.asl import read_sequence
 

@@ -10,13 +10,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from ffinit_core.errors import ConfigError, DataError
 from ffinit_core.io.asl import read_sequence
 from ffinit_core.io.csvtable import read_csv_table
 from ffinit_core.io.rosbag import export_bag, import_bag
 
-CLIP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "euroc_v101_static"
+CLIP = SHARED_DATA / "euroc_v101_static"
 FRAMES = 8
 
 
@@ -31,6 +32,7 @@ def _csv(path: Path, ncols):
     return read_csv_table(path, ncols, "test", text_column=ncols == 2)
 
 
+@pytest.mark.shared_data
 def test_bag_imports_back_to_identical_asl_data(bag, tmp_path):
     mav0 = CLIP / "mav0"
     out = tmp_path / "imported"
@@ -66,6 +68,7 @@ def test_bag_imports_back_to_identical_asl_data(bag, tmp_path):
     assert np.array_equal(seq.frames.load_image(3), ref.frames.load_image(3))
 
 
+@pytest.mark.shared_data
 def test_import_refuses_bad_inputs(bag, tmp_path):
     with pytest.raises(DataError, match="ROS bag"):
         import_bag(tmp_path / "missing.bag", tmp_path / "o1")
@@ -82,6 +85,7 @@ def test_import_refuses_bad_inputs(bag, tmp_path):
         import_bag(junk, tmp_path / "o3")
 
 
+@pytest.mark.shared_data
 def test_cli_import_one_line_errors_and_success(bag, tmp_path):
     def run(*args):
         return subprocess.run(
@@ -100,6 +104,7 @@ def test_cli_import_one_line_errors_and_success(bag, tmp_path):
     shutil.rmtree(tmp_path / "o")
 
 
+@pytest.mark.shared_data
 def test_real_clip_bag_to_review_end_to_end(tmp_path, capsys):
     """bag -> ffinit-import -> ffinit-predict --model da3 -> ffinit-run --cache: the drone
     stands still, so every window is refused by the excitation gate before any model is

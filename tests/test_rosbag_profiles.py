@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import DataError
@@ -17,10 +16,11 @@ from ffinit_core.io.dataset_profiles import (
 )
 from ffinit_core.types import GroundTruth
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+DATA = SHARED_DATA
 CLIP = DATA / "euroc_v101_static"
 
 
+@pytest.mark.shared_data
 def test_real_euroc_clip_passes_its_profile():
     seq = read_sequence(CLIP)
     assert seq.dataset == "euroc"
@@ -28,6 +28,7 @@ def test_real_euroc_clip_passes_its_profile():
     assert check_sequence(seq) == []  # 752x480 radtan, 20 Hz camera, 200 Hz IMU, ground truth
 
 
+@pytest.mark.shared_data
 def test_calibration_of_another_rig_is_refused_naming_both(tmp_path):
     (tmp_path / "mav0").symlink_to((CLIP / "mav0").resolve())
     camchain = DATA / "calib" / "tumvi_512_camchain-imucam.yaml"
@@ -65,6 +66,7 @@ def test_gt_to_imu_applies_the_known_lever_arm():
     assert np.allclose(back.p_G_I, gt.p_G_I, atol=1e-12)
 
 
+@pytest.mark.shared_data
 def test_predict_refuses_a_mismatched_calibration_in_one_line(tmp_path, capsys):
     from app import cli_predict
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import SHARED_DATA
 
 from app.cli_sim import main
 from ffinit_core.io.asl import read_sequence
@@ -18,7 +19,7 @@ from ffinit_core.sim import ensure_rendered, normalize_spec
 from ffinit_core.sim.samples import HASH_FILE
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+DATA = SHARED_DATA
 V102 = DATA / "euroc_gt" / "V1_02_medium.csv"
 
 
@@ -32,6 +33,7 @@ def test_spec_mode_writes_a_readable_sequence(tmp_path, capsys):
     assert "mav0" in capsys.readouterr().out
 
 
+@pytest.mark.shared_data
 def test_twin_mode_follows_the_real_euroc_trajectory(tmp_path):
     out = tmp_path / "twin"
     args = ["--twin", str(V102), "--rig", "euroc", "--scene", "room", "--start", "20"]
@@ -50,7 +52,9 @@ def test_twin_mode_follows_the_real_euroc_trajectory(tmp_path):
     [
         (["--spec", "missing.yaml"], "missing.yaml"),
         (["--twin", "missing.csv"], "missing.csv"),
-        (["--twin", str(V102), "--start", "1000"], "covering"),
+        pytest.param(
+            ["--twin", str(V102), "--start", "1000"], "covering", marks=pytest.mark.shared_data
+        ),  # fmt: skip
         (["--twin", str(V102), "--duration", "0.1"], "duration_s"),
     ],
 )

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import ROOM1_GT, SHARED_DATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -23,8 +24,7 @@ from ffinit_core.sim.spline import SE3Spline, fit_spline
 from ffinit_core.sim.trajectory import VOLUME, handheld, motion_stats, replay
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
-ROOM1_GT = DATA / "tumvi_gt" / "dataset-room1_512_16.csv"
+DATA = SHARED_DATA
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -52,6 +52,7 @@ def test_same_spec_gives_identical_bytes(tmp_path):
     assert all(a[k] == c[k] for k in frames)
 
 
+@pytest.mark.shared_data
 def test_written_sequence_reads_back_with_the_real_rig(sim_seq):
     seq = sim_seq()
     assert seq.synthetic and seq.dataset == "tumvi"
@@ -73,6 +74,7 @@ def test_written_sequence_reads_back_with_the_real_rig(sim_seq):
     assert 0.002 <= np.abs(seq.gt.b_g[0]).min() and np.abs(seq.gt.b_g[0]).max() <= 0.08
 
 
+@pytest.mark.shared_data
 def test_euroc_rig_is_the_real_cam0():
     real = read_sensor_yaml(DATA / "euroc_v101_static" / "mav0" / "cam0" / "sensor.yaml")
     rig = get_rig("euroc")
@@ -110,6 +112,7 @@ def test_handheld_camera_looks_at_the_walls(sim_seq):
     assert 1.0 < np.percentile(centre, 10) and np.percentile(centre, 90) < 4.5
 
 
+@pytest.mark.shared_data
 @pytest.mark.parametrize("kind", ["room", "repetitive", "lowtex"])
 def test_scene_encloses_the_trajectory(kind):
     R_I_C = get_rig("tumvi").T_I_C[:3, :3]
@@ -135,6 +138,7 @@ def test_outdoor_buildings_stand_6_m_off_and_the_ground_below():
         assert np.all(b.lo[:2] > ground.lo[:2]) and np.all(b.hi[:2] < ground.hi[:2])
 
 
+@pytest.mark.shared_data
 def test_replay_follows_the_real_motion_capture():
     gt = read_groundtruth_csv(ROOM1_GT)
     t = (gt.t_ns - gt.t_ns[0]) / 1e9
@@ -146,6 +150,7 @@ def test_replay_follows_the_real_motion_capture():
     assert np.median(dr) < 0.3 and np.percentile(dr, 95) < 1.0
 
 
+@pytest.mark.shared_data
 def test_shipped_room1_motion_is_the_real_one():
     """The sample's stored slice (40 Hz) replays the same motion as the full real file."""
     ours = replay(ROOT / "sample_data" / "room1" / "room1_motion.csv", 1.0, 30.0)
@@ -203,6 +208,7 @@ def test_bad_spec_names_the_parameter(bad, name):
     assert err.value.name == name
 
 
+@pytest.mark.shared_data
 def test_replay_beyond_the_file_or_missing_file_is_a_data_error(tmp_path):
     with pytest.raises(DataError, match="covering"):
         generate(

@@ -7,10 +7,9 @@ residuals must have the DESIGN §8 standard deviations.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import ROOM1_GT
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.imu import preintegrate_window
@@ -18,8 +17,6 @@ from ffinit_core.sim.imu_synth import BIAS_ACCEL_RANGE, BIAS_GYRO_RANGE, synthes
 from ffinit_core.sim.rigs import get_rig
 from ffinit_core.sim.trajectory import handheld, replay
 from ffinit_core.types import GRAVITY, TUMVI_IMU_NOISE
-
-ROOM1_GT = Path(__file__).resolve().parents[2] / "shared/data/tumvi_gt/dataset-room1_512_16.csv"
 
 T0_NS = 1_000_000_000_000_000_000
 G_G = np.array([0.0, 0.0, GRAVITY])
@@ -48,7 +45,9 @@ def _window_errors(imu, t_key_ns, R_G_I, p_G_I, v_G_I):
     return err
 
 
-@pytest.mark.parametrize("source", ["handheld", "room1_replay"])
+@pytest.mark.parametrize(
+    "source", ["handheld", pytest.param("room1_replay", marks=pytest.mark.shared_data)]
+)
 def test_noise_free_imu_preintegrates_to_the_spline(source):
     spl = _spline(source)
     t_ns = T0_NS + np.arange(0, 1201, dtype=np.int64) * 5_000_000
