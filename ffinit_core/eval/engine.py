@@ -416,8 +416,15 @@ class RayEngine:
                 idle.append(actor)
                 yield item, self._get(ref, name(item))
         finally:
-            for actor in actors:  # ends their processes (and any item still running)
-                ray.kill(actor)
+            # An idle actor exits on its own; only one still running an item (an interrupt)
+            # is killed. A killed actor's process logs its SIGABRT stack, which Ray forwards
+            # to this process's stderr seconds later, into whatever the user reads next.
+            busy = {id(a) for a, _ in pending.values()}
+            for actor in actors:
+                if id(actor) in busy:
+                    ray.kill(actor)
+                else:
+                    actor.__ray_terminate__.remote()
 
     def actor_count(self, workers: int | None, gpus_per_worker: float) -> int:
         """``workers``, or as many actors as the cluster's CPUs (GPUs) hold; ConfigError when
