@@ -17,8 +17,9 @@ keyframes: a perturbed window would otherwise score its own error whatever the t
 
 Measured when written: true start 0.32 cm over the tracked rows; trusted, last second 0.22 cm
 (gravity 0.034 deg) true, x1.3 scale 1.1 cm, x0.7 1.5 cm, 3 deg tilt 0.43 cm (0.083 deg);
-inflated, last second 0.40 cm true, velocity x1.3 + 3 deg tilt 0.38 cm, x1.3 scale 0.43 cm. The thresholds are the
-issue's factor 1.5 both ways; the defaults were chosen on room1 and the twins, not here.
+inflated, last second 0.40 cm true, velocity x1.3 + 3 deg tilt 0.38 cm, x1.3 scale 0.43 cm.
+The thresholds are the issue's factor 1.5 both ways; the defaults were chosen on room1 and
+the twins, not here.
 """
 
 from __future__ import annotations
