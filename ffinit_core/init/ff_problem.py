@@ -2,9 +2,9 @@
 
 The same residuals as the gtsam graph refine_ff builds (module doc there), evaluated in one
 place: the inertial factors (ImuFactor, bias random walk, bias prior) by gtsam itself on
-its Values (``graph.linearize`` -> dense ``hessian``), everything else in numpy: the
-reprojection rows of all frames in one vectorized call (refine_ff.Reprojection), their
-per-row robust weights, the gauge prior and the rows on the scales (ScaleRows).
+its Values (``graph.linearize`` -> dense ``hessian``), the reprojection rows of all frames
+and their per-row robust weights by the compiled kernels of init/ff_kernel.py, the gauge
+prior and the rows on the scales (ScaleRows) in numpy.
 
 Tangent layout of the dense vector (n = n² scales + 15 N):
 
@@ -30,8 +30,8 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from ffinit_core.init import viba
-from ffinit_core.init.ff_rows import JacobianBuffer, ReprojectionRows, RowsAt
+from ffinit_core.init import ff_kernel, viba
+from ffinit_core.init.ff_rows import ReprojectionRows
 
 POSE, VEL, BIAS = 6, 3, 6
 KF_DIM = POSE + VEL + BIAS
@@ -54,22 +54,6 @@ def poses_of(values: gtsam.Values, n_kf: int) -> tuple[np.ndarray, np.ndarray]:
     rows = gtsam.utilities.extractPose3(values)
     assert rows.shape[0] == n_kf, "the values hold other Pose3 keys than X(0..N-1)"
     return rows[:, :9].reshape(n_kf, 3, 3), np.ascontiguousarray(rows[:, 9:])
-
-
-def robust_cost(e: np.ndarray, loss: str, k: float) -> tuple[float, Any]:
-    """gtsam's per-row robust cost sum rho(e) and a function giving the weights
-    w(e) = rho'(e) / e (computed only when a linearization needs them)."""
-    if loss == "cauchy":
-        q = e * e
-        if k != 1.0:
-            q *= 1.0 / (k * k)
-        return 0.5 * k * k * float(np.log1p(q).sum()), lambda: 1.0 / (1.0 + q)
-    if loss == "huber":
-        a = np.abs(e)
-        inside = a <= k
-        rho = np.where(inside, 0.5 * e * e, k * (a - 0.5 * k))
-        return float(rho.sum()), lambda: np.where(inside, 1.0, k / np.maximum(a, k))
-    return 0.5 * float(np.vdot(e, e)), lambda: np.ones_like(e)
 
 
 class ScaleRows:
@@ -128,6 +112,12 @@ class FFProblem:
     rows: the reprojection rows (ff_rows.ReprojectionRows) with weights conf / sigma_px
     (gtsam's 1 / sigma); scale_rows: ScaleRows objects; gauge (R_p, p_p, sigma): the
     keyframe-0 prior of viba.gauge_prior_factor.
+
+    The reprojection rows are evaluated and linearized by the compiled kernels of
+    init/ff_kernel.py (cost; robust-weighted normal equations straight into the augmented
+    [H g; g' b'b]); the rows on X(0) and s~ alone (gauge prior, scale rows) are one small
+    Jacobian Jx [4 + R, 6 + n² + 1] whose Gram is added at its columns; gtsam's inertial
+    linearization is added as a block.
     """
 
     def __init__(
@@ -146,45 +136,25 @@ class FFProblem:
         ns = self.n_s = int(rows.n_regions)
         self.dim = ns + KF_DIM * self.n_kf
         self.loss, self.k = robust_loss, float(robust_k)
+        self._loss_code = ff_kernel.LOSS_CODES.get(robust_loss, ff_kernel.LOSS_NONE)
         self.R_p, self.p_p = np.asarray(gauge[0], float), np.asarray(gauge[1], float)
         self.R_pT = np.ascontiguousarray(self.R_p.T)
         self.gauge_w = 1.0 / float(gauge[2])
         # all rows on the scales as one matrix: whitened r = Dw s - cw
         self.scale_Dw, self.scale_cw = _stack_scale_rows(scale_rows, ns)
         self.keys, self.ordering, self._slices = _layout(ns, self.n_kf)
-        # Linearization buffers and index maps (the maps shared by problems of the same
-        # structure). Per frame, reduced columns [6 pose | 1 scratch | n² scales | b] (the
-        # scratch holds the scale derivative, times a region one-hot it fills the scale
-        # columns: a sample's derivative lands in its region's column) -> dense
-        # columns [X(0) 6 | X(i) 6 | s~ n² | b] through Pmap = blockdiag(P_i, 0, I, 1). Rows
-        # on X(0) and s~ alone (gauge prior, scale rows): one small Jacobian Jx [4 + R,
-        # 6 + n² + 1]. The frame and Jx Grams are summed into the augmented [H g; g' b'b]
-        # by one bincount over precomputed bins, gtsam's inertial part is added as a block.
-        F, m = rows.shape
-        W = 8 + ns
-        self._buf = JacobianBuffer(F, m, W)  # A[f, column, pixel row, sample]
-        A = self._buf.A
-        self._A3 = A.reshape(F, W, 2 * m)
-        self._A3T = self._A3.transpose(0, 2, 1)
-        self._Ab = A[:, -1]
-        Pmap, self._bins = _linear_maps(tuple(int(f) for f in rows.frames), ns, self.n_kf)
-        self._Pmap = Pmap.copy()  # its P_i blocks are written by every linearization
-        self._P6 = rows.constant_pose_maps(self._Pmap[:, :6, :12])
-        self._PmapT = self._Pmap.transpose(0, 2, 1)
-        # onehot[f, r, 0, k] = 1 where sample k of frame slot f lies in region r (the padding
-        # repeats a real sample, its rows are 0 through the weight)
-        self._onehot = (rows.region[:, None, None, :] == np.arange(ns)[None, :, None, None]) * 1.0
-        self._A_scales = A[:, 7 : 7 + ns]
+        # the kernels' inputs (ReprojectionRows' padded layout)
+        self._frames = np.ascontiguousarray(rows.frames, dtype=np.int64)
+        self._counts = np.ascontiguousarray(rows.counts, dtype=np.int64)
+        self._region = np.ascontiguousarray(rows.region, dtype=np.int64)
+        self._fw = np.ascontiguousarray(rows.fw)
+        self._neg_fw = np.ascontiguousarray(rows.neg_fw)
+        self._neg_czw = np.ascontiguousarray(rows.neg_czw)
+        self._geom = (rows.R_C_I, rows.p_I_C, rows.t_IC)
         Jx = self._Jx = np.zeros((4 + self.scale_Dw.shape[0], 7 + ns))
         Jx[4:, 6 : 6 + ns] = self.scale_Dw
         self._Jx_views = (Jx[0, :3], Jx[1:4, 3:6], Jx[1:4, -1], Jx[4:, 6:-1], Jx[4:, -1])
-        self._JxT = Jx.T
-        # the bincount's weights: the frame Grams, then the Jx Gram (written in place)
-        E = Pmap.shape[2]
-        self._weights = np.empty(F * E * E + Jx.shape[1] ** 2)
-        self._w_frames = self._weights[: F * E * E].reshape(F, E, E)
-        self._w_x = self._weights[F * E * E :].reshape(Jx.shape[1], Jx.shape[1])
-        self._D1 = (self.dim + 1) ** 2
+        self._jx_cols = np.r_[ns + np.arange(POSE), np.arange(ns), self.dim].astype(np.int64)
 
     # ------------------------------------------------------------------ states
     def initial_state(self, values: gtsam.Values, s_tilde: np.ndarray) -> FFState:
@@ -200,13 +170,18 @@ class FFProblem:
         return FFState(values, R, p, state.s_tilde + delta[: self.n_s])
 
     # ------------------------------------------------------------------ cost
+    def _reprojection_args(self, state: FFState, s: np.ndarray) -> tuple:
+        return (state.R, state.p, s, self._frames, self._counts, self.rows.q)
+
     def _evaluate(self, state: FFState) -> _Eval:
         if state.cache is not None:
             return state.cache
         s = np.logaddexp(0.0, state.s_tilde)
         s += viba.SCALE_EPS  # as viba.softplus_scale
-        at = self.rows.evaluate(state.R, state.p, s)
-        rho, weight_of = robust_cost(at.ne, self.loss, self.k)
+        rho = ff_kernel.reprojection_cost(
+            *self._reprojection_args(state, s), self._neg_fw, self._neg_czw, self._region,
+            *self._geom, self._loss_code, self.k,
+        )  # fmt: skip
         # gauge prior (viba.gauge_prior_factor): [e_z . Log(R R_p^T), p - p_p] / sigma
         phi = gtsam.Rot3.Logmap(gtsam.Rot3(state.R[0] @ self.R_pT))
         dp = state.p[0] - self.p_p
@@ -214,7 +189,7 @@ class FFProblem:
         r_s = self.scale_Dw @ s
         r_s -= self.scale_cw
         f = self.inertial.error(state.values) + f_gauge + rho + 0.5 * float(r_s @ r_s)
-        state.cache = _Eval(at, weight_of, phi, dp, r_s, float(f))
+        state.cache = _Eval(s, phi, dp, r_s, float(f))
         return state.cache
 
     def error(self, state: FFState) -> float:
@@ -226,13 +201,13 @@ class FFProblem:
             return ev.linear
         D = self.dim
         ds = 0.5 * (1.0 + np.tanh(0.5 * state.s_tilde))  # as viba.softplus_scale
-        # reprojection rows: robust-weighted reduced Jacobian and b, one Gram per frame
-        sw = np.sqrt(ev.weight_of())
-        A = self.rows.reduced_jacobian(ev.at, ds, self._buf, row_scale=sw)
-        np.multiply(A[:, 6:7], self._onehot, out=self._A_scales)  # d r / d s~ in its column
-        np.multiply(sw, ev.at.ne, out=self._Ab)  # b = -sqrt(w) c r
-        self.rows.pose_maps(ev.at, out=self._P6)
-        np.matmul(self._PmapT @ (self._A3 @ self._A3T), self._Pmap, out=self._w_frames)
+        aug = np.zeros((D + 1, D + 1))
+        # reprojection rows: robust-weighted, straight into [H g; g' b'b]
+        ff_kernel.reprojection_normal(
+            *self._reprojection_args(state, ev.s)[:3], ds, self._frames, self._counts,
+            self.rows.q, self._fw, self._neg_fw, self._neg_czw, self._region, *self._geom,
+            self._loss_code, self.k, self.n_s, KF_DIM, aug,
+        )  # fmt: skip
         # gauge prior and scale rows
         w = self.gauge_w
         j_rot, j_pos, b_pos, j_s, b_s = self._Jx_views
@@ -242,8 +217,7 @@ class FFProblem:
         np.multiply(ev.dp, -w, out=b_pos)
         np.multiply(self.scale_Dw, ds, out=j_s)
         np.negative(ev.r_s, out=b_s)
-        np.matmul(self._JxT, self._Jx, out=self._w_x)
-        aug = np.bincount(self._bins, self._weights, minlength=self._D1).reshape(D + 1, D + 1)
+        ff_kernel.add_gram(aug, self._Jx, self._jx_cols)
         # inertial factors: gtsam's own linearization [H g; g' b'b] in the same layout
         # (gtsam's ordering X(0), V(0), B(0), ...; its b is ours: ns + 15 N = D)
         lin = self.inertial.linearize(state.values)
@@ -254,16 +228,15 @@ class FFProblem:
     def residual_norms(self, state: FFState) -> np.ndarray:
         """Reprojection error norm of every sample [M] (pixels, unweighted), in the rows'
         sorted order (rows.row_frame, rows.row_region give each one's keyframe and region)."""
-        r = self.rows.sorted_residuals(self._evaluate(state).at)
-        return np.linalg.norm(r, axis=1)
+        at = self.rows.evaluate(state.R, state.p, self._evaluate(state).s)
+        return np.linalg.norm(self.rows.sorted_residuals(at), axis=1)
 
 
 @dataclass
 class _Eval:
     """One evaluation at a state, and what its linearization reuses."""
 
-    at: RowsAt  # its ne: the whitened reprojection residuals, negated
-    weight_of: Any  # () -> robust weights w(e) [F,2,m]
+    s: np.ndarray  # the scales eps + softplus(s~)
     phi: np.ndarray  # Log(R_G_I0 R_p^T) of the gauge prior
     dp: np.ndarray  # p_G_I0 - p_p
     r_s: np.ndarray  # whitened rows on the scales
@@ -279,25 +252,6 @@ def _layout(ns: int, n_kf: int) -> tuple[list[int], gtsam.Ordering, list[slice]]
     ends = ns + np.cumsum(dims)
     slices = [slice(int(e - d), int(e)) for e, d in zip(ends, dims, strict=True)]
     return keys, gtsam.Ordering(keys), slices
-
-
-@lru_cache(maxsize=32)
-def _linear_maps(frames: tuple[int, ...], ns: int, n_kf: int):
-    """For one structure: Pmap [F, 8+ns, 13+ns] (its P_i block left zero) and the bins of
-    FFProblem.linearize (frame Grams, then the Jx Gram) in the augmented [H g; g' b'b]
-    (D+1)²."""
-    F, W, E = len(frames), 8 + ns, 13 + ns
-    D = ns + KF_DIM * n_kf
-    Pmap = np.zeros((F, W, E))
-    Pmap[:, 7 : 7 + ns, 12 : 12 + ns] = np.eye(ns)
-    Pmap[:, W - 1, E - 1] = 1.0
-    x0, s_cols = ns + np.arange(POSE), np.arange(ns)
-    cols = [np.r_[x0, ns + KF_DIM * f + np.arange(POSE), s_cols, D] for f in frames]
-    cols.append(np.r_[x0, s_cols, D])  # Jx
-    bins = np.concatenate([(c[:, None] * (D + 1) + c[None, :]).reshape(-1) for c in cols])
-    for a in (bins, Pmap):
-        a.flags.writeable = False
-    return Pmap, bins
 
 
 def _stack_scale_rows(scale_rows: list[ScaleRows], n: int) -> tuple[np.ndarray, np.ndarray]:
