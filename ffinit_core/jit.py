@@ -11,40 +11,79 @@ cache folder is set once, before any kernel is compiled or loaded:
   and its cache locator reads ``config.CACHE_DIR`` when a function is decorated: so both
   are set here (numba may have been imported before this module).
 * A cached kernel is keyed by the content hash of its source file, its signature and the
-  CPU; a changed file compiles again on first use. An unwritable folder makes numba skip
-  the cache (every process compiles), never fail.
+  CPU; a changed file compiles again on first use. If that folder cannot be written, a
+  per-user temporary folder is used; if neither can, kernels are not cached (numba would
+  refuse to decorate a cached function without a writable folder: an import error).
 
 Kernels are compiled with ``error_model="numpy"``: a division by zero gives inf / NaN as
 the numpy code it replaces does, not an exception.
+
+A kernel compiles one specialization per argument types (dtype, ndim, layout): callers pass
+C-contiguous float64 / int64 arrays, and every kernel module has a ``warm()`` that calls its
+kernels once on tiny inputs of those types. :func:`warm` runs them all (compiling what the
+cache lacks): the test session does it once before its workers start, so they load instead
+of compiling each.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 
-def cache_dir() -> Path:
-    """The folder numba caches compiled kernels in (see the module doc)."""
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError:
+        return False
+    return True
+
+
+def cache_dir() -> Path | None:
+    """The folder numba caches compiled kernels in (see the module doc): the first writable
+    of NUMBA_CACHE_DIR (or the user cache folder) and a per-user temporary folder; None when
+    neither is (then kernels are not cached: every process compiles them)."""
     given = os.environ.get("NUMBA_CACHE_DIR")
     if given:
-        return Path(given)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "ffinit" / "numba"
+        first = Path(given)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        first = Path(base) / "ffinit" / "numba"
+    user = os.getuid() if hasattr(os, "getuid") else "user"
+    for folder in (first, Path(tempfile.gettempdir()) / f"ffinit-numba-{user}"):
+        if _writable(folder):
+            return folder
+    return None
 
 
-os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+CACHE_DIR = cache_dir()
+if CACHE_DIR is not None:
+    os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)
 
 import numba  # noqa: E402 - after the cache folder is set
 
-numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+if CACHE_DIR is not None:
+    numba.config.CACHE_DIR = str(CACHE_DIR)
 
 
 def njit(fn: Callable[..., Any] | None = None, **options: Any):
     """numba.njit with the project's defaults: on-disk cache, numpy's error model."""
-    options = {"cache": True, "error_model": "numpy", **options}
+    options = {"cache": CACHE_DIR is not None, "error_model": "numpy", **options}
     if fn is None:
         return numba.njit(**options)
     return numba.njit(**options)(fn)
+
+
+#: The modules holding kernels (each with a ``warm()``).
+KERNEL_MODULES = ("ffinit_core.init.ff_kernel",)
+
+
+def warm() -> None:
+    """Compile, or load from the cache, every kernel at the argument types the code uses."""
+    for name in KERNEL_MODULES:
+        importlib.import_module(name).warm()

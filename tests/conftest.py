@@ -74,12 +74,17 @@ def sim_seq(sim_dir):
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Render the room1 sample once, before the first test (and before xdist starts its
-    workers; their sessions skip this). Many tests load it by name; without this the first of
-    them renders it, on its own clock and with the progress in its captured output (CI, fresh
-    machine: a one-line-error test read 217 lines of render progress)."""
+    """Render the room1 sample and compile the kernels (ffinit_core.jit.warm) once, before
+    the first test (and before xdist starts its workers; their sessions skip this). Many
+    tests load it by name; without this the first of them renders it, on its own clock and
+    with the progress in its captured output (CI, fresh machine: a one-line-error test read
+    217 lines of render progress)."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
         return
+    from ffinit_core import jit
     from ffinit_core.sim.samples import ensure_rendered
 
     ensure_rendered(ROOT / "sample_data" / "room1", progress=False)
+    # the compiled kernels into numba's cache once (a fresh machine: ~10 s), so that the
+    # workers and the CLIs the tests start load them instead of each compiling them
+    jit.warm()

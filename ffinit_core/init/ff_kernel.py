@@ -277,3 +277,19 @@ def add_gram(aug, J, cols):
             for r in range(J.shape[0]):
                 v += J[r, a] * J[r, c]
             aug[cols[a], cols[c]] += v
+
+
+def warm() -> None:
+    """Every kernel once, at the types FFProblem passes (jit.warm)."""
+    F, m, n_s, n_kf = 1, 2, 4, 2
+    R = np.tile(np.eye(3), (n_kf, 1, 1))
+    p, s = np.zeros((n_kf, 3)), np.ones(n_s)
+    frames, counts = np.ones(F, np.int64), np.full(F, m, np.int64)
+    q = np.ones((F, 3, m))
+    fw, region = np.ones((F, 2, m)), np.zeros((F, m), np.int64)
+    geom = (np.eye(3), np.zeros(3), np.zeros(3))
+    reprojection_cost(R, p, s, frames, counts, q, fw, fw, region, *geom, LOSS_CAUCHY, 1.0)
+    aug = np.zeros((n_s + 15 * n_kf + 1,) * 2)
+    reprojection_normal(R, p, s, s, frames, counts, q, fw, fw, fw, region, *geom, LOSS_CAUCHY,
+                        1.0, n_s, 15, aug)  # fmt: skip
+    add_gram(aug, np.ones((2, 3)), np.arange(3, dtype=np.int64))

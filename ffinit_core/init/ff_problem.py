@@ -53,7 +53,8 @@ def poses_of(values: gtsam.Values, n_kf: int) -> tuple[np.ndarray, np.ndarray]:
     """R [N,3,3], p [N,3] of the Pose3 keys X(0..N-1), read in one call (key order)."""
     rows = gtsam.utilities.extractPose3(values)
     assert rows.shape[0] == n_kf, "the values hold other Pose3 keys than X(0..N-1)"
-    return rows[:, :9].reshape(n_kf, 3, 3), np.ascontiguousarray(rows[:, 9:])
+    R = np.ascontiguousarray(rows[:, :9]).reshape(n_kf, 3, 3)
+    return R, np.ascontiguousarray(rows[:, 9:])
 
 
 class ScaleRows:
@@ -150,7 +151,9 @@ class FFProblem:
         self._fw = np.ascontiguousarray(rows.fw)
         self._neg_fw = np.ascontiguousarray(rows.neg_fw)
         self._neg_czw = np.ascontiguousarray(rows.neg_czw)
-        self._geom = (rows.R_C_I, rows.p_I_C, rows.t_IC)
+        self._geom = tuple(
+            np.ascontiguousarray(a, float) for a in (rows.R_C_I, rows.p_I_C, rows.t_IC)
+        )
         Jx = self._Jx = np.zeros((4 + self.scale_Dw.shape[0], 7 + ns))
         Jx[4:, 6 : 6 + ns] = self.scale_Dw
         self._Jx_views = (Jx[0, :3], Jx[1:4, 3:6], Jx[1:4, -1], Jx[4:, 6:-1], Jx[4:, -1])
