@@ -80,7 +80,7 @@ def njit(fn: Callable[..., Any] | None = None, **options: Any):
 
 
 #: The modules holding kernels (each with a ``warm()``).
-KERNEL_MODULES = ("ffinit_core.init.ff_kernel",)
+KERNEL_MODULES = ("ffinit_core.init.ff_kernel", "ffinit_core.init.ransac_kernel")
 
 
 def warm() -> None:

@@ -10,28 +10,23 @@ the literal rule would prefer tiny inlier sets). The winner's inlier set is then
 refit and re-classification (LOCAL_REFITS). Hypotheses are processed in order, so "stop early
 above 95 %" means: the first hypothesis over the ratio ends the search.
 
-``run_ransac`` solves all hypotheses of a chunk as one batched computation (normal equations
-of every subset from one matrix product, then a batched constrained solve);
-``run_ransac_loop`` is the plain loop over the same random subsets, kept as the reference
-for tests and for the benchmark's speed ratio. Both return the same result.
+``run_ransac`` solves and scores all hypotheses of a chunk in compiled loops
+(init/ransac_kernel.py: normal equations of every subset as masked sums of per-sample
+blocks built once, the constrained solve, the inlier test); ``run_ransac_loop`` is the plain
+numpy loop over the same random subsets, kept as the reference for tests and for the
+benchmark's speed ratio. Both return the same result.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 
 from ffinit_core.init import checks
-from ffinit_core.init.linear import (
-    sample_blocks,
-    sample_depths,
-    sample_residuals,
-    solve_constrained,
-    solve_constrained_batch,
-    solve_constrained_normal,
-    subset_normal_equations,
-)
+from ffinit_core.init import ransac_kernel as kern
+from ffinit_core.init.linear import sample_depths, sample_residuals, solve_constrained
 from ffinit_core.init.records import Failure, LinearSystem, RansacResult, Samples
 
 _CHUNK = 48  # hypotheses per batch: early stops save work, chunks keep numpy efficient
@@ -110,55 +105,31 @@ def _weighted(system: LinearSystem) -> tuple[np.ndarray, np.ndarray]:
     return system.A * system.weights[:, None], system.b * system.weights
 
 
-def _scores(res: np.ndarray, inl: np.ndarray):
-    """(inlier count, mean inlier residual) per hypothesis from residuals [B, M]."""
-    cnt = inl.sum(axis=1)
-    mean_res = np.where(cnt > 0, np.where(inl, res, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.inf)
-    return cnt, mean_res
-
-
-def _refit_rms(system, A_w, b_w, blocks, inl: np.ndarray, gravity: float) -> np.ndarray:
-    """RMS weighted row residual over each hypothesis' inliers after refitting on them."""
-    N, r = subset_normal_equations(blocks, inl)
-    X = solve_constrained_batch(N, r, gravity)
-    R = (X @ A_w.T - b_w[None]) ** 2  # [B, 2M]
-    R = R.reshape(R.shape[0], -1, 2).sum(axis=2)
-    cnt = inl.sum(axis=1)
-    rms = np.sqrt(np.where(inl, R, 0.0).sum(axis=1) / np.maximum(2 * cnt, 1))
-    return np.where(np.isfinite(rms) & (cnt > 0), rms, np.inf)
-
-
 #: Local optimisation of the winner: refit on its inliers, re-classify, at most this often.
 LOCAL_REFITS = 3
 
 
-def _local_refit(
-    system: LinearSystem, mask: np.ndarray, config, blocks=None, lam: float | None = None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Refit on the inliers and re-classify until the set is stable (LO-RANSAC).
+class _Rows:
+    """The system's arrays as the kernels take them (C-contiguous float64), the per-sample
+    normal blocks built once (every hypothesis and refit is a masked sum of them), and the
+    inlier test's constants."""
 
-    A hypothesis from 2-10 samples per frame leaves borderline samples on either side;
-    the refit on hundreds of inliers is more accurate and sorts them again. A refit is the
-    constrained solve of the inliers' normal equations, a masked sum of the per-sample
-    blocks (``sample_blocks``: built once, shared with the hypotheses). Its Newton starts
-    at the multiplier λ of the system before (lam: the hypothesis') instead of solving the
-    6x6 eigenproblem: 3-5 cheap steps instead of an eigenproblem and one step.
-    Returns the mask and the refit on exactly that mask (None when the last refit was on
-    another one, or there was none).
-    """
-    if blocks is None:
-        blocks = sample_blocks(*_weighted(system))
-    x = None
-    for _ in range(LOCAL_REFITS):
-        if mask.sum() < 3:
-            break
-        N, r = subset_normal_equations(blocks, mask)
-        x, lam = solve_constrained_normal(N, r, config.gravity, lam, return_lam=True)
-        new = inlier_mask(system, x, config.ransac.threshold)
-        if not (new != mask).any() or new.sum() < config.accept.ransac_min_inlier_ratio * mask.size:
-            return mask, x
-        mask, x = new, None
-    return mask, x
+    def __init__(self, system: LinearSystem, tau: float):
+        f64 = np.float64
+        self.A = np.ascontiguousarray(system.A, f64)
+        self.b = np.ascontiguousarray(system.b, f64)
+        A_w, b_w = _weighted(system)
+        self.A_w, self.b_w = np.ascontiguousarray(A_w, f64), np.ascontiguousarray(b_w, f64)
+        self.outer, self.rhs = kern.sample_blocks(self.A_w, self.b_w)
+        self.has_depth = system.depth_A is not None and system.depth_b is not None
+        M = self.A.shape[0] // 2
+        dA = system.depth_A if self.has_depth else np.zeros((M, self.A.shape[1]))
+        db = system.depth_b if self.has_depth else np.zeros(M)
+        self.depth = (np.ascontiguousarray(dA, f64), np.ascontiguousarray(db, f64))
+        self.test = (float(tau), MIN_DEPTH_M, MAX_ANGULAR_RESIDUAL)
+
+    def classify_args(self) -> tuple:
+        return (self.A, self.b, *self.depth, self.has_depth)
 
 
 def _finish(
@@ -166,16 +137,23 @@ def _finish(
     best_score: float,
     iterations: int,
     config,
-    system=None,
-    blocks=None,
-    lam: float | None = None,
+    rows: _Rows | None = None,
+    lam: float = math.nan,
 ):
+    """The local refits of the winner (LO-RANSAC: refit on its inliers, re-classify until
+    the set is stable, at most LOCAL_REFITS times; a refit's Newton starts at the multiplier
+    λ of the system before: lam, the hypothesis', or the safe bracket when NaN) and the
+    inlier-ratio check."""
     x = None
-    if system is not None:
-        best_mask, x = _local_refit(system, best_mask, config, blocks, lam)
     M = best_mask.shape[0]
-    ratio = float(best_mask.sum()) / M if M else 0.0
     min_ratio = config.accept.ransac_min_inlier_ratio
+    if rows is not None:
+        best_mask, x, has_x = kern.local_refit(
+            rows.outer, rows.rhs, *rows.classify_args(), best_mask, float(config.gravity),
+            float(lam), *rows.test, min_ratio * M, LOCAL_REFITS,
+        )  # fmt: skip
+        x = x if has_x else None
+    ratio = float(best_mask.sum()) / M if M else 0.0
     fail = checks.gate(
         "lin.ransac_inliers",
         ratio,
@@ -193,19 +171,20 @@ def run_ransac(
     config,
     progress: Callable[[int, float], None] | None = None,
 ) -> RansacResult | Failure:
-    """Batched RANSAC: every chunk of hypotheses solved in one numpy computation.
+    """Batched RANSAC: every chunk of hypotheses solved and scored by the compiled kernels
+    (init/ransac_kernel.py).
 
     progress(hypotheses so far, inlier ratio of the best so far) after every chunk (the
     evidence of the inlier check; it may raise to stop the search)."""
-    A_w, b_w = _weighted(system)
-    blocks = sample_blocks(A_w, b_w)  # every hypothesis and refit sums these
+    tau = config.ransac.threshold
+    rows = _Rows(system, tau)
     groups = frame_groups(samples.frame)
     M = len(samples)
     Q = config.ransac.iterations
+    gravity = float(config.gravity)
     # drawn chunk by chunk from one generator: the same subsets as draw_subsets(Q) (numpy
     # fills arrays from the stream in order), without drawing those an early stop skips
     rng = np.random.default_rng(config.seed)
-    tau = config.ransac.threshold
     by_residual = config.ransac.select == "residual"
     best = None  # (key tuple, mask, score, λ of the hypothesis)
     done = 0
@@ -217,16 +196,13 @@ def run_ransac(
         sub = _subsets_from_keys(
             samples.frame, rng.random((q1 - q0, M)), config.ransac.samples_per_frame, groups
         )
-        N, r = subset_normal_equations(blocks, sub)
-        X, lam = solve_constrained_batch(N, r, config.gravity, return_lam=True)
-        res = sample_residuals(system, X)  # [b, M] unweighted
-        inl = inlier_mask(system, X, tau, res)
-        cnt, mean_res = _scores(res, inl)
+        X, lam = kern.solve_subsets(rows.outer, rows.rhs, sub, gravity)
+        inl, _, cnt, mean_res = kern.score_hypotheses(*rows.classify_args(), X, *rows.test)
         over = np.flatnonzero(cnt > config.ransac.early_stop * M)
         stop = int(over[0]) + 1 if over.size else sub.shape[0]
         cnt, mean_res, inl = cnt[:stop], mean_res[:stop], inl[:stop]
         if by_residual:
-            score = _refit_rms(system, A_w, b_w, blocks, inl, config.gravity)
+            score = kern.refit_rms(rows.outer, rows.rhs, rows.A_w, rows.b_w, inl, gravity)
             # Alg. 1 literally prefers tiny inlier sets; only those that could pass compete
             score = np.where(cnt >= config.accept.ransac_min_inlier_ratio * M, score, np.inf)
             j = int(np.argmin(score))
@@ -241,7 +217,7 @@ def run_ransac(
             progress(done, float(np.mean(best[1])) if M else 0.0)
         if over.size:
             break
-    return _finish(best[1].copy(), best[2], done, config, system, blocks, best[3])
+    return _finish(best[1].copy(), best[2], done, config, rows, best[3])
 
 
 def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacResult | Failure:
@@ -279,4 +255,4 @@ def run_ransac_loop(system: LinearSystem, samples: Samples, config) -> RansacRes
             best_key, best_mask, best_score = key, inl, score
         if cnt > config.ransac.early_stop * M:
             break
-    return _finish(best_mask.copy(), best_score, done, config, system)
+    return _finish(best_mask.copy(), best_score, done, config, _Rows(system, tau), math.nan)
