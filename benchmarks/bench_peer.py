@@ -1,0 +1,293 @@
+"""FF and our Dong-Si against OpenVINS's initializer (ov_init) on the same windows of one
+twin: the attempt, and Dong-Si stage by stage.
+
+    python benchmarks/bench_peer.py [--seq twin_V1_02] [--windows 12] [--rounds 2]
+           [--peer /tmp/peer_openvins_build/build_peer/ovinit_asl]
+
+The peer is the unmodified OpenVINS dynamic initializer (``ovinit_asl``, README in
+shared/peer_openvins; skipped with a message when it is not built) on the twin's rendered
+ASL folder (the same images and IMU our code reads), its EuRoC defaults (2 s window, 50 KLT
+features). Per window and round it runs over the frames from PEER_LEAD_S before the
+window's start to its end (``--start-ns``, ``--end-ns``: its tracker's history), once
+without an attempt and once per configuration attempting at the window's end: ``repro`` =
+``--mle-threads 1 --mle-max-time 100`` (Ceres single-threaded, no time limit:
+bit-reproducible) and ``default`` (6 MLE threads, 0.05 s limit). An attempt line has
+``time_ms`` (the wall time of ``DynamicInitializer::initialize``; tracking is not in it)
+and its timers ``prelim`` (window and feature selection, rotation gate), ``linsys_setup``
+(preintegration at the chosen poses and the linear system), ``linsys`` (its solve),
+``mle_setup``, ``mle`` (Ceres), ``covariance``, and ``track_ms`` (``TrackKLT::
+feed_new_camera`` of that frame, decoding not included).
+
+Clocks (``--clock``): ``cpu`` (default; on a machine shared with other jobs wall times move
+3-10x with the load) or ``wall``. With ``cpu`` our timers read this process's CPU time; the
+peer's CPU comes from the operating system (``getrusage`` of its process tree, forked
+attempt included): an attempt's CPU is the run with it minus the run without it, its stages
+are its wall timers times that attempt's CPU / wall, its tracking per frame the run without
+attempt minus a run over the window's last frame alone (reading the data), over the frames
+in between (image decoding included, so ours includes decoding then too). With
+``wall`` the peer's own timers and ``track_ms`` are used as printed.
+
+Ours, in this process, each attempt run once untimed first, then timed --repeat times
+(medians):
+
+* FF at its defaults (0.5 s window), the model's prediction cached: the attempt without the
+  prediction (``total - prediction``). Target (issue 28): <= 0.10x the peer's attempt.
+* Dong-Si at 2 s, like for like with the peer's stages: ``tracking per frame`` = the
+  continuous tracker over the window's frames (``track_frames``, with ``cpu`` plus the
+  frames' decoding) / frames; ``linear system`` = the preintegration at the chosen pose times +
+  ``dongsi_linear`` (peer: linsys_setup + linsys); ``MLE`` = the feature VI-BA
+  (``refine_features``) + the covariance stage (peer: mle_setup + mle + covariance).
+  Target: each <= 1.5x the peer's. The functions are timed by wrapping the names the method
+  module calls (benchmark-only instrumentation; the attempt's own stage times are printed
+  beside them).
+
+Medians over rounds per window, then over the windows where both ran (the FF ratio: where
+both succeed). Rounds alternate peer and ours; machines and load differ, so only the
+ratios carry over.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_PEER = Path("/tmp/peer_openvins_build/build_peer/ovinit_asl")
+PEER_CONFIGS = {"repro": ["--mle-threads", "1", "--mle-max-time", "100"], "default": []}
+#: the peer runs from this long before a window's start (its tracker's history)
+PEER_LEAD_S = 1.0
+TARGET_FF, TARGET_STAGE = 0.10, 1.5
+
+
+def run_peer(peer: Path, asl: Path, t_ns: int, start_ns: int, attempt: bool, extra: list[str]):
+    """(the peer's JSON line of its attempt at t_ns or None, CPU seconds of its process
+    tree) for a run over the frames from start_ns to t_ns, attempting at t_ns or not."""
+    at = t_ns if attempt else t_ns + 1  # no frame at t + 1 ns: no attempt
+    cmd = [str(peer), "--dataset", str(asl), "--start-ns", str(start_ns), "--end-ns",
+           str(t_ns), "--at-ns", str(at), "--quiet", *extra]  # fmt: skip
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    lines = [json.loads(ln) for ln in out.stdout.splitlines() if ln.startswith("{")]
+    return (lines[0] if lines else None), cpu
+
+
+class Instrument:
+    """Wall time of the calls the Dong-Si method makes, by name (wrapping module attributes
+    for the benchmark's process only)."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = defaultdict(float)
+        self.frames = 0
+
+    def wrap(self, module, name: str, key: str, count_frames: bool = False) -> None:
+        fn = getattr(module, name)
+
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            self.ms[key] += 1e3 * (time.perf_counter() - t0)
+            if count_frames:
+                self.frames += len(args[1])
+            return out
+
+        setattr(module, name, timed)
+
+    def reset(self) -> None:
+        self.ms.clear()
+        self.frames = 0
+
+
+def _median(v) -> float:
+    v = [x for x in v if x is not None and np.isfinite(x)]
+    return statistics.median(v) if v else float("nan")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seq", default="twin_V1_02")
+    ap.add_argument("--windows", type=int, default=12)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
+    args = ap.parse_args(argv)
+    if not (args.peer.is_file() and os.access(args.peer, os.X_OK)):
+        print(f"bench_peer: skipped, the OpenVINS peer is not built ({args.peer}; "
+              "see shared/peer_openvins/README.md)")  # fmt: skip
+        return 0
+    if args.clock == "cpu":  # every stage timer of ours reads the process's CPU time
+        time.perf_counter = time.process_time
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_speed import _Cached
+
+    import app  # noqa: F401 - OpenBLAS threads as the console scripts
+    import ffinit_core.sim  # noqa: F401 - registers the sample renderer
+    from ffinit_core import types as types_mod
+    from ffinit_core.baselines import dongsi as dongsi_mod
+    from ffinit_core.features import tracker as tracker_mod
+    from ffinit_core.io.catalog import load_sequence, resolve_sequence
+    from ffinit_core.methods import base as base_mod
+    from ffinit_core.methods import dongsi as method_mod
+    from ffinit_core.models.factory import make_model
+    from ffinit_core.options import InitConfig
+    from ffinit_core.pipeline import initialize
+
+    asl = resolve_sequence(args.seq)
+    seq = load_sequence(asl)
+    t_frames = np.asarray(seq.frames.t_ns, dtype=np.int64)
+    lo, hi = seq.t0_ns + int(3e9), int(t_frames[-1]) - int(0.5e9)
+    want = np.linspace(lo, hi, args.windows).astype(np.int64)
+    times = [int(t_frames[np.searchsorted(t_frames, t)]) for t in want]
+    cfg_ff = InitConfig.for_dataset(seq.dataset, method="ff", model="vggt")
+    cfg_ds = InitConfig.for_dataset(seq.dataset, method="dongsi").replace(window=2.0)
+    model = _Cached(make_model(cfg_ff.model, seq, cfg_ff.seed))
+    inst = Instrument()
+    inst.wrap(base_mod, "track_frames", "track", count_frames=True)
+    inst.wrap(types_mod.CameraFrames, "load_images", "decode")
+    inst.wrap(base_mod, "preintegrate_window", "preint")
+    inst.wrap(method_mod, "dongsi_linear", "linear")
+    inst.wrap(method_mod, "refine_features", "ba")
+    del dongsi_mod, tracker_mod
+    peer = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> JSON lines
+    peer_cpu = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> attempt CPU ms
+    peer_track = defaultdict(list)  # t -> tracking CPU ms per frame (decoding included)
+    lead_ns = int((cfg_ds.window.window_s + PEER_LEAD_S) * 1e9)
+    ours = defaultdict(lambda: defaultdict(list))
+    load = [os.getloadavg()[0]]
+    for _ in range(args.rounds):
+        for t in times:
+            start = t - lead_ns
+            _, base = run_peer(args.peer, asl, t, start, False, [])
+            _, startup = run_peer(args.peer, asl, t, t, False, [])  # one frame: reading
+            frames = int(np.sum((t_frames >= start) & (t_frames <= t)))
+            peer_track[t].append(1e3 * (base - startup) / max(1, frames - 1))
+            for name, extra in PEER_CONFIGS.items():
+                line, cpu = run_peer(args.peer, asl, t, start, True, extra)
+                if line is not None:
+                    peer[name][t].append(line)
+                    peer_cpu[name][t].append(1e3 * (cpu - base))
+        for t in times:
+            initialize(seq, t, cfg_ff, model=model)  # warm: the prediction into the cache
+            initialize(seq, t, cfg_ds)
+            for _ in range(args.repeat):
+                res = initialize(seq, t, cfg_ff, model=model)
+                tm = res.timing_ms
+                ours[t]["ff"].append(tm["total"] - tm.get("prediction", 0.0))
+                ours[t]["ff_ok"].append(bool(res.success))
+                inst.reset()
+                res = initialize(seq, t, cfg_ds)
+                tm, ms = res.timing_ms, dict(inst.ms)
+                ours[t]["ds_ok"].append(bool(res.success))
+                ours[t]["ds_total"].append(tm["total"])
+                if inst.frames and "track" in ms:
+                    decode = ms.get("decode", 0.0) if args.clock == "cpu" else 0.0
+                    ours[t]["track_pf"].append((ms["track"] + decode) / inst.frames)
+                # the linear system: the second preintegration (at the chosen poses) + solve
+                if "linear" in ms:
+                    ours[t]["linsys"].append(ms["linear"] + ms.get("preint", 0.0))
+                if "ba" in ms:
+                    ours[t]["mle"].append(ms["ba"] + tm.get("covariance", 0.0))
+                for key, v in tm.items():
+                    ours[t]["stage:" + key].append(v)
+        load.append(os.getloadavg()[0])
+    _report(args, times, peer, peer_cpu, peer_track, ours, load)
+    return 0
+
+
+def _stage(line: dict, *keys: str) -> float | None:
+    """Sum of the peer's stage timers (ms) keys, None when one is missing."""
+    tm = line.get("timing_ms") or {}
+    if not all(tm.get(k) is not None for k in keys):
+        return None
+    return sum(float(tm[k]) for k in keys)
+
+
+#: (label, our key, the peer's number of one attempt line (ms, its clock), like for like)
+STAGES = (
+    ("tracking per frame", "track_pf", None, True),
+    ("linear system", "linsys", lambda ln: _stage(ln, "linsys_setup", "linsys"), True),
+    ("MLE (+ covariance)", "mle", lambda ln: _stage(ln, "mle_setup", "mle", "covariance"), True),
+    ("Dong-Si attempt", "ds_total", lambda ln: ln.get("time_ms"), False),
+)
+
+
+def _report(args, times, peer, peer_cpu, peer_track, ours, load) -> None:
+    print(f"{args.seq}: {len(times)} windows, {args.rounds} rounds (peer once, ours "
+          f"{args.repeat}x per round), {args.clock} clock, medians in ms; load average "
+          f"{min(load):.1f}-{max(load):.1f}")  # fmt: skip
+    for name in PEER_CONFIGS:
+
+        def peer_med(t: int, fn, name: str = name) -> float | None:
+            """The peer's number fn(line) at window t, median over rounds; with the CPU
+            clock scaled by the attempt's CPU / wall (its timers are wall clock)."""
+            vals = []
+            for line, cpu in zip(peer[name].get(t, []), peer_cpu[name].get(t, []), strict=True):
+                v, wall = fn(line), line.get("time_ms")
+                if v is not None and wall:
+                    vals.append(v * (cpu / wall if args.clock == "cpu" else 1.0))
+            return statistics.median(vals) if vals else None
+
+        ok = [t for t in times if peer[name].get(t) and all(ln["success"] for ln in peer[name][t])]
+        reasons = Counter(ln["reason"].split(":")[-1].strip()[:60] for t in times
+                          for ln in peer[name].get(t, []) if not ln["success"])  # fmt: skip
+        print(
+            f"\npeer '{name}' ({' '.join(PEER_CONFIGS[name]) or 'EuRoC config'}): "
+            f"{len(ok)}/{len(times)} windows succeed; failures: {dict(reasons) or 'none'}"
+        )
+        ff = [(_median(ours[t]["ff"]), peer_med(t, lambda ln: ln.get("time_ms")))
+              for t in ok if all(ours[t]["ff_ok"])]  # fmt: skip
+        ff = [(a, b) for a, b in ff if b]
+        if ff:
+            a, b = _median([x for x, _ in ff]), _median([y for _, y in ff])
+            verdict = "holds" if a / b <= TARGET_FF else "MISSED"
+            print(
+                f"  FF attempt - prediction {a:8.2f}  vs peer attempt {b:8.2f}:  ratio "
+                f"{a / b:.3f} (target <= {TARGET_FF:.2f}: {verdict}; {len(ff)} windows)"
+            )
+        print(f"  {'Dong-Si at 2 s, stage':<22}{'ours':>10}{'peer':>10}{'ours/peer':>11}")
+        for label, key, fn, like in STAGES:
+            if fn is None:  # tracking: the peer's per-frame number
+
+                def track(t: int, name: str = name) -> float | None:
+                    if args.clock == "cpu":
+                        return _median(peer_track[t])
+                    got = [ln["track_ms"] for ln in peer[name].get(t, []) if ln.get("track_ms")]
+                    return statistics.median(got) if got else None
+
+                pairs = [(_median(ours[t][key]), track(t)) for t in times]
+            else:
+                pairs = [(_median(ours[t][key]), peer_med(t, fn)) for t in times]
+            pairs = [(a, b) for a, b in pairs if np.isfinite(a) and b]
+            if not pairs:
+                print(f"  {label:<22}{'-':>10}{'-':>10}")
+                continue
+            a, b = _median([x for x, _ in pairs]), _median([y for _, y in pairs])
+            if like:
+                note = f"(target <= {TARGET_STAGE:g}: "
+                note += ("holds" if a / b <= TARGET_STAGE else "MISSED") + ")"
+            else:
+                note = "(not like for like: the peer's excludes tracking)"
+            print(f"  {label:<22}{a:>10.2f}{b:>10.2f}{a / b:>11.2f}  {note}")
+    print("\nours, Dong-Si at 2 s, the attempt's own stage times (medians):")
+    keys = sorted({k for t in times for k in ours[t] if k.startswith("stage:")})
+    print("  " + ", ".join(f"{k[6:]} {_median([_median(ours[t][k]) for t in times]):.1f}"
+                           for k in keys))  # fmt: skip
+    ds_ok = sum(all(ours[t]["ds_ok"]) for t in times)
+    ff_ok = sum(all(ours[t]["ff_ok"]) for t in times)
+    print(f"  Dong-Si successes {ds_ok}/{len(times)}; FF successes {ff_ok}/{len(times)}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
