@@ -538,7 +538,7 @@ def _defaults_hash(drop: Iterable[str] = ()) -> str:
 #: Core modules that run or explain attempts without changing one's numbers (worker pools,
 #: the counterfactual explanation and its tables): left out of the run fingerprint, so that
 #: a change there does not recompute hours of runs.
-NOT_NUMBERS = ("session_pool.py", "explain.py", "eval/engine.py", "eval/causes.py")
+NOT_NUMBERS = ("session_pool.py", "explain", "eval/engine.py", "eval/causes.py")
 
 
 @functools.cache
@@ -547,7 +547,7 @@ def run_fingerprint(track: bool) -> str:
     harness (eval/: it runs the protocol, it does not change an attempt) and tracking
     (track/), with the default options instead of options.py. A tracked run adds track/,
     eval/ and the tracking options. So merging the tracker recomputes the tracked runs only."""
-    base = code_fingerprint(skip=("track", "eval", "options.py", *NOT_NUMBERS))
+    base = code_fingerprint(skip=("track", "eval", "options", *NOT_NUMBERS))
     base += _defaults_hash(("track",))
     if track:
         base += code_fingerprint(("track", "eval"), skip=NOT_NUMBERS) + _defaults_hash()
