@@ -58,6 +58,30 @@ def _patch_argmax(c: np.ndarray, xs: np.ndarray, ys: np.ndarray):
     return best.reshape(N, -1), row.reshape(N, -1), col.reshape(N, -1)
 
 
+def max_samples(height: int, width: int, K: int, n_keyframes: int) -> int:
+    """The most samples ``sample_points`` can return on a height x width grid: one per
+    patch and at most K in each of the frames 1..N-1, whatever the prediction."""
+    xs, ys = patch_edges(height, width, K)
+    return (n_keyframes - 1) * min(K, (xs.size - 1) * (ys.size - 1))
+
+
+def refuse_unreachable(camera, n_keyframes: int, config) -> Failure | None:
+    """obs.too_few_samples before the prediction when even a prediction confident
+    everywhere cannot give config.accept.min_samples samples (K too small for the window's
+    keyframes): the model is not run for an attempt that must fail. None otherwise (and no
+    check is recorded then: sample_points records obs.too_few_samples with its count)."""
+    K, need = int(config.sampling.K), config.accept.min_samples
+    most = max_samples(int(camera.height), int(camera.width), K, int(n_keyframes))
+    if most >= need:
+        return None
+    return checks.gate(
+        "obs.too_few_samples", most, need,
+        f"K = {K} samples per frame over {n_keyframes - 1} keyframes gives at most {most} "
+        f"samples < {need}: refused before the prediction",
+        note="at most, before the prediction",
+    )  # fmt: skip
+
+
 def sample_points(prediction, camera, config) -> Samples | Failure:
     """Samples of frames 1..N-1: one per patch, at most K per frame, conf >= threshold.
 

@@ -25,6 +25,7 @@ from ffinit_core.methods.base import AttemptContext
 def feature_free_linear(ctx: AttemptContext) -> tuple[Samples, LinearSolution]:
     """The feature-free closed form on the model's points; returns (inliers, solution)."""
     cfg, res = ctx.config, ctx.result
+    ctx.check(sampling.refuse_unreachable(ctx.camera, len(ctx.window.t_ns), cfg))
     pred = ctx.prediction()
     samples = ctx.check(ctx.timed("sampling", sampling.sample_points, pred, ctx.camera, cfg))
     ctx.report("samples", samples)
