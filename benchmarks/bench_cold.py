@@ -47,7 +47,7 @@ w4, c4 = time.perf_counter(), time.process_time()
 import numba
 from ffinit_core import jit
 hits = misses = 0
-for name in jit.KERNEL_MODULES:
+for name in jit.kernel_modules():
     mod = sys.modules.get(name)
     for fn in vars(mod).values() if mod else ():
         if isinstance(fn, numba.core.registry.CPUDispatcher):

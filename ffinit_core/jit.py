@@ -19,15 +19,14 @@ Kernels are compiled with ``error_model="numpy"``: a division by zero gives inf 
 the numpy code it replaces does, not an exception.
 
 A kernel compiles one specialization per argument types (dtype, ndim, layout): callers pass
-C-contiguous float64 / int64 arrays, and every kernel module has a ``warm()`` that calls its
-kernels once on tiny inputs of those types. :func:`warm` runs them all (compiling what the
-cache lacks): the test session does it once before its workers start, so they load instead
-of compiling each.
+C-contiguous float64 / int64 arrays, and every kernel module registers (:func:`warm_up`) a
+function that calls its kernels once on tiny inputs of those types. :func:`warm` runs them
+(compiling what the cache lacks): the test session does it once before its workers start,
+so they load instead of compiling each. This module imports nothing of the project.
 """
 
 from __future__ import annotations
 
-import importlib
 import os
 import tempfile
 from collections.abc import Callable
@@ -79,11 +78,25 @@ def njit(fn: Callable[..., Any] | None = None, **options: Any):
     return numba.njit(**options)(fn)
 
 
-#: The modules holding kernels (each with a ``warm()``).
-KERNEL_MODULES = ("ffinit_core.init.ff_kernel", "ffinit_core.init.ransac_kernel")
+_WARM_UPS: list[Callable[[], None]] = []
 
 
-def warm() -> None:
-    """Compile, or load from the cache, every kernel at the argument types the code uses."""
-    for name in KERNEL_MODULES:
-        importlib.import_module(name).warm()
+def warm_up(fn: Callable[[], None]) -> Callable[[], None]:
+    """Register a kernel module's warm-up: a function that calls each of its kernels once
+    on tiny inputs of the types the code passes (decorator)."""
+    _WARM_UPS.append(fn)
+    return fn
+
+
+def kernel_modules() -> list[str]:
+    """The modules imported so far that registered a warm-up."""
+    return [fn.__module__ for fn in _WARM_UPS]
+
+
+def warm() -> list[str]:
+    """Compile, or load from the cache, every kernel of the modules imported so far (each
+    registers its warm-up when imported: import ffinit_core.pipeline first for all of
+    them); returns those modules' names."""
+    for fn in _WARM_UPS:
+        fn()
+    return kernel_modules()

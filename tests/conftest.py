@@ -81,7 +81,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     217 lines of render progress)."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
         return
-    from ffinit_core import jit
+    from ffinit_core import jit, pipeline  # noqa: F401 - the pipeline imports every kernel
     from ffinit_core.sim.samples import ensure_rendered
 
     ensure_rendered(ROOT / "sample_data" / "room1", progress=False)

@@ -21,6 +21,7 @@ CORE = Path(__file__).resolve().parents[1] / "ffinit_core"
 #: unit -> layer; a module may import its own unit or units of a lower layer.
 LAYERS = {
     "errors": 0,
+    "jit": 0,
     "types": 1,
     "options": 1,
     "camera": 2,

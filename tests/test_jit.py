@@ -75,13 +75,13 @@ def test_an_ff_attempt_uses_only_the_types_warm_compiles():
 
     from ffinit_core import jit
     from ffinit_core.options import InitConfig
-    from ffinit_core.pipeline import initialize
+    from ffinit_core.pipeline import initialize  # imports every kernel module
     from ffinit_core.session import load_sequence
     from ffinit_core.types import NS_PER_S
 
-    jit.warm()
+    modules = jit.warm()
     kernels = {}
-    for name in jit.KERNEL_MODULES:
+    for name in modules:
         mod = sys.modules[name]
         for attr in dir(mod):
             fn = getattr(mod, attr)

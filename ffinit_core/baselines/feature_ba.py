@@ -29,7 +29,10 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from ffinit_core.baselines.feature_problem import FeatureInformation, FeatureProblem
 from ffinit_core.init import checks, viba
+from ffinit_core.init.dense_lm import LMSettings, levenberg_marquardt
+from ffinit_core.init.ff_problem import poses_of
 from ffinit_core.init.landmarks import outlier_tracks
 from ffinit_core.init.records import Failure, Preintegration, RefinedSolution
 from ffinit_core.options import InitConfig
@@ -138,12 +141,26 @@ def _build(uv, valid, preint, start, L_start, calib, config, scale_px, depth, pr
             values.update(viba.X(i), previous.atPose3(viba.X(i)))
             values.update(viba.V(i), previous.atVector(viba.V(i)))
             values.update(viba.B(i), previous.atConstantBias(viba.B(i)))
-    K = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)  # normalized coordinates
-    body_P_cam = gtsam.Pose3(gtsam.Rot3(viba.orthonormal(calib.R_I_C)), calib.p_I_C)
     tracks = np.flatnonzero(valid.any(axis=1))
     for t in tracks:
         start_t = L_start[t] if previous is None else previous.atPoint3(viba.L(int(t)))
         values.insert(viba.L(int(t)), np.asarray(start_t, float))
+    if depth is not None:
+        k = 2 if depth.shift else 1
+        has = valid & np.isfinite(depth.depth)
+        for i in range(n_kf):
+            if has[:, i].any():
+                prm = depth.start[i, :k] if previous is None else previous.atVector(D(i))
+                values.insert(D(i), np.asarray(prm, float))
+    _add_visual(graph, uv, valid, calib, config, scale_px, depth, n_kf)
+    return graph, values, n_kf
+
+
+def _add_visual(graph, uv, valid, calib, config, scale_px, depth, n_kf) -> None:
+    """The projection factors of the observations in valid and the depth factors."""
+    K = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)  # normalized coordinates
+    body_P_cam = gtsam.Pose3(gtsam.Rot3(viba.orthonormal(calib.R_I_C)), calib.p_I_C)
+    for t in np.flatnonzero(valid.any(axis=1)):
         for i in np.flatnonzero(valid[t]):
             sigma = config.refine.sigma_px / float(scale_px[t, i])
             noise = viba.robust_model(gtsam.noiseModel.Isotropic.Sigma(2, sigma), config)
@@ -151,16 +168,11 @@ def _build(uv, valid, preint, start, L_start, calib, config, scale_px, depth, pr
                 uv[t, i], noise, viba.X(int(i)), viba.L(int(t)), K, False, False,
                 body_P_cam))  # fmt: skip
     if depth is not None:
-        k = 2 if depth.shift else 1
         has = valid & np.isfinite(depth.depth)
         for i in range(n_kf):
             ts = np.flatnonzero(has[:, i])
-            if ts.size == 0:
-                continue
-            prm = depth.start[i, :k] if previous is None else previous.atVector(D(i))
-            values.insert(D(i), np.asarray(prm, float))
-            graph.add(_depth_factor(i, ts, depth.depth[ts, i], depth.shift, calib, config))
-    return graph, values, n_kf
+            if ts.size:
+                graph.add(_depth_factor(i, ts, depth.depth[ts, i], depth.shift, calib, config))
 
 
 def observation_errors(values: gtsam.Values, uv, valid, calib) -> np.ndarray:
@@ -183,6 +195,121 @@ def observation_errors(values: gtsam.Values, uv, valid, calib) -> np.ndarray:
     return err
 
 
+def _inertial(preint, start, config, calib):
+    """add_inertial's factors without the gauge prior, the start values, keyframes and the
+    gauge prior's (R_p, p_p, sigma): shared by both rounds and the result's graph."""
+    inertial = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    n_kf = viba.add_inertial(inertial, values, preint, start, config, calib, gauge=False)
+    R_p = poses_of(values, n_kf)[0][0]  # orthonormal(start.R_G_Ii[0]), as the gauge prior
+    gauge = (R_p, np.asarray(start.p_G_Ii[0], float), config.refine.prior_yaw_pos_sigma)
+    return inertial, values, n_kf, gauge
+
+
+def _dense_round(uv, valid, inertial, L_start, calib, config, scale_px, depth, previous,
+                 on_iteration):  # fmt: skip
+    """One round of the VI-BA by the dense solver (baselines/feature_problem.py) on the
+    observations in valid: (problem, solved state, LM result, tracks [T'] of its
+    landmarks). inertial: _inertial's; previous: the (problem, state, tracks) of the round
+    before (its solution is the start)."""
+    inertial, values, n_kf, gauge = inertial
+    tracks = np.flatnonzero(valid.any(axis=1))
+    landmark = np.full(valid.shape[0], -1, np.int64)
+    landmark[tracks] = np.arange(tracks.size)
+    obs_t, obs_i = np.nonzero(valid[tracks])
+    sigma = config.refine.sigma_px / scale_px[tracks[obs_t], obs_i]
+    dep, prm = None, np.zeros((n_kf, 2))
+    if depth is not None:
+        k = 2 if depth.shift else 1
+        has = valid & np.isfinite(depth.depth)
+        has_prm = has.any(axis=0)
+        d_t, d_i = np.nonzero(has[tracks])
+        dep = (d_t, d_i, depth.depth[tracks[d_t], d_i], depth.shift,
+               config.baselines.depth_sigma, has_prm)  # fmt: skip
+        prm[:, :k] = depth.start[:, :k]
+    L0 = np.asarray(L_start, float)[tracks]
+    if previous is not None:
+        _, before, before_tracks = previous
+        values = gtsam.Values(before.values)
+        L0 = before.L[np.searchsorted(before_tracks, tracks)]
+        prm = before.prm.copy()
+    rc = config.refine
+    obs_uv = uv[tracks[obs_t], obs_i]
+    problem = FeatureProblem(inertial, n_kf, gauge, obs_t, obs_i, obs_uv, sigma, calib,
+                             rc.robust_loss, rc.robust_k, tracks.size, dep)  # fmt: skip
+    settings = LMSettings(rel_tol=rc.lm_rel_tol, max_iterations=rc.lm_max_iterations)
+    hook = None if on_iteration is None else viba.lm_iteration_hook(on_iteration)
+    res = levenberg_marquardt(problem, problem.initial_state(values, L0, prm), settings, hook)
+    return problem, res.state, res, tracks
+
+
+def _dense_errors(problem, state, tracks, shape) -> np.ndarray:
+    """observation_errors [T, N] of a dense round (NaN where not observed)."""
+    err = np.full(shape, np.nan)
+    err[tracks[problem.obs[0]], problem.obs[1]] = problem.observation_errors(state)
+    return err
+
+
+def _dense_values(problem, state, tracks, depth) -> gtsam.Values:
+    """The solution as gtsam Values: X, V, B, every landmark L(t), the depth parameters."""
+    values = gtsam.Values(state.values)
+    for j, t in enumerate(tracks.tolist()):
+        values.insert(viba.L(int(t)), state.L[j])
+    if depth is not None:
+        k = 2 if depth.shift else 1
+        for i in problem.prm_keys.tolist():
+            values.insert(D(int(i)), np.asarray(state.prm[i, :k], float))
+    return values
+
+
+def _refine_dense(uv, valid, preint, start, landmarks_G, calib, config, scale_px, depth,
+                  n_min, on_iteration):  # fmt: skip
+    """refine_features' two rounds with the dense solver: (valid, outcome, graph,
+    information)."""
+    shared = _inertial(preint, start, config, calib)
+    args = (shared, landmarks_G, calib, config, scale_px, depth)
+    rnd = _dense_round(uv, valid, *args, None, on_iteration)
+    err = _dense_errors(rnd[0], rnd[1], rnd[3], valid.shape) * scale_px
+    bad = outlier_tracks(err, config)
+    if np.any(bad) and int((valid.any(axis=1) & ~bad).sum()) >= n_min:
+        valid = valid & ~bad[:, None]
+        rnd = _dense_round(uv, valid, *args, (rnd[0], rnd[1], rnd[3]), on_iteration)
+    problem, state, res, tracks = rnd
+    vals = _dense_values(problem, state, tracks, depth)
+    rc = config.refine
+    outcome = viba.LMOutcome(vals, res.iterations, res.iterations < rc.lm_max_iterations,
+                             res.error)  # fmt: skip
+
+    def build() -> gtsam.NonlinearFactorGraph:  # add_inertial's order: the gauge prior first
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(viba.gauge_prior_factor(*shared[3][:2], shared[3][2], is_rotation=True))
+        graph.push_back(shared[0])
+        _add_visual(graph, uv, valid, calib, config, scale_px, depth, shared[2])
+        return graph
+
+    graph = LazyGraph(build)
+    return valid, outcome, graph, FeatureInformation(graph, vals, problem, state)
+
+
+class LazyGraph:
+    """The result's gtsam factor graph, built on first use: the covariance stage reads the
+    dense solver's information instead, so only a caller that swaps it in, or inspects it,
+    pays for its ~300 Python-built factors. Attributes are the graph's (``.graph`` is the
+    gtsam object itself, e.g. for gtsam.Marginals)."""
+
+    def __init__(self, build):
+        self._build, self._graph = build, None
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        if self._graph is None:
+            self._graph = self._build()
+        return self._graph
+
+    def __getattr__(self, name: str):
+        return getattr(self.graph, name)
+
+
 def refine_features(
     method: str,
     uv: np.ndarray,
@@ -195,8 +322,13 @@ def refine_features(
     depth: DepthFactors | None = None,
     metric: bool = True,
     on_iteration: viba.IterationHook | None = None,
+    solver: str = "dense",
 ) -> FeatureBA | Failure:
     """Levenberg-Marquardt over the states, landmarks (and depth parameters).
+
+    solver "dense" (default): init/dense_lm.py on baselines/feature_problem.py, gtsam's LM
+    step for step; "gtsam": gtsam's LevenbergMarquardtOptimizer on the graph (the
+    reference). Either way the result carries the gtsam graph and values.
 
     uv [T,N,2] normalized observations at the N states (NaN: none); start: the starting
     states (anything with R_G_Ii, p_G_Ii, v_G_Ii [N], e.g. a LinearSolution) in G;
@@ -218,24 +350,40 @@ def refine_features(
     )
     if fail is not None:
         return fail
+    if solver not in ("dense", "gtsam"):
+        raise ValueError(f"refine_features: solver must be 'dense' or 'gtsam', got {solver!r}")
+    n_kf = int(np.asarray(start.R_G_Ii).shape[0])
+    information = None
     try:
-        graph, values, n_kf = _build(uv, valid, preint, start, landmarks_G, calib, config,
-                                     scale_px, depth, None)  # fmt: skip
-        outcome = viba.solve_lm(graph, values, config, on_iteration)
-        err = observation_errors(outcome.values, uv, valid, calib) * scale_px
-        bad = outlier_tracks(err, config)
-        if np.any(bad) and int((valid.any(axis=1) & ~bad).sum()) >= n_min:
-            valid = valid & ~bad[:, None]
+        if solver == "dense":
+            valid, outcome, graph, information = _refine_dense(
+                uv, valid, preint, start, landmarks_G, calib, config, scale_px, depth, n_min,
+                on_iteration,
+            )  # fmt: skip
+        else:
             graph, values, n_kf = _build(uv, valid, preint, start, landmarks_G, calib, config,
-                                         scale_px, depth, outcome.values)  # fmt: skip
+                                         scale_px, depth, None)  # fmt: skip
             outcome = viba.solve_lm(graph, values, config, on_iteration)
+            err = observation_errors(outcome.values, uv, valid, calib) * scale_px
+            bad = outlier_tracks(err, config)
+            if np.any(bad) and int((valid.any(axis=1) & ~bad).sum()) >= n_min:
+                valid = valid & ~bad[:, None]
+                graph, values, n_kf = _build(uv, valid, preint, start, landmarks_G, calib,
+                                             config, scale_px, depth, outcome.values)  # fmt: skip
+                outcome = viba.solve_lm(graph, values, config, on_iteration)
     except RuntimeError as exc:
         return Failure("nl", "nl.solver", f"Levenberg-Marquardt failed: {exc}")
-    err = observation_errors(outcome.values, uv, valid, calib) * scale_px
+    if information is not None:
+        problem, state = information.problem, information.state
+        tracks = np.flatnonzero(valid.any(axis=1))
+        err = _dense_errors(problem, state, tracks, valid.shape) * scale_px
+    else:
+        err = observation_errors(outcome.values, uv, valid, calib) * scale_px
     mean_px = float(np.mean(err[valid])) if np.any(valid) else float("nan")
     refined = viba.refined_solution(method, outcome, n_kf, np.array([1.0]), mean_px, graph,
                                     config.gravity)  # fmt: skip
     refined.metric = metric
+    refined.information = information
     kept = valid.any(axis=1)
     L = np.full((uv.shape[0], 3), np.nan)
     for t in np.flatnonzero(kept):

@@ -49,6 +49,9 @@ class DenseProblem(Protocol):
     def retract(self, state: Any, delta: np.ndarray) -> Any:
         """state (+) delta."""
 
+    # optional: solve_damped(H, g, damping) -> d or None, a solver exploiting the problem's
+    # structure (the module's solve_damped otherwise)
+
 
 @dataclass(frozen=True)
 class LMSettings:
@@ -96,6 +99,7 @@ def levenberg_marquardt(
     iteration_hook(iterations, cost before, cost after) is called after every outer
     iteration, as gtsam calls ``LevenbergMarquardtParams.iterationHook`` (iterations: the
     accepted steps so far); an exception it raises ends the solve and propagates."""
+    solve = getattr(problem, "solve_damped", solve_damped)
     error = float(problem.error(state))
     lam = settings.lambda_initial
     iterations = linearizations = evaluations = 0
@@ -108,7 +112,7 @@ def levenberg_marquardt(
         linearizations += 1
         diag = np.minimum(np.maximum(H.diagonal(), settings.min_diagonal), settings.max_diagonal)
         while True:  # the inner loop over lambda (gtsam's tryLambda)
-            delta = solve_damped(H, g, lam * diag)
+            delta = solve(H, g, lam * diag)
             success = stop = False
             if delta is not None:
                 lin_change = float(delta @ g - 0.5 * (delta @ (H @ delta)))

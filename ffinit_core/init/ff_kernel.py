@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ffinit_core.jit import njit
+from ffinit_core.jit import njit, warm_up
 
 LOSS_NONE, LOSS_CAUCHY, LOSS_HUBER = 0, 1, 2
 LOSS_CODES = {"none": LOSS_NONE, "cauchy": LOSS_CAUCHY, "huber": LOSS_HUBER}
@@ -279,8 +279,9 @@ def add_gram(aug, J, cols):
             aug[cols[a], cols[c]] += v
 
 
+@warm_up
 def warm() -> None:
-    """Every kernel once, at the types FFProblem passes (jit.warm)."""
+    """Every kernel once, at the types FFProblem passes (jit.warm_up)."""
     F, m, n_s, n_kf = 1, 2, 4, 2
     R = np.tile(np.eye(3), (n_kf, 1, 1))
     p, s = np.zeros((n_kf, 3)), np.ones(n_s)

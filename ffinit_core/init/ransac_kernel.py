@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from ffinit_core.jit import njit
+from ffinit_core.jit import njit, warm_up
 
 N_STATE = 7
 _BLOCK = 4  # [s, v]: eliminated before the 3x3 problem in g
@@ -385,6 +385,7 @@ def local_refit(outer, rhs, A, b, depth_A, depth_b, has_depth, mask, gravity, la
     return mask, x, has_x
 
 
+@warm_up
 def warm() -> None:
     """Every kernel once, at the types ransac.py passes (jit.warm)."""
     rng = np.random.default_rng(0)
