@@ -1,15 +1,18 @@
 """FF and our Dong-Si against OpenVINS's initializer (ov_init) on the same windows of one
 twin: the attempt, and Dong-Si stage by stage.
 
-    python benchmarks/bench_peer.py [--seq twin_V1_02] [--windows 12] [--rounds 2]
+    python benchmarks/bench_peer.py [--seq twin_V1_02] [--stretches 4] [--stretch 0.5]
+           [--rounds 2] [--repeat 2] [--clock cpu|wall]
            [--peer /tmp/peer_openvins_build/build_peer/ovinit_asl]
 
 The peer is the unmodified OpenVINS dynamic initializer (``ovinit_asl``, README in
 shared/peer_openvins; skipped with a message when it is not built) on the twin's rendered
 ASL folder (the same images and IMU our code reads), its EuRoC defaults (2 s window, 50 KLT
-features). Per window and round it runs over the frames from PEER_LEAD_S before the
-window's start to its end (``--start-ns``, ``--end-ns``: its tracker's history), once
-without an attempt and once per configuration attempting at the window's end: ``repro`` =
+features). The windows end at every frame of --stretches stretches of --stretch seconds
+spread over the twin. Per stretch and round the peer runs over the frames from
+PEER_LEAD_S before its first window's start to its last frame (``--start-ns``,
+``--end-ns``: its tracker's history), once without attempts and once per configuration
+attempting at every window end of the stretch (``--at-file``): ``repro`` =
 ``--mle-threads 1 --mle-max-time 100`` (Ceres single-threaded, no time limit:
 bit-reproducible) and ``default`` (6 MLE threads, 0.05 s limit). An attempt line has
 ``time_ms`` (the wall time of ``DynamicInitializer::initialize``; tracking is not in it)
@@ -21,10 +24,11 @@ feed_new_camera`` of that frame, decoding not included).
 Clocks (``--clock``): ``cpu`` (default; on a machine shared with other jobs wall times move
 3-10x with the load) or ``wall``. With ``cpu`` our timers read this process's CPU time; the
 peer's CPU comes from the operating system (``getrusage`` of its process tree, forked
-attempt included): an attempt's CPU is the run with it minus the run without it, its stages
-are its wall timers times that attempt's CPU / wall, its tracking per frame the run without
-attempt minus a run over the window's last frame alone (reading the data), over the frames
-in between (image decoding included, so ours includes decoding then too). With
+attempts included): the CPU of a stretch's attempts is the run with them minus the run
+without; an attempt's CPU (and its stages') is its wall timers times that run's attempt CPU
+/ attempt wall (its initializer runs single-threaded in ``repro``); its tracking per frame
+is the run without attempts minus a run over the last frame alone (reading the data), over
+the frames in between (image decoding included, so ours includes decoding then too). With
 ``wall`` the peer's own timers and ``track_ms`` are used as printed.
 
 Ours, in this process, each attempt run once untimed first, then timed --repeat times
@@ -42,8 +46,8 @@ Ours, in this process, each attempt run once untimed first, then timed --repeat 
   beside them).
 
 Medians over rounds per window, then over the windows where both ran (the FF ratio: where
-both succeed). Rounds alternate peer and ours; machines and load differ, so only the
-ratios carry over.
+both succeed; every window is an attempt of both). Rounds alternate peer and ours;
+machines and load differ, so only the ratios carry over.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -69,18 +74,24 @@ PEER_LEAD_S = 1.0
 TARGET_FF, TARGET_STAGE = 0.10, 1.5
 
 
-def run_peer(peer: Path, asl: Path, t_ns: int, start_ns: int, attempt: bool, extra: list[str]):
-    """(the peer's JSON line of its attempt at t_ns or None, CPU seconds of its process
-    tree) for a run over the frames from start_ns to t_ns, attempting at t_ns or not."""
-    at = t_ns if attempt else t_ns + 1  # no frame at t + 1 ns: no attempt
+def run_peer(peer: Path, asl: Path, start_ns: int, end_ns: int, at_ns: list[int],
+             extra: list[str]) -> tuple[dict[int, dict], float]:  # fmt: skip
+    """({attempt t_ns: the peer's JSON line}, CPU seconds of its process tree, forked
+    attempts included) for a run over the frames from start_ns to end_ns attempting at the
+    frames at_ns (none: end_ns + 1)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
+        f.write("\n".join(str(t) for t in (at_ns or [end_ns + 1])))
     cmd = [str(peer), "--dataset", str(asl), "--start-ns", str(start_ns), "--end-ns",
-           str(t_ns), "--at-ns", str(at), "--quiet", *extra]  # fmt: skip
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+           str(end_ns), "--at-file", f.name, "--quiet", *extra]  # fmt: skip
+    try:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=3600)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    finally:
+        os.unlink(f.name)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     lines = [json.loads(ln) for ln in out.stdout.splitlines() if ln.startswith("{")]
-    return (lines[0] if lines else None), cpu
+    return {int(ln["t_ns"]): ln for ln in lines}, cpu
 
 
 class Instrument:
@@ -117,7 +128,8 @@ def _median(v) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seq", default="twin_V1_02")
-    ap.add_argument("--windows", type=int, default=12)
+    ap.add_argument("--stretches", type=int, default=4, help="stretches of attempts")
+    ap.add_argument("--stretch", type=float, default=0.5, help="s of attempts per stretch")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
@@ -147,11 +159,16 @@ def main(argv: list[str] | None = None) -> int:
     asl = resolve_sequence(args.seq)
     seq = load_sequence(asl)
     t_frames = np.asarray(seq.frames.t_ns, dtype=np.int64)
-    lo, hi = seq.t0_ns + int(3e9), int(t_frames[-1]) - int(0.5e9)
-    want = np.linspace(lo, hi, args.windows).astype(np.int64)
-    times = [int(t_frames[np.searchsorted(t_frames, t)]) for t in want]
     cfg_ff = InitConfig.for_dataset(seq.dataset, method="ff", model="vggt")
     cfg_ds = InitConfig.for_dataset(seq.dataset, method="dongsi").replace(window=2.0)
+    lead_ns = int((cfg_ds.window.window_s + PEER_LEAD_S) * 1e9)
+    starts = np.linspace(seq.t0_ns + lead_ns, int(t_frames[-1]) - int((args.stretch + 0.5) * 1e9),
+                         args.stretches).astype(np.int64)  # fmt: skip
+    stretches = []  # (first frame time, attempt frame times)
+    for t in starts:
+        at = t_frames[(t_frames >= t) & (t_frames < t + int(args.stretch * 1e9))]
+        stretches.append((int(at[0]), [int(x) for x in at]))
+    times = [t for _, at in stretches for t in at]
     model = _Cached(make_model(cfg_ff.model, seq, cfg_ff.seed))
     inst = Instrument()
     inst.wrap(base_mod, "track_frames", "track", count_frames=True)
@@ -161,23 +178,25 @@ def main(argv: list[str] | None = None) -> int:
     inst.wrap(method_mod, "refine_features", "ba")
     del dongsi_mod, tracker_mod
     peer = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> JSON lines
-    peer_cpu = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> attempt CPU ms
+    peer_k = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> CPU / wall of its run
     peer_track = defaultdict(list)  # t -> tracking CPU ms per frame (decoding included)
-    lead_ns = int((cfg_ds.window.window_s + PEER_LEAD_S) * 1e9)
     ours = defaultdict(lambda: defaultdict(list))
     load = [os.getloadavg()[0]]
     for _ in range(args.rounds):
-        for t in times:
-            start = t - lead_ns
-            _, base = run_peer(args.peer, asl, t, start, False, [])
-            _, startup = run_peer(args.peer, asl, t, t, False, [])  # one frame: reading
-            frames = int(np.sum((t_frames >= start) & (t_frames <= t)))
-            peer_track[t].append(1e3 * (base - startup) / max(1, frames - 1))
+        for first, at in stretches:
+            start, end = first - lead_ns, at[-1]
+            _, base = run_peer(args.peer, asl, start, end, [], [])
+            _, startup = run_peer(args.peer, asl, end, end, [], [])  # one frame: reading
+            frames = int(np.sum((t_frames >= start) & (t_frames <= end)))
+            for t in at:
+                peer_track[t].append(1e3 * (base - startup) / max(1, frames - 1))
             for name, extra in PEER_CONFIGS.items():
-                line, cpu = run_peer(args.peer, asl, t, start, True, extra)
-                if line is not None:
+                lines, cpu = run_peer(args.peer, asl, start, end, at, extra)
+                wall = sum(float(ln.get("time_ms") or 0.0) for ln in lines.values())
+                k = 1e3 * (cpu - base) / wall if wall > 0 else float("nan")
+                for t, line in lines.items():
                     peer[name][t].append(line)
-                    peer_cpu[name][t].append(1e3 * (cpu - base))
+                    peer_k[name][t].append(k)
         for t in times:
             initialize(seq, t, cfg_ff, model=model)  # warm: the prediction into the cache
             initialize(seq, t, cfg_ds)
@@ -202,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 for key, v in tm.items():
                     ours[t]["stage:" + key].append(v)
         load.append(os.getloadavg()[0])
-    _report(args, times, peer, peer_cpu, peer_track, ours, load)
+    _report(args, times, peer, peer_k, peer_track, ours, load)
     return 0
 
 
@@ -223,8 +242,9 @@ STAGES = (
 )
 
 
-def _report(args, times, peer, peer_cpu, peer_track, ours, load) -> None:
-    print(f"{args.seq}: {len(times)} windows, {args.rounds} rounds (peer once, ours "
+def _report(args, times, peer, peer_k, peer_track, ours, load) -> None:
+    print(f"{args.seq}: {len(times)} windows ({args.stretches} stretches of {args.stretch:g} s, "
+          f"every frame), {args.rounds} rounds (peer once, ours "
           f"{args.repeat}x per round), {args.clock} clock, medians in ms; load average "
           f"{min(load):.1f}-{max(load):.1f}")  # fmt: skip
     for name in PEER_CONFIGS:
@@ -233,10 +253,10 @@ def _report(args, times, peer, peer_cpu, peer_track, ours, load) -> None:
             """The peer's number fn(line) at window t, median over rounds; with the CPU
             clock scaled by the attempt's CPU / wall (its timers are wall clock)."""
             vals = []
-            for line, cpu in zip(peer[name].get(t, []), peer_cpu[name].get(t, []), strict=True):
-                v, wall = fn(line), line.get("time_ms")
-                if v is not None and wall:
-                    vals.append(v * (cpu / wall if args.clock == "cpu" else 1.0))
+            for line, k in zip(peer[name].get(t, []), peer_k[name].get(t, []), strict=True):
+                v = fn(line)
+                if v is not None:
+                    vals.append(v * (k if args.clock == "cpu" else 1.0))
             return statistics.median(vals) if vals else None
 
         ok = [t for t in times if peer[name].get(t) and all(ln["success"] for ln in peer[name][t])]

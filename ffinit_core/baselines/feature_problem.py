@@ -199,7 +199,8 @@ class FeatureProblem:
         if not kern.schur_reduce(H, g, damping, self.n_x, ptr, rows, self._Cinv, self._S,
                                  self._s):  # fmt: skip
             return None
-        _, dx, info = lapack.dposv(self._S, self._s, lower=False)
+        _, dx, info = lapack.dposv(self._S, self._s, lower=False, overwrite_a=True,
+                                   overwrite_b=True)  # fmt: skip
         if info != 0 or not math.isfinite(dx.sum()):
             return None
         out = np.empty(self.dim)

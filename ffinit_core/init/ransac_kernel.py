@@ -309,17 +309,40 @@ def classify(A, b, depth_A, depth_b, has_depth, x, tau, min_depth, max_angle, in
 @njit
 def score_hypotheses(A, b, depth_A, depth_b, has_depth, X, tau, min_depth, max_angle):
     """Per hypothesis: inliers [B, M], residual norms [B, M], inlier count [B] and mean
-    inlier residual [B] (inf without inliers): ransac._scores of inlier_mask."""
-    B, M = X.shape[0], A.shape[0] // 2
+    inlier residual [B] (inf without inliers): ransac._scores of inlier_mask. The same
+    arithmetic per (hypothesis, sample) as classify, the hypotheses in the inner loop."""
+    B, M, n = X.shape[0], A.shape[0] // 2, X.shape[1]
+    XT = np.ascontiguousarray(X.T)
     inl = np.empty((B, M), np.bool_)
     res = np.empty((B, M))
-    cnt = np.empty(B, np.int64)
+    cnt = np.zeros(B, np.int64)
+    total = np.zeros(B)
+    r0, r1, z = np.empty(B), np.empty(B), np.empty(B)
+    for k in range(M):
+        for h in range(B):
+            r0[h] = -b[2 * k]
+            r1[h] = -b[2 * k + 1]
+            z[h] = -depth_b[k]
+        for c in range(n):
+            a0, a1, ad = A[2 * k, c], A[2 * k + 1, c], depth_A[k, c]
+            for h in range(B):
+                x = XT[c, h]
+                r0[h] += a0 * x
+                r1[h] += a1 * x
+                z[h] += ad * x
+        for h in range(B):
+            rk = math.sqrt(r0[h] * r0[h] + r1[h] * r1[h])
+            res[h, k] = rk
+            ok = rk < tau
+            if ok and has_depth:
+                ok = z[h] > min_depth and rk < max_angle * z[h]
+            inl[h, k] = ok
+            if ok:
+                cnt[h] += 1
+                total[h] += rk
     mean = np.empty(B)
     for h in range(B):
-        c, total = classify(A, b, depth_A, depth_b, has_depth, X[h], tau, min_depth,
-                            max_angle, inl[h], res[h])  # fmt: skip
-        cnt[h] = c
-        mean[h] = total / c if c > 0 else np.inf
+        mean[h] = total[h] / cnt[h] if cnt[h] > 0 else np.inf
     return inl, res, cnt, mean
 
 
