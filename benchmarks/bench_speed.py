@@ -172,12 +172,17 @@ def _keep_renders(tree: Path, kept: Path) -> None:
 @contextlib.contextmanager
 def old_tree(rev: str, prefix: str = "ffinit-bench-") -> Iterator[Path]:
     """REV checked out in a temporary git worktree (``<tmp>/old``) with rendered samples
-    linked in (_link_renders); on exit the renders it made are kept for the next run of the
-    same commit and the worktree is removed. The benchmarks' ``--against REV`` use it."""
+    linked in (_link_renders) and ``<tmp>/shared`` the project's shared data (the twins'
+    specs read ground truth there, relative to their folder); on exit the renders it made
+    are kept for the next run of the same commit and the worktree is removed. The
+    benchmarks' ``--against REV`` use it."""
     tree = Path(tempfile.mkdtemp(prefix=prefix)) / "old"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), rev],
                    check=True)  # fmt: skip
     kept = _renders_cache(rev)
+    shared = ROOT.parent / "shared"  # the samples' specs name ../../../shared/data files
+    if shared.is_dir():
+        (tree.parent / "shared").symlink_to(shared, target_is_directory=True)
     try:
         _link_renders(tree, kept)
         yield tree
