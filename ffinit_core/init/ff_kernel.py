@@ -268,6 +268,31 @@ def reprojection_normal(R, p, s, ds, frames, counts, q, fw, neg_fw, neg_czw, reg
 
 
 @njit
+def residual_norms(R, p, s, frames, counts, q, f2, c_minus_z, region, R_C_I, p_I_C, t_IC):
+    """|r| in pixels (unweighted) of every sample, in the rows' sorted order (frame slot by
+    slot, samples in order): sqrt of the squared pixel residuals f π(p_C) + c - z."""
+    M, dC, t = np.empty((3, 3)), np.empty(3), np.empty(3)
+    total = 0
+    for f in range(frames.shape[0]):
+        total += counts[f]
+    out = np.empty(total)
+    o = 0
+    for f in range(frames.shape[0]):
+        _frame_transform(R, p, frames[f], R_C_I, p_I_C, t_IC, M, dC, t)
+        for j in range(counts[f]):
+            q0, q1, q2 = q[f, 0, j], q[f, 1, j], q[f, 2, j]
+            sk = s[region[f, j]]
+            iz = 1.0 / (sk * (M[2, 0] * q0 + M[2, 1] * q1 + M[2, 2] * q2) + t[2])
+            x = (sk * (M[0, 0] * q0 + M[0, 1] * q1 + M[0, 2] * q2) + t[0]) * iz
+            y = (sk * (M[1, 0] * q0 + M[1, 1] * q1 + M[1, 2] * q2) + t[1]) * iz
+            r0 = x * f2[0] + c_minus_z[f, 0, j]
+            r1 = y * f2[1] + c_minus_z[f, 1, j]
+            out[o] = math.sqrt(r0 * r0 + r1 * r1)
+            o += 1
+    return out
+
+
+@njit
 def add_gram(aug, J, cols):
     """aug[cols, cols] += J' J (J [R, len(cols)], cols distinct)."""
     n = cols.shape[0]
@@ -294,3 +319,4 @@ def warm() -> None:
     reprojection_normal(R, p, s, s, frames, counts, q, fw, fw, fw, region, *geom, LOSS_CAUCHY,
                         1.0, n_s, 15, aug)  # fmt: skip
     add_gram(aug, np.ones((2, 3)), np.arange(3, dtype=np.int64))
+    residual_norms(R, p, s, frames, counts, q, np.ones(2), fw, region, *geom)

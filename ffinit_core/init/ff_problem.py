@@ -151,6 +151,8 @@ class FFProblem:
         self._fw = np.ascontiguousarray(rows.fw)
         self._neg_fw = np.ascontiguousarray(rows.neg_fw)
         self._neg_czw = np.ascontiguousarray(rows.neg_czw)
+        self._f2 = np.ascontiguousarray(rows.f2.reshape(2), float)
+        self._c_minus_z = np.ascontiguousarray(rows.c_minus_z)
         self._geom = tuple(
             np.ascontiguousarray(a, float) for a in (rows.R_C_I, rows.p_I_C, rows.t_IC)
         )
@@ -231,8 +233,10 @@ class FFProblem:
     def residual_norms(self, state: FFState) -> np.ndarray:
         """Reprojection error norm of every sample [M] (pixels, unweighted), in the rows'
         sorted order (rows.row_frame, rows.row_region give each one's keyframe and region)."""
-        at = self.rows.evaluate(state.R, state.p, self._evaluate(state).s)
-        return np.linalg.norm(self.rows.sorted_residuals(at), axis=1)
+        return ff_kernel.residual_norms(
+            *self._reprojection_args(state, self._evaluate(state).s), self._f2,
+            self._c_minus_z, self._region, *self._geom,
+        )  # fmt: skip
 
 
 @dataclass
