@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     from ffinit_core.features import tracker as tracker_mod
     from ffinit_core.io.catalog import load_sequence, resolve_sequence
     from ffinit_core.methods import base as base_mod
-    from ffinit_core.methods import dongsi as method_mod
+    from ffinit_core.methods import stages as stages_mod
     from ffinit_core.models.factory import make_model
     from ffinit_core.options import InitConfig
     from ffinit_core.pipeline import initialize
@@ -174,8 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     inst.wrap(base_mod, "track_frames", "track", count_frames=True)
     inst.wrap(types_mod.CameraFrames, "load_images", "decode")
     inst.wrap(base_mod, "preintegrate_window", "preint")
-    inst.wrap(method_mod, "dongsi_linear", "linear")
-    inst.wrap(method_mod, "refine_features", "ba")
+    inst.wrap(stages_mod, "dongsi_linear", "linear")
+    inst.wrap(stages_mod, "refine_features", "ba")
     del dongsi_mod, tracker_mod
     peer = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> JSON lines
     peer_k = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> CPU / wall of its run

@@ -32,20 +32,18 @@ def main(argv: list[str] | None = None) -> int:
     import ffinit_core.sim  # noqa: F401 - registers the sample renderer
     from ffinit_core.baselines import feature_ba
     from ffinit_core.io.catalog import load_sequence
-    from ffinit_core.methods import dep_ab, dep_const, dongsi, lc
+    from ffinit_core.methods import stages
     from ffinit_core.options import InitConfig
     from ffinit_core.pipeline import initialize
 
-    modules = {"dongsi": dongsi, "dep_ab": dep_ab, "dep_const": dep_const, "lc": lc}
     calls: dict[str, list] = defaultdict(list)
-    for name, mod in modules.items():
 
-        def spy(*a, _name=name, **k):
-            k.pop("on_iteration", None)
-            calls[_name].append((a, k))
-            return feature_ba.refine_features(*a, **k)
+    def spy(*a, **k):  # the methods' feature VI-BA: stages.feature_refinement's call
+        k.pop("on_iteration", None)
+        calls[a[0]].append((a, k))  # a[0]: the method's name
+        return feature_ba.refine_features(*a, **k)
 
-        mod.refine_features = spy
+    stages.refine_features = spy
     rows = defaultdict(lambda: defaultdict(list))
     for seq_name in args.seqs.split(","):
         seq = load_sequence(seq_name)

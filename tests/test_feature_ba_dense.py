@@ -24,27 +24,27 @@ REL = 1e-6
 @pytest.fixture(scope="module")
 def calls():
     """{method: [(args, kwargs) of refine_features]} on three room1 windows."""
-    from ffinit_core.methods import dep_ab, dep_const, dongsi
+    from ffinit_core.methods import stages
     from ffinit_core.pipeline import initialize
     from ffinit_core.session import load_sequence
 
     seq = load_sequence("room1")
     got: dict[str, list] = {}
-    for name, mod in (("dongsi", dongsi), ("dep_ab", dep_ab), ("dep_const", dep_const)):
-        original = mod.refine_features
+    original = stages.refine_features
 
-        def spy(*args, _name=name, _fn=original, **kwargs):
-            kwargs.pop("on_iteration", None)
-            got.setdefault(_name, []).append((args, kwargs))
-            return _fn(*args, **kwargs)
+    def spy(*args, **kwargs):  # args[0]: the method's name
+        kwargs.pop("on_iteration", None)
+        got.setdefault(args[0], []).append((args, kwargs))
+        return original(*args, **kwargs)
 
-        mod.refine_features = spy
-        try:
+    stages.refine_features = spy
+    try:
+        for name in ("dongsi", "dep_ab", "dep_const"):
             cfg = InitConfig.for_dataset(seq.dataset, method=name, model="vggt")
             for t_s in (8.0, 16.0, 24.0):
                 initialize(seq, seq.t0_ns + int(t_s * NS_PER_S), cfg)
-        finally:
-            mod.refine_features = original
+    finally:
+        stages.refine_features = original
     assert all(len(got.get(m, [])) >= 2 for m in ("dongsi", "dep_ab", "dep_const")), got.keys()
     return got
 
