@@ -40,7 +40,9 @@ Ours, in this process, each attempt run once untimed first, then timed --repeat 
   continuous tracker over the window's frames (``track_frames``, with ``cpu`` plus the
   frames' decoding) / frames; ``linear system`` = the preintegration at the chosen pose times +
   ``dongsi_linear`` (peer: linsys_setup + linsys); ``MLE`` = the feature VI-BA
-  (``refine_features``) + the covariance stage (peer: mle_setup + mle + covariance).
+  (``refine_features``, its default solver gtsam) + the covariance stage (peer: mle_setup +
+  mle + covariance); ``MLE, dense solver``: the same call repeated with
+  ``solver="dense"`` (the opt-in solver; its result is dropped) + the covariance stage.
   Target: each <= 1.5x the peer's. The functions are timed by wrapping the names the method
   module calls (benchmark-only instrumentation; the attempt's own stage times are printed
   beside them).
@@ -115,6 +117,21 @@ class Instrument:
 
         setattr(module, name, timed)
 
+    def also(self, module, name: str, key: str, **extra) -> None:
+        """After each call of module.name, time the same call again with extra keywords
+        (its result is dropped: the attempt goes on with the first)."""
+        fn = getattr(module, name)
+
+        def timed(*args, **kwargs):
+            out = fn(*args, **kwargs)
+            kwargs.pop("on_iteration", None)
+            t0 = time.perf_counter()
+            fn(*args, **kwargs, **extra)
+            self.ms[key] += 1e3 * (time.perf_counter() - t0)
+            return out
+
+        setattr(module, name, timed)
+
     def reset(self) -> None:
         self.ms.clear()
         self.frames = 0
@@ -176,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     inst.wrap(base_mod, "preintegrate_window", "preint")
     inst.wrap(stages_mod, "dongsi_linear", "linear")
     inst.wrap(stages_mod, "refine_features", "ba")
+    inst.also(stages_mod, "refine_features", "ba_dense", solver="dense")
     del dongsi_mod, tracker_mod
     peer = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> JSON lines
     peer_k = {name: defaultdict(list) for name in PEER_CONFIGS}  # t -> CPU / wall of its run
@@ -218,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
                     ours[t]["linsys"].append(ms["linear"] + ms.get("preint", 0.0))
                 if "ba" in ms:
                     ours[t]["mle"].append(ms["ba"] + tm.get("covariance", 0.0))
+                if "ba_dense" in ms:
+                    ours[t]["mle_dense"].append(ms["ba_dense"] + tm.get("covariance", 0.0))
                 for key, v in tm.items():
                     ours[t]["stage:" + key].append(v)
         load.append(os.getloadavg()[0])
@@ -238,6 +258,12 @@ STAGES = (
     ("tracking per frame", "track_pf", None, True),
     ("linear system", "linsys", lambda ln: _stage(ln, "linsys_setup", "linsys"), True),
     ("MLE (+ covariance)", "mle", lambda ln: _stage(ln, "mle_setup", "mle", "covariance"), True),
+    (
+        "MLE, dense solver",
+        "mle_dense",
+        lambda ln: _stage(ln, "mle_setup", "mle", "covariance"),
+        True,
+    ),
     ("Dong-Si attempt", "ds_total", lambda ln: ln.get("time_ms"), False),
 )
 

@@ -22,13 +22,12 @@ at the piece's middle orientation: a midpoint rule (see _pieces and preintegrate
 
 from __future__ import annotations
 
-import math
-
 import gtsam
 import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import DataError
-from ffinit_core.jit import njit, warm_up
 from ffinit_core.types import GRAVITY, NS_PER_S, ImuData, ImuNoise, Preintegration
 
 #: Pieces per IMU sample interval (see _pieces). On the simulated handheld motion 2 cuts
@@ -89,111 +88,15 @@ def _pieces(
     i0 = max(int(np.searchsorted(imu.t_ns, t0_ns, side="right")) - 4, 0)
     i1 = min(int(np.searchsorted(imu.t_ns, t1_ns, side="left")) + 4, len(imu))
     t_ref = imu.t_ns[i0]
-    x = (imu.t_ns[i0:i1] - t_ref) / NS_PER_S
-    y = np.hstack([imu.gyro[i0:i1], imu.accel[i0:i1]]).astype(np.float64)
+    spline = CubicSpline(
+        (imu.t_ns[i0:i1] - t_ref) / NS_PER_S, np.hstack([imu.gyro[i0:i1], imu.accel[i0:i1]])
+    )
     frac = np.arange(substeps + 1) / substeps
     fine = knots[:-1, None] + np.round(np.diff(knots)[:, None] * frac[None, :]).astype(np.int64)
     fine = np.unique(np.concatenate([fine.ravel(), knots[-1:]]))
     mid = ((fine[:-1] + fine[1:]) * 0.5 - t_ref) / NS_PER_S
-    values = _spline_at(x, y, mid)
+    values = spline(mid)
     return fine, values[:, :3], values[:, 3:]
-
-
-@njit
-def _spline_at(x, y, xq):
-    """Values [Q, d] at xq [Q] (ascending, inside [x0, x_{n-1}]) of the cubic spline through
-    (x [n], y [n, d]), n >= 4, with not-a-knot ends (the third derivative continuous at x1
-    and x_{n-2}; scipy's CubicSpline default, to rounding). The knot slopes solve the
-    spline's tridiagonal system (Gaussian elimination with row swaps, as LAPACK's gtsv);
-    each interval is the cubic Hermite polynomial of its end values and slopes."""
-    n, dims = y.shape
-    dx = np.empty(n - 1)
-    m = np.empty((n - 1, dims))  # the intervals' secant slopes
-    for i in range(n - 1):
-        dx[i] = x[i + 1] - x[i]
-        for j in range(dims):
-            m[i, j] = (y[i + 1, j] - y[i, j]) / dx[i]
-    lo, di, up, up2 = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)  # row i's bands
-    rhs = np.empty((n, dims))
-    d0 = x[2] - x[0]
-    di[0], up[0] = dx[1], d0
-    for j in range(dims):
-        rhs[0, j] = ((dx[0] + 2.0 * d0) * dx[1] * m[0, j] + dx[0] * dx[0] * m[1, j]) / d0
-    for i in range(1, n - 1):
-        lo[i], di[i], up[i] = dx[i], 2.0 * (dx[i - 1] + dx[i]), dx[i - 1]
-        for j in range(dims):
-            rhs[i, j] = 3.0 * (dx[i] * m[i - 1, j] + dx[i - 1] * m[i, j])
-    d1 = x[n - 1] - x[n - 3]
-    lo[n - 1], di[n - 1] = d1, dx[n - 3]
-    for j in range(dims):
-        rhs[n - 1, j] = (dx[n - 2] * dx[n - 2] * m[n - 3, j]
-                         + (2.0 * d1 + dx[n - 2]) * dx[n - 3] * m[n - 2, j]) / d1  # fmt: skip
-    for i in range(n - 1):  # eliminate the sub-diagonal; a swap fills the 2nd super-diagonal
-        if abs(lo[i + 1]) > abs(di[i]):
-            di[i], lo[i + 1] = lo[i + 1], di[i]
-            up[i], di[i + 1] = di[i + 1], up[i]
-            up2[i], up[i + 1] = up[i + 1], 0.0
-            for j in range(dims):
-                rhs[i, j], rhs[i + 1, j] = rhs[i + 1, j], rhs[i, j]
-        f = lo[i + 1] / di[i]
-        di[i + 1] -= f * up[i]
-        up[i + 1] -= f * up2[i]
-        for j in range(dims):
-            rhs[i + 1, j] -= f * rhs[i, j]
-    s = np.empty((n, dims))
-    for i in range(n - 1, -1, -1):
-        for j in range(dims):
-            v = rhs[i, j]
-            if i + 1 < n:
-                v -= up[i] * s[i + 1, j]
-            if i + 2 < n:
-                v -= up2[i] * s[i + 2, j]
-            s[i, j] = v / di[i]
-    out = np.empty((xq.shape[0], dims))
-    k = 0
-    for q in range(xq.shape[0]):
-        while k < n - 2 and xq[q] >= x[k + 1]:
-            k += 1
-        t = xq[q] - x[k]
-        for j in range(dims):
-            c = (s[k, j] + s[k + 1, j] - 2.0 * m[k, j]) / dx[k]
-            c0 = c / dx[k]
-            c1 = (m[k, j] - s[k, j]) / dx[k] - c
-            out[q, j] = ((c0 * t + c1) * t + s[k, j]) * t + y[k, j]
-    return out
-
-
-@njit
-def _rotate_by_half(gyro, bg, dts, accel, ba):
-    """(accel - ba) rotated by Exp(0.5 (gyro - bg) dt) (Rodrigues), plus ba, per piece."""
-    out = np.empty_like(accel)
-    for k in range(accel.shape[0]):
-        w0 = 0.5 * (gyro[k, 0] - bg[0]) * dts[k]
-        w1 = 0.5 * (gyro[k, 1] - bg[1]) * dts[k]
-        w2 = 0.5 * (gyro[k, 2] - bg[2]) * dts[k]
-        v0, v1, v2 = accel[k, 0] - ba[0], accel[k, 1] - ba[1], accel[k, 2] - ba[2]
-        th2 = w0 * w0 + w1 * w1 + w2 * w2
-        if th2 < 1e-16:  # second order: sin(t)/t ~ 1 - t²/6, (1 - cos t)/t² ~ 1/2 - t²/24
-            a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-        else:
-            th = math.sqrt(th2)
-            a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-        c0, c1, c2 = w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0  # w x v
-        d0, d1, d2 = w1 * c2 - w2 * c1, w2 * c0 - w0 * c2, w0 * c1 - w1 * c0  # w x (w x v)
-        out[k, 0] = v0 + a * c0 + b * d0 + ba[0]
-        out[k, 1] = v1 + a * c1 + b * d1 + ba[1]
-        out[k, 2] = v2 + a * c2 + b * d2 + ba[2]
-    return out
-
-
-@warm_up
-def _warm() -> None:
-    """The kernels once, at the types _pieces / preintegrate pass (jit.warm_up)."""
-    x = np.arange(6, dtype=np.float64) * 0.005
-    y = np.ones((6, 6))
-    _spline_at(x, y, x[:-1] + 0.0025)
-    z = np.zeros(3)
-    _rotate_by_half(y[:, :3].copy(), z, np.full(6, 0.005), y[:, 3:].copy(), z)
 
 
 def preintegrate(
@@ -218,8 +121,8 @@ def preintegrate(
     # Rotating the (bias-corrected) acceleration by half the piece's rotation beforehand
     # makes that the orientation at the piece's middle: a midpoint rule, exact to O(dt^2).
     bg, ba = np.asarray(bias_gyro, float), np.asarray(bias_accel, float)
-    accel_mid = _rotate_by_half(np.ascontiguousarray(gyro, float), bg, dts,
-                                np.ascontiguousarray(accel, float), ba)  # fmt: skip
+    half = Rotation.from_rotvec(0.5 * (gyro - bg) * dts[:, None])
+    accel_mid = half.apply(accel - ba) + ba
     for k in range(dts.shape[0]):
         if dts[k] > 0:
             pim.integrateMeasurement(accel_mid[k], gyro[k], float(dts[k]))

@@ -1,9 +1,10 @@
-"""The baselines' feature VI-BA by the dense solver (baselines/feature_problem.py, compiled
-rows in feature_kernel.py) against gtsam, the reference: the same graph's cost and
-Hessian at the solution, off it and with a landmark behind a camera (gtsam's cheirality
-answer), and gtsam's LevenbergMarquardtOptimizer's iterations, kept tracks, optimum and
-covariance (1e-6 relative, as the FF solver) on room1 windows of Dong-Si, Dep.(AB) and
-Dep.(Const.), the inputs taken from the methods' own calls."""
+"""The baselines' feature VI-BA by the dense solver (``solver="dense"``: baselines/
+feature_problem.py, compiled rows in feature_kernel.py) against gtsam, the default and the
+reference: the same graph's cost and Hessian at the solution, off it and with a landmark
+behind a camera (gtsam's cheirality answer), and gtsam's LevenbergMarquardtOptimizer's
+iterations, kept tracks, optimum and covariance (1e-6 relative, as the FF solver) on room1
+windows of Dong-Si, Dep.(AB) and Dep.(Const.), the inputs taken from the methods' own
+calls (windows whose LM path is not chaotic: docs/speed.md)."""
 
 from __future__ import annotations
 
@@ -88,7 +89,7 @@ def _ordering(problem, tracks, depth: bool) -> gtsam.Ordering:
 @pytest.mark.parametrize("method", ["dongsi", "dep_ab"])
 def test_dense_cost_and_hessian_are_the_graphs(calls, method):
     args, kwargs = calls[method][0]
-    out = refine_features(*args, **kwargs)
+    out = refine_features(*args, **kwargs, solver="dense")
     info = out.refined.information
     problem, state = info.problem, info.state
     tracks = np.flatnonzero(out.kept)
@@ -114,7 +115,7 @@ def test_dense_cost_and_hessian_are_the_graphs(calls, method):
 
 def test_lazy_graph_is_built_once_on_first_use(calls):
     args, kwargs = calls["dongsi"][0]
-    lazy = refine_features(*args, **kwargs).refined.graph
+    lazy = refine_features(*args, **kwargs, solver="dense").refined.graph
     assert isinstance(lazy, feature_ba.LazyGraph) and lazy._graph is None
     n = lazy.size()
     assert lazy._graph is not None and lazy.graph is lazy.graph and n == lazy.graph.size()

@@ -322,13 +322,17 @@ def refine_features(
     depth: DepthFactors | None = None,
     metric: bool = True,
     on_iteration: viba.IterationHook | None = None,
-    solver: str = "dense",
+    solver: str = "gtsam",
 ) -> FeatureBA | Failure:
     """Levenberg-Marquardt over the states, landmarks (and depth parameters).
 
-    solver "dense" (default): init/dense_lm.py on baselines/feature_problem.py, gtsam's LM
-    step for step; "gtsam": gtsam's LevenbergMarquardtOptimizer on the graph (the
-    reference). Either way the result carries the gtsam graph and values.
+    solver "gtsam" (default): gtsam's LevenbergMarquardtOptimizer on the graph; "dense":
+    init/dense_lm.py on baselines/feature_problem.py, gtsam's LM step for step, 3-9x less CPU
+    (docs/speed.md). Not the default: on ill-conditioned windows (Dep.(AB) over 0.5 s) the
+    LM path is chaotic, a rounding difference grows over its iterations, and the dense
+    solver (or gtsam on inputs changed at 1e-14) can stop at another optimum than gtsam's.
+    Either way the result carries the gtsam graph (the dense solver's built on first use)
+    and values.
 
     uv [T,N,2] normalized observations at the N states (NaN: none); start: the starting
     states (anything with R_G_Ii, p_G_Ii, v_G_Ii [N], e.g. a LinearSolution) in G;
