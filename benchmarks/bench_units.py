@@ -2,7 +2,7 @@
 invocation: its CPU time, and whether its attempts come out the same.
 
     python benchmarks/bench_units.py --against main [--runs degraded_2s,tumvi_vggt_w2.0]
-           [--unit middle|first|N] [--seq NAME]
+           [--unit middle|first|all|N] [--seq NAME]
 
 A unit is what the reproduction's pool computes (``ffinit_core.eval.runner.run_unit``: one
 segment of one sequence, every method of the run attempting frame by frame, each success
@@ -81,17 +81,21 @@ def _worker(tree: Path) -> None:
         )  # fmt: skip
         units = plan_units(source, labels, list(run.methods), run.segment_s)
         pick = req["unit"]
-        k = len(units) // 2 if pick == "middle" else 0 if pick == "first" else int(pick)
-        unit = units[k]
-        source.session(unit.seq)  # the sequence read before the clock starts
+        if pick == "all":
+            picked = list(range(len(units)))
+        else:
+            picked = [len(units) // 2 if pick == "middle" else 0 if pick == "first" else int(pick)]
+        source.session(labels[0])  # the sequence read before the clock starts
         track = run.track and tracking_supported()
         c0, w0 = time.process_time(), time.perf_counter()
-        recs = run_unit(source, unit, None, track=track)
+        recs = [r for k in picked for r in run_unit(source, units[k], None, track=track)]
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        unit, k = units[picked[0]], picked[0]
         outcomes = [[r.method, int(r.t_new_ns), bool(r.success), r.reason,
                      None if r.gravity_deg_refined is None else round(r.gravity_deg_refined, 6),
                      r.track] for r in recs]  # fmt: skip
-        name = f"{unit.seq} segment {unit.segment.index} ({k + 1}/{len(units)})"
+        name = (f"{unit.seq} segment {unit.segment.index} ({k + 1}/{len(units)})"
+                if len(picked) == 1 else f"{unit.seq}, all {len(units)} segments")  # fmt: skip
         print(json.dumps({"cpu_s": cpu, "wall_s": wall, "unit": name, "units": len(units),
                           "outcomes": outcomes}), flush=True)  # fmt: skip
 
@@ -120,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--against", help="git revision of the old code")
     ap.add_argument("--runs", default=",".join(DEFAULT_RUNS))
-    ap.add_argument("--unit", default="middle", help="middle, first or an index")
+    ap.add_argument("--unit", default="middle", help="middle, first, all or an index")
     ap.add_argument("--seq", help="the runs' sequence (default: each group's first rendered)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
