@@ -130,7 +130,7 @@ def bench_motion() -> None:
     spl = handheld(0, 30.0, get_rig("tumvi").T_I_C[:3, :3])
     t_ns = np.arange(0, 6001, dtype=np.int64) * 5_000_000
     t0 = time.perf_counter()
-    synthesize_imu(spl, t_ns, 0, get_rig("tumvi").imu_noise, 0)
+    synthesize_imu(spl, t_ns, 0, get_rig("tumvi").imu_noise, 0, True, np.zeros(3), np.zeros(3))
     print(f"IMU synthesis, 30 s at 200 Hz: {(time.perf_counter() - t0) * 1e3:.0f} ms")
 
 

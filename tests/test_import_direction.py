@@ -20,6 +20,7 @@ LAYERS = {
     "errors": 0,
     "types": 1,
     "options": 1,
+    "world": 1,
     "camera": 2,
     "imu": 2,
     "io": 3,

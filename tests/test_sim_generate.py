@@ -18,7 +18,7 @@ from ffinit_core.io.calib import read_camchain, read_sensor_yaml
 from ffinit_core.io.groundtruth import read_groundtruth_csv
 from ffinit_core.sim import generate, normalize_spec
 from ffinit_core.sim.rigs import get_rig
-from ffinit_core.sim.scene import CLEARANCE_M, scene_boxes
+from ffinit_core.sim.scene import SceneParams, scene_boxes
 from ffinit_core.sim.spline import SE3Spline, fit_spline
 from ffinit_core.sim.trajectory import VOLUME, handheld, motion_stats, replay
 
@@ -69,8 +69,10 @@ def test_written_sequence_reads_back_with_the_real_rig(sim_seq):
     assert seq.spec == normalize_spec(seq.spec)
     q = seq.gt.q_G_I
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)  # one quaternion hemisphere
-    # The biases of the ground truth are the ones in the IMU: a real-sensor size.
-    assert 0.002 <= np.abs(seq.gt.b_g[0]).min() and np.abs(seq.gt.b_g[0]).max() <= 0.08
+    # The biases of the ground truth are the ones in the IMU: the TUM-VI residual biases
+    # (basalt's calibration, registry imu.gyro_bias), walked: < 1e-3 rad/s after seconds.
+    assert np.abs(seq.gt.b_g[0] - [-7.4038e-05, 2.4091e-06, -1.8477e-05]).max() < 1e-8
+    assert np.abs(seq.gt.b_g).max() < 1e-3
 
 
 def test_euroc_rig_is_the_real_cam0():
@@ -121,7 +123,7 @@ def test_scene_encloses_the_trajectory(kind):
         assert np.all(p - room.lo >= 1.0) and np.all(room.hi - p >= 1.0)  # walls >= 1 m away
         for box in boxes[1:]:
             gap = np.maximum(np.maximum(box.lo - p, p - box.hi), 0.0)
-            assert np.all(np.linalg.norm(gap, axis=1) >= CLEARANCE_M - 1e-9)
+            assert np.all(np.linalg.norm(gap, axis=1) >= SceneParams().clearance_m - 1e-9)
 
 
 def test_outdoor_buildings_stand_6_m_off_and_the_ground_below():
@@ -190,8 +192,11 @@ def test_spline_fit_recovers_a_known_spline():
         ({"duration_s": 0.1}, "duration_s"),
         ({"colour": 1}, "spec"),
         ({"imu": {"noise": "yes"}}, "imu.noise"),
-        ({"imu": {"bias_scale": -0.5}}, "imu.bias_scale"),
-        ({"imu": {"bias_scale": "half"}}, "imu.bias_scale"),
+        ({"imu": {"bias_scale": 0.9}}, "imu.bias_scale"),  # gone: the registry's biases
+        ({"world": {"imu.gyro_bias": 0.01}}, "imu.gyro_bias"),  # a vector of 3
+        ({"world": {"imu.no_such": 1.0}}, "imu.no_such"),
+        ({"world": {"image.light": 2.0}}, "world.image.light"),  # the image section's
+        ({"calib_error": "yes"}, "calib_error"),
         ({"seeds": {"imu": -1}}, "seeds.imu"),
         ({"trajectory": {"type": "replay"}}, "trajectory"),
         ({"trajectory": {"type": "orbit"}}, "trajectory.type"),

@@ -41,7 +41,9 @@ def _scene(wall_x: float, wall: float, edge: float = 0.0) -> Scene:
 
 
 def _image(**keys) -> dict:
-    return normalize_image({"enabled": True, **keys}, "euroc", "room")
+    """The EuRoC rig's image section; vignetting as cos^k (no measured profile) unless a
+    profile is given."""
+    return normalize_image({"enabled": True, "vignette_profile": [], **keys}, "euroc", "room")
 
 
 def _formation(scene: Scene, image: dict, velocity=(0.0, 0.0, 0.0), seed: int = 0):
@@ -115,6 +117,25 @@ def test_vignetting_is_cos_to_the_power_k():
     expected = 200.0 * X_FACE_SHADE * cos**2
     assert np.abs(img - expected).max() <= 0.5 + 1e-3  # rounding only
     assert img[0, 0] < 0.6 * img[240, 320]  # the corners are visibly darker
+
+
+def test_vignette_profile_is_the_radial_table_around_the_principal_point():
+    """A measured profile (EuRoC's, basalt's photometric calibration) replaces cos^k: a
+    flat wall of one grey level reads grey x V(r), r the pixel's distance from (cx, cy), V
+    linear between the table's radii."""
+    profile, step = [1.0, 0.9, 0.6, 0.3], 150.0
+    image = _image(exposure="fixed", noise=False, blur=False, vignette_profile=profile,
+                   vignette_step_px=step)  # fmt: skip
+    flat = _scene(2.5, 200.0)
+    flat.boxes[0] = Box(flat.boxes[0].lo, flat.boxes[0].hi, True, 200.0, 0.0, np.zeros(2))
+    renderer = Renderer(PINHOLE, flat)
+    img, _, _ = ImageFormation(image, renderer, lambda t: (R_LOOK_X, np.zeros(3)), 0).frame(0, 0)
+    ref = renderer.render_radiance(R_LOOK_X, np.zeros(3))[0]  # the wall's shading, no vignette
+    cx, cy = PINHOLE.intrinsics[2:]
+    for v, u in ((240, 320), (240, 395), (240, 620), (40, 40), (470, 630)):
+        V = np.interp(np.hypot(u - cx, v - cy), step * np.arange(4), profile)
+        assert abs(float(img[v, u]) - ref[v, u] * V) <= 0.5 + 1e-3, (u, v, img[v, u], ref[v, u] * V)
+    assert img[40, 40] < 0.7 * img[240, 320]
 
 
 def test_auto_exposure_meets_its_target_and_follows_a_brightness_step():

@@ -14,7 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.imu import preintegrate_window
-from ffinit_core.sim.imu_synth import BIAS_ACCEL_RANGE, BIAS_GYRO_RANGE, synthesize_imu
+from ffinit_core.sim.generate import spec_imu
+from ffinit_core.sim.imu_synth import synthesize_imu
 from ffinit_core.sim.rigs import get_rig
 from ffinit_core.sim.trajectory import handheld, replay
 from ffinit_core.types import GRAVITY, TUMVI_IMU_NOISE
@@ -52,7 +53,7 @@ def _window_errors(imu, t_key_ns, R_G_I, p_G_I, v_G_I):
 def test_noise_free_imu_preintegrates_to_the_spline(source):
     spl = _spline(source)
     t_ns = T0_NS + np.arange(0, 1201, dtype=np.int64) * 5_000_000
-    sim = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 0, False, False, False)
+    sim = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 0, False, None, None, False)
     worst = np.zeros(3)
     rot_total = []
     for k0 in range(0, 1100, 40):  # 28 windows of 0.5 s, 5 keyframes each
@@ -90,7 +91,8 @@ def test_noise_and_bias_statistics_follow_the_densities():
     n = TUMVI_IMU_NOISE
     t_ns = T0_NS + np.arange(0, 2401, dtype=np.int64) * 5_000_000
     ts = (t_ns - T0_NS) / 1e9
-    sim = synthesize_imu(spl, t_ns, T0_NS, n, 7, True, True, True)
+    b_g0, b_a0 = np.array([0.01, -0.02, 0.03]), np.array([-0.05, 0.1, 0.02])
+    sim = synthesize_imu(spl, t_ns, T0_NS, n, 7, True, b_g0, b_a0, True)
     w_true = spl.omega_body(ts)
     a_true = spl.rotation(ts).inv().apply(spl.acceleration(ts) + G_G)
     dt = 1.0 / n.rate_hz
@@ -102,21 +104,64 @@ def test_noise_and_bias_statistics_follow_the_densities():
     step_a = np.std(np.diff(sim.b_a, axis=0))
     assert step_g == pytest.approx(n.gyro_walk * np.sqrt(dt), rel=0.05)
     assert step_a == pytest.approx(n.accel_walk * np.sqrt(dt), rel=0.05)
-    bg0, ba0 = np.abs(sim.b_g[0]), np.abs(sim.b_a[0])
-    assert np.all((bg0 >= BIAS_GYRO_RANGE[0]) & (bg0 <= BIAS_GYRO_RANGE[1]))
-    assert np.all((ba0 >= BIAS_ACCEL_RANGE[0]) & (ba0 <= BIAS_ACCEL_RANGE[1]))
+    np.testing.assert_array_equal(sim.b_g[0], b_g0)  # the walk starts at the given bias
+    np.testing.assert_array_equal(sim.b_a[0], b_a0)
 
 
-def test_bias_scale_multiplies_the_same_initial_biases():
+def test_given_biases_enter_the_measurements_exactly():
     spl = handheld(1, 2.0, get_rig("tumvi").T_I_C[:3, :3])
     t_ns = T0_NS + np.arange(0, 401, dtype=np.int64) * 5_000_000
-    full = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, True, False)
-    part = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, True, False, 0.9)
-    np.testing.assert_allclose(part.b_g, 0.9 * full.b_g, rtol=1e-12)
-    np.testing.assert_allclose(part.b_a, 0.9 * full.b_a, rtol=1e-12)
-    # the measurements carry exactly the scaled biases (no noise, no walk)
-    np.testing.assert_allclose(part.imu.gyro - full.imu.gyro, -0.1 * full.b_g, atol=1e-12)
-    np.testing.assert_allclose(part.imu.accel - full.imu.accel, -0.1 * full.b_a, atol=1e-12)
+    none = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, None, None, False)
+    b_g, b_a = np.array([0.002, -0.01, 0.05]), np.array([0.1, -0.03, 0.07])
+    some = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 7, False, b_g, b_a, False)
+    np.testing.assert_allclose(some.imu.gyro - none.imu.gyro, np.tile(b_g, (401, 1)), atol=1e-12)
+    np.testing.assert_allclose(some.imu.accel - none.imu.accel, np.tile(b_a, (401, 1)),
+                               atol=1e-12)  # fmt: skip
+
+
+def _replay_spec(rig: str, gt: Path, start_s: float) -> dict:
+    return {"rig": rig, "scene": "room", "duration_s": 1.0,
+            "trajectory": {"type": "replay", "gt_file": str(gt), "start_s": start_s},
+            "imu": {"noise": False, "initial_bias": True, "bias_walk": False}}  # fmt: skip
+
+
+def test_euroc_twin_biases_are_the_ground_truth_files():
+    """EuRoC V1_02's ground truth (200 Hz, bias columns) gives the twin its biases: at every
+    IMU sample, the nearest ground-truth row (within 1 us: the file's stamps jitter by a few
+    hundred ns around the 5 ms grid; its biases change by < 1e-5 per second)."""
+    gt_file = ROOM1_GT.parents[1] / "euroc_gt" / "V1_02_medium.csv"
+    rows = np.loadtxt(gt_file, delimiter=",", comments="#")
+    t_rows = np.loadtxt(gt_file, delimiter=",", comments="#", usecols=0, dtype=np.int64)
+    sim = spec_imu(_replay_spec("euroc", gt_file, 30.0))
+    t = sim.imu.t_ns
+    hi = np.minimum(np.searchsorted(t_rows, t), len(rows) - 1)
+    idx = np.where(np.abs(t_rows[hi] - t) <= np.abs(t_rows[hi - 1] - t), hi, hi - 1)
+    on_row = np.abs(t_rows[idx] - t) <= 1000
+    assert on_row.sum() > 150, on_row.sum()
+    np.testing.assert_allclose(sim.b_g[on_row], rows[idx[on_row], 11:14], atol=1e-9)
+    np.testing.assert_allclose(sim.b_a[on_row], rows[idx[on_row], 14:17], atol=1e-9)
+    # V1_02 at 30 s: b_g ~ [-0.0022, 0.0207, 0.0758] rad/s (EuRoC's ADIS16448, raw)
+    assert 0.07 < np.linalg.norm(sim.b_g[0]) < 0.09
+
+
+def test_tumvi_and_d455_biases_are_the_sourced_figures():
+    """TUM-VI: basalt's calibration of the TUM-VI calibrated IMU data (data/
+    tumvi_512_eucm_calib.json calib_gyro_bias / calib_accel_bias); D455: a BMI055 unit's
+    librealsense calibration (issue #6030). Constants of the device: every sequence."""
+    sim = spec_imu(_replay_spec("tumvi", ROOM1_GT, 20.0))
+    np.testing.assert_allclose(sim.b_g[0], [-7.403817898158015e-05, 2.4090695654577384e-06,
+                                            -1.847724206614636e-05], rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(sim.b_a[-1], [-0.0011791549110128743, -0.007714616665106584,
+                                             6.733124206236036e-05], rtol=1e-12)  # fmt: skip
+    d455 = spec_imu({"rig": "d455", "duration_s": 1.0, "trajectory": {"type": "figure_eight"},
+                     "imu": {"noise": False, "bias_walk": False}})  # fmt: skip
+    np.testing.assert_allclose(d455.b_g[0], [-0.0012983011651379107, -0.0012028620427323353,
+                                             4.881655968290166e-05], rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(d455.b_a[0], [-0.03024129862536047, -0.1153773358162399,
+                                             0.08777283557915627], rtol=1e-12)  # fmt: skip
+    off = spec_imu({"rig": "d455", "duration_s": 1.0, "trajectory": {"type": "figure_eight"},
+                    "imu": {"noise": False, "bias_walk": False, "initial_bias": False}})
+    np.testing.assert_array_equal(off.b_g, 0.0)
 
 
 def test_level_imu_at_rest_reads_plus_g_on_z():
@@ -125,6 +170,6 @@ def test_level_imu_at_rest_reads_plus_g_on_z():
 
     spl = SE3Spline(0.0, 0.1, Rotation.identity(6), np.tile([1.0, 2.0, 1.5], (6, 1)))
     t_ns = T0_NS + np.arange(0, 41, dtype=np.int64) * 5_000_000
-    sim = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 0, False, False, False)
+    sim = synthesize_imu(spl, t_ns, T0_NS, TUMVI_IMU_NOISE, 0, False, None, None, False)
     np.testing.assert_allclose(sim.imu.gyro, 0.0, atol=1e-12)
     np.testing.assert_allclose(sim.imu.accel, np.tile([0.0, 0.0, GRAVITY], (41, 1)), atol=1e-12)

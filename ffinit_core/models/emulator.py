@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 from ffinit_core.errors import DataError
 from ffinit_core.models.base import Prediction
 from ffinit_core.models.profiles import EmulatorProfile, resolve_profile
+from ffinit_core.world import REGISTRY
 
 
 @dataclass
@@ -71,9 +72,16 @@ class Emulator:
         self._static: dict[tuple, np.ndarray] = {}
         self._cache_frames = cache_frames
         from ffinit_core.io.image_formation import read_records
+        from ffinit_core.io.world_calibration import read_world_calibration
 
         #: per-frame exposure and blur of a sequence rendered with image formation, or None
         self._formation = read_records(sequence.root / "mav0")
+        #: the camera the world was rendered with (T_I_C, time offset): the truth a model
+        #: sees; the sequence's calib is the nominal one the estimator gets
+        world = read_world_calibration(sequence.root / "mav0")
+        self._R_I_C = sequence.calib.R_I_C if world is None else world.R_I_C
+        self._p_I_C = sequence.calib.p_I_C if world is None else world.p_I_C
+        self._offset_ns = 0 if world is None else int(round(world.time_offset_s * 1e9))
         if self._formation is not None and not np.array_equal(
             self._formation["t_ns"], sequence.frames.t_ns
         ):
@@ -301,9 +309,9 @@ class Emulator:
         """Rotation [rad] and translation [m] of the camera from t - T/2 to t + T/2 per
         frame, from the ground truth."""
         gt = self.sequence.gt
-        R_I_C, p_I_C = self.sequence.calib.R_I_C, self.sequence.calib.p_I_C
+        R_I_C, p_I_C = self._R_I_C, self._p_I_C
         ends = []
-        for t in (t_ns - half_ns, t_ns + half_ns):
+        for t in (t_ns + self._offset_ns - half_ns, t_ns + self._offset_ns + half_ns):
             R_G_I = gt.rotation(t)
             ends.append((R_G_I * Rotation.from_matrix(R_I_C), gt.position(t) + R_G_I.apply(p_I_C)))
         (Ra, pa), (Rb, pb) = ends
@@ -437,12 +445,13 @@ class Emulator:
         return rays
 
     def _relative_poses(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """R_C0_Ci [N,3,3], p_C0_Ci [N,3] from the ground truth and T_I_C."""
+        """R_C0_Ci [N,3,3], p_C0_Ci [N,3] from the ground truth and the world's T_I_C at the
+        images' true times (the world calibration; the nominal one without)."""
         gt = self.sequence.gt
-        R_G_I = gt.rotation(t_ns).as_matrix()
-        p_G_I = gt.position(t_ns)
-        R_I_C = self.sequence.calib.R_I_C
-        p_I_C = self.sequence.calib.p_I_C
+        t_true = np.asarray(t_ns, dtype=np.int64) + self._offset_ns
+        R_G_I = gt.rotation(t_true).as_matrix()
+        p_G_I = gt.position(t_true)
+        R_I_C, p_I_C = self._R_I_C, self._p_I_C
         R_G_C = R_G_I @ R_I_C
         p_G_C = p_G_I + R_G_I @ p_I_C
         R_C0_G = R_G_C[0].T
@@ -523,7 +532,7 @@ class Emulator:
 
 #: Texture from noise alone is removed up to this many times its mean (the mean of a 5x5
 #: smoothed magnitude fluctuates by ~20 % around it): blank noisy walls read texture 0.
-NOISE_FLOOR_MARGIN = 1.5
+NOISE_FLOOR_MARGIN = float(REGISTRY.value("emulator.noise_floor_margin"))
 
 #: _Bilinear per (raw camera, grid), a few kept: they depend on the cameras only
 _BILINEAR: dict[tuple, _Bilinear] = {}

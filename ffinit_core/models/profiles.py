@@ -2,8 +2,10 @@
 
 ``perfect`` has no error at all (and masks cells whose depth interpolation would straddle a
 depth edge, so it stays exact); ``vggt`` and ``pi3`` are calibrated against the paper's
-linear-stage tables by ``benchmarks/calibrate_emulator.py`` (see docs/emulator.md). Users
-override any field with a dict or a YAML file: ``resolve_profile("vggt", {"pose_rot_deg": 2})``.
+linear-stage tables by ``benchmarks/calibrate_emulator.py`` (see docs/emulator.md). Every
+value is the calibration registry's (ffinit_core/world, ``emulator.*``: the defaults under
+scope "*", a profile's own values under its name). Users override any field with a dict or
+a YAML file: ``resolve_profile("vggt", {"pose_rot_deg": 2})``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,13 @@ from typing import Any
 import yaml
 
 from ffinit_core.errors import ConfigError
+from ffinit_core.world import REGISTRY
+from ffinit_core.world.registry import PROFILES as REGISTRY_PROFILES
+
+
+def _default(field: str):
+    """The registry's value of emulator.<field> for every profile ("*")."""
+    return REGISTRY.value(f"emulator.{field}")
 
 
 @dataclass(frozen=True)
@@ -54,28 +63,28 @@ class EmulatorProfile:
     """
 
     name: str = "custom"
-    intrinsics: bool = True
-    pose_rot_deg: float = 0.0
-    pose_trans_rel: float = 0.0
-    depth_smooth: float = 0.0
-    depth_smooth_shared: float = 0.5
-    smooth_cells: int = 4
-    depth_noise: float = 0.0
-    focal_err: float = 0.0
-    scale_log_std: float = 1.0
-    edge_rel: float = 0.05
-    mask_edges: bool = False
-    flying_conf: float = 0.6
-    sky_depth_factor: float = 3.0
-    sky_conf: float = 0.08
-    conf_gain: float = 4.0
-    conf_floor: float = 0.02
-    grad_ref: float = 150.0
-    blur_pose_gain: float = 0.0
-    blur_depth_px: float = 0.0
-    sky_pass_rate: float = 0.0
-    head_rot_deg: float = 0.0
-    head_trans_rel: float = 0.0
+    intrinsics: bool = _default("intrinsics")
+    pose_rot_deg: float = _default("pose_rot_deg")
+    pose_trans_rel: float = _default("pose_trans_rel")
+    depth_smooth: float = _default("depth_smooth")
+    depth_smooth_shared: float = _default("depth_smooth_shared")
+    smooth_cells: int = _default("smooth_cells")
+    depth_noise: float = _default("depth_noise")
+    focal_err: float = _default("focal_err")
+    scale_log_std: float = _default("scale_log_std")
+    edge_rel: float = _default("edge_rel")
+    mask_edges: bool = _default("mask_edges")
+    flying_conf: float = _default("flying_conf")
+    sky_depth_factor: float = _default("sky_depth_factor")
+    sky_conf: float = _default("sky_conf")
+    conf_gain: float = _default("conf_gain")
+    conf_floor: float = _default("conf_floor")
+    grad_ref: float = _default("grad_ref")
+    blur_pose_gain: float = _default("blur_pose_gain")
+    blur_depth_px: float = _default("blur_depth_px")
+    sky_pass_rate: float = _default("sky_pass_rate")
+    head_rot_deg: float = _default("head_rot_deg")
+    head_trans_rel: float = _default("head_trans_rel")
 
     def with_overrides(self, overrides: dict[str, Any] | None) -> EmulatorProfile:
         if not overrides:
@@ -95,52 +104,20 @@ class EmulatorProfile:
         return dataclasses.asdict(self)
 
 
-PROFILES: dict[str, EmulatorProfile] = {
-    "perfect": EmulatorProfile(name="perfect", mask_edges=True, scale_log_std=1.0),
-    # VGGT: no intrinsics input. Calibrated on room1 (benchmarks/calibrate_emulator.py,
-    # docs/emulator.md) to the paper's TUM-VI linear stage. Depth errors along a pixel's own
-    # ray are invisible to the linear system; pose and focal errors drive its error, and
-    # per-frame rotation errors above ~0.05 deg already push the FF reprojection residual
-    # over its 0.55 px acceptance threshold. On room1 the sample's IMU biases (zero-bias
-    # linearization) alone give a perfect model 2.1 deg / 0.34 m/s / 28 %.
-    # The image-dependent errors follow the paper's statements (docs/emulator.md "Errors that
-    # follow the image"); they act only on sequences rendered with image formation / sky.
-    # blur_pose_gain is calibrated once (issue 14 part 4) on twin_room1 (TUM-VI room1's whole
-    # motion with image formation) against the paper's FF success rate: 1.0 let 130 of 277
-    # windows fail nl.residual (success 44 % against 94.7 %), 0.25 gives 86 % (vggt) and 92 %
-    # (pi3, paper 92.0 %) with the linear errors in their bands (docs/emulator.md,
-    # "Calibration with image formation"); then frozen. blur_depth_px and sky_pass_rate are
-    # chosen, not fitted (the linear and FF stages do not see depth along a ray).
-    "vggt": EmulatorProfile(
-        name="vggt",
-        intrinsics=False,
-        pose_rot_deg=0.04,
-        pose_trans_rel=0.0008,
-        depth_smooth=0.03,
-        depth_noise=0.01,
-        focal_err=0.003,
-        blur_pose_gain=0.25,
-        blur_depth_px=4.0,
-        sky_pass_rate=0.3,
-        # the camera head (LC's poses): calibrated on room1 against the paper's "LC (1s)" row
-        # by benchmarks/calibrate_lc_head.py (docs/emulator.md); the maps above are not
-        # affected by it.
-        head_rot_deg=0.3,
-        head_trans_rel=0.0035,
-    ),
-    # pi3X: takes the intrinsics (no focal error), smaller pose errors
-    "pi3": EmulatorProfile(
-        name="pi3",
-        intrinsics=True,
-        pose_rot_deg=0.02,
-        pose_trans_rel=0.0003,
-        depth_smooth=0.01,
-        depth_noise=0.005,
-        blur_pose_gain=0.25,
-        blur_depth_px=4.0,
-        sky_pass_rate=0.3,
-    ),
-}
+def _profile(name: str) -> EmulatorProfile:
+    """The named profile: every field the registry gives that profile its own value for."""
+    own = {
+        f.name: REGISTRY.value(f"emulator.{f.name}", {"profile": name})
+        for f in fields(EmulatorProfile)
+        if REGISTRY.has(f"emulator.{f.name}", name)
+    }
+    return EmulatorProfile(name=name, **own)
+
+
+#: perfect: no error (edge cells dropped, so it stays exact); vggt and pi3: the registry's
+#: values (fitted ones: to the paper's TUM-VI linear stage on room1, FF's success rate on
+#: twin_room1 and LC (1s) on room1; docs/emulator.md).
+PROFILES: dict[str, EmulatorProfile] = {name: _profile(name) for name in REGISTRY_PROFILES}
 
 
 def resolve_profile(

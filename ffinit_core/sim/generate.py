@@ -23,21 +23,35 @@ import yaml
 
 from ffinit_core.errors import ConfigError
 from ffinit_core.io.groundtruth import read_groundtruth_csv
+from ffinit_core.io.world_calibration import WORLD_CALIBRATION_FILE
 from ffinit_core.sim.imaging import RECORD_FILE, FrameRecord, ImageFormation, format_records
-from ffinit_core.sim.imu_synth import SynthImu, synthesize_imu
+from ffinit_core.sim.imu_synth import SynthImu, groundtruth_biases, synthesize_imu
 from ffinit_core.sim.render import Renderer
 from ffinit_core.sim.rigs import Rig, get_rig
-from ffinit_core.sim.scene import build_scene
+from ffinit_core.sim.scene import SceneParams, Texture, build_scene
 from ffinit_core.sim.spec import load_spec, normalize_spec
 from ffinit_core.sim.spline import SE3Spline
 from ffinit_core.sim.trajectory import figure_eight, handheld, replay
-from ffinit_core.sim.writer import camera_yaml, fmt_rows, imu_yaml, swap_into_place, write_frames
+from ffinit_core.sim.writer import (
+    camera_yaml,
+    fmt_rows,
+    imu_yaml,
+    swap_into_place,
+    world_calibration_yaml,
+    write_frames,
+)
+from ffinit_core.world import REGISTRY
 
 __all__ = ["generate", "load_spec", "normalize_spec", "spec_imu", "spec_imu_variants"]
 
 #: Time of the first sample of handheld sequences (ns): any fixed epoch works.
 HANDHELD_T0_NS = 1_700_000_000_000_000_000
 IMU_DT_NS = 5_000_000  # 200 Hz
+
+
+def _gt_path(spec: dict[str, Any], base_dir: Path | None) -> Path:
+    gt = Path(spec["trajectory"]["gt_file"])
+    return gt if gt.is_absolute() or base_dir is None else base_dir / gt
 
 
 def _trajectory(spec: dict[str, Any], rig: Rig, base_dir: Path | None) -> tuple[SE3Spline, int]:
@@ -53,9 +67,7 @@ def _trajectory(spec: dict[str, Any], rig: Rig, base_dir: Path | None) -> tuple[
             tuple(traj["size_m"]), traj["period_s"], traj["pitch_deg"], traj["yaw_amp_deg"],
         )  # fmt: skip
         return spl, HANDHELD_T0_NS
-    gt = Path(traj["gt_file"])
-    if not gt.is_absolute() and base_dir is not None:
-        gt = base_dir / gt
+    gt = _gt_path(spec, base_dir)
     spl = replay(gt, traj["start_s"], spec["duration_s"])
     t_first = int(read_groundtruth_csv(gt).t_ns[0])
     # Anchor on the real clock (rounded to the IMU period) so a twin lines up with its source.
@@ -72,14 +84,76 @@ def _timeline(
     return spline, t0_ns, t0_ns + np.arange(n_imu, dtype=np.int64) * IMU_DT_NS
 
 
+def world_value(spec: dict[str, Any], name: str) -> Any:
+    """A registry parameter's value for a normalized spec: its override, else the default of
+    the spec's rig and scene."""
+    if name in spec["world"]:
+        return spec["world"][name]
+    return REGISTRY.value(name, {"rig": spec["rig"], "scene": spec["scene"]})
+
+
+def make_rig(spec: dict[str, Any]) -> Rig:
+    """The spec's rig: the registry's, with the spec's overrides and calibration error."""
+    return get_rig(spec["rig"], spec["world"], spec["calib_error"])
+
+
+def _biases(spec: dict[str, Any], t_imu: np.ndarray, base_dir: Path | None):
+    """The true biases before the walk (module imu_synth): the replayed file's when the rig
+    takes them from its ground truth and the file has them, else the registry's constants."""
+    if not spec["imu"]["initial_bias"]:
+        return None, None
+    if spec["trajectory"]["type"] == "replay" and world_value(spec, "imu.bias_from_groundtruth"):
+        gt = read_groundtruth_csv(_gt_path(spec, base_dir))
+        if gt.b_g is not None and gt.b_a is not None:
+            return (groundtruth_biases(gt.t_ns, gt.b_g, t_imu),
+                    groundtruth_biases(gt.t_ns, gt.b_a, t_imu))  # fmt: skip
+    return (np.array(world_value(spec, "imu.gyro_bias"), float),
+            np.array(world_value(spec, "imu.accel_bias"), float))  # fmt: skip
+
+
 def _synthesize(
-    spec: dict[str, Any], rig: Rig, spline: SE3Spline, t0_ns: int, t_imu: np.ndarray
-) -> SynthImu:
+    spec: dict[str, Any], rig: Rig, spline: SE3Spline, t0_ns: int, t_imu: np.ndarray,
+    base_dir: Path | None = None,
+) -> SynthImu:  # fmt: skip
     imu = spec["imu"]
+    b_g, b_a = _biases(spec, t_imu, base_dir)
     return synthesize_imu(
-        spline, t_imu, t0_ns, rig.imu_noise, spec["seeds"]["imu"],
-        imu["noise"], imu["initial_bias"], imu["bias_walk"], imu["bias_scale"],
+        spline, t_imu, t0_ns, rig.imu_noise, spec["seeds"]["imu"], imu["noise"], b_g, b_a,
+        imu["bias_walk"],
     )  # fmt: skip
+
+
+def make_scene(spec: dict[str, Any], lo: np.ndarray, hi: np.ndarray):
+    """The spec's scene around the box [lo, hi], its texture and contrast the registry's."""
+    w = spec["world"]
+    texture = Texture(
+        float(world_value(spec, "texture.slope")),
+        float(world_value(spec, "texture.min_wavelength_m")),
+        float(world_value(spec, "texture.max_wavelength_m")),
+        float(world_value(spec, "texture.edge_mix")),
+    )
+    params = SceneParams(
+        texture, w.get("texture.contrast"), float(world_value(spec, "scene.room_margin_m")),
+        float(world_value(spec, "scene.clearance_m")), float(world_value(spec, "scene.sky_level")),
+        w.get("scene.tile_m"),
+    )  # fmt: skip
+    return build_scene(spec["scene"], lo, hi, spec["seeds"]["scene"], params)
+
+
+def _scene_box(spec: dict[str, Any], p_G_I, p_G_C, base_dir: Path | None):
+    """The box the scene is built around: the rendered motion, or for a replay with
+    scene_span_s the file's motion over that span from start_s."""
+    both = np.concatenate([p_G_I, p_G_C])
+    lo, hi = both.min(0), both.max(0)
+    traj = spec["trajectory"]
+    if traj["type"] == "replay" and "scene_span_s" in traj:
+        gt = read_groundtruth_csv(_gt_path(spec, base_dir))
+        t = (gt.t_ns - gt.t_ns[0]) / 1e9
+        keep = (t >= traj["start_s"]) & (t <= traj["start_s"] + traj["scene_span_s"])
+        span = np.asarray(gt.p_G_I)[keep]
+        if span.size:
+            lo, hi = np.minimum(lo, span.min(0)), np.maximum(hi, span.max(0))
+    return lo, hi
 
 
 def camera_times(rig: Rig, t_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -101,9 +175,13 @@ def spec_imu(spec: dict[str, Any], base_dir: Path | str | None = None) -> SynthI
     images: e.g. the same biases without noise, to tell apart what noise and biases cost.
     """
     spec = normalize_spec(spec)
-    rig = get_rig(spec["rig"])
+    rig = make_rig(spec)
     spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
-    return _synthesize(spec, rig, spline, t0_ns, t_imu)
+    return _synthesize(spec, rig, spline, t0_ns, t_imu, _base(base_dir))
+
+
+def _base(base_dir: Path | str | None) -> Path | None:
+    return Path(base_dir) if base_dir is not None else None
 
 
 def spec_imu_variants(
@@ -112,12 +190,12 @@ def spec_imu_variants(
     """spec_imu for several settings of the spec's imu flags, the motion built once (a replayed
     trajectory's spline fit is the expensive part)."""
     spec = normalize_spec(spec)
-    rig = get_rig(spec["rig"])
+    rig = make_rig(spec)
     spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
     out = []
     for flags in imu_flags:
         variant = {**spec, "imu": {**spec["imu"], **flags}}
-        out.append(_synthesize(variant, rig, spline, t0_ns, t_imu))
+        out.append(_synthesize(variant, rig, spline, t0_ns, t_imu, _base(base_dir)))
     return out
 
 
@@ -141,19 +219,23 @@ def generate(
         raise ConfigError(
             "out", str(out_dir), "a new or empty folder, or an earlier ffinit-sim output"
         )
-    rig = get_rig(spec["rig"])
+    rig = make_rig(spec)
+    base = _base(base_dir)
     spline, t0_ns, t_imu = _timeline(spec, rig, base_dir)
     t_s = (t_imu - t0_ns) / 1e9
-    sim = _synthesize(spec, rig, spline, t0_ns, t_imu)
+    sim = _synthesize(spec, rig, spline, t0_ns, t_imu, base)
     R_G_I = spline.rotation(t_s)
     p_G_I = spline.position(t_s)
     v_G_I = spline.velocity(t_s)
-    p_G_C = p_G_I + R_G_I.apply(rig.T_I_C[:3, 3])
-    both = np.concatenate([p_G_I, p_G_C])
-    scene = build_scene(spec["scene"], both.min(0), both.max(0), spec["seeds"]["scene"])
-    renderer = Renderer(rig.camera, scene)
+    # The world renders the true calibration (the nominal one without calibration error).
+    R_I_C, p_I_C = rig.true_T_I_C[:3, :3], rig.true_T_I_C[:3, 3]
+    p_G_C = p_G_I + R_G_I.apply(p_I_C)
+    scene = make_scene(spec, *_scene_box(spec, p_G_I, p_G_C, base))
+    renderer = Renderer(rig.true_camera, scene)
     t_cam, cam_idx = camera_times(rig, t_imu)
-    R_I_C, p_I_C = rig.T_I_C[:3, :3], rig.T_I_C[:3, 3]
+    if rig.time_offset_s != 0.0:
+        cam_idx = None  # exposures are off the IMU samples
+    offset = rig.time_offset_s
 
     def pose_at(t: float) -> tuple[np.ndarray, np.ndarray]:
         """Camera pose (R_G_C, p_G_C) at t [s after t0] from the spline."""
@@ -186,13 +268,13 @@ def generate(
 
         def render(i: int) -> tuple[np.ndarray, np.ndarray]:
             if imaging is not None:  # frames come in order (auto exposure)
-                img, depth, record = imaging.frame(i, (int(t_cam[i]) - t0_ns) / 1e9)
+                img, depth, record = imaging.frame(i, (int(t_cam[i]) - t0_ns) / 1e9 + offset)
                 records.append(record)
                 return img, depth
             if cam_idx is not None:  # on IMU samples: the poses computed above
                 k = cam_idx[i]
                 return renderer.render(R_G_I[k].as_matrix() @ R_I_C, p_G_C[k])
-            return renderer.render(*pose_at((int(t_cam[i]) - t0_ns) / 1e9))
+            return renderer.render(*pose_at((int(t_cam[i]) - t0_ns) / 1e9 + offset))
 
         try:
             write_frames(mav0, t_cam, render, workers, tick)
@@ -214,6 +296,8 @@ def generate(
         (mav0 / "depth0" / "sensor.yaml").write_text(
             cam_yaml.replace("sensor_type: camera", "sensor_type: depth")
         )
+        if rig.calib_error:  # the truth beside the nominal sensor.yaml (io/world_calibration)
+            (mav0 / "cam0" / WORLD_CALIBRATION_FILE).write_text(world_calibration_yaml(rig))
         gt_dir = mav0 / "state_groundtruth_estimate0"
         gt_dir.mkdir()
         q = R_G_I.as_quat()  # x, y, z, w

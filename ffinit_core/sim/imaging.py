@@ -62,9 +62,11 @@ class ImageFormation:
         self.pose_at = pose_at
         self.seed = int(seed)
         cam = renderer.camera
+        prm = self.params
         self.vignette = vignetting_map(
-            renderer.rays_C, self.params.vignetting, (cam.height, cam.width)
-        )
+            renderer.rays_C, prm.vignetting, (cam.height, cam.width), prm.vignette_profile,
+            prm.vignette_step_px, (float(cam.intrinsics[2]), float(cam.intrinsics[3])),
+        )  # fmt: skip
         self.exposure = ExposureControl(self.params)
 
     def frame(self, i: int, t_s: float) -> tuple[np.ndarray, np.ndarray, FrameRecord]:

@@ -5,7 +5,10 @@
     b <- b + sigma_b sqrt(dt) n   (random walk, per sample),
 
 with w_I and a_G the spline's closed-form derivatives at the sample time (instantaneous
-samples, as a MEMS IMU's low-pass output). Noise, initial biases and the walk are switchable.
+samples, as a MEMS IMU's low-pass output). Noise, biases and the walk are switchable. The
+biases are not drawn: a rig's are the calibration registry's (``imu.gyro_bias``,
+``imu.accel_bias``: a device's constants, sourced), a replayed EuRoC sequence's those of its
+ground-truth file at every sample (``groundtruth_biases``, measured).
 """
 
 from __future__ import annotations
@@ -18,10 +21,6 @@ from ffinit_core.sim.spline import SE3Spline
 from ffinit_core.types import GRAVITY, ImuData, ImuNoise
 
 G_G = np.array([0.0, 0.0, GRAVITY])
-#: Size of the initial biases of real sensors (uniform magnitude range per axis, random sign):
-#: EuRoC V2_01 shows b_g ~ [-0.002, 0.025, 0.082] rad/s, b_a ~ [-0.024, 0.121, 0.075] m/s^2.
-BIAS_GYRO_RANGE = (0.002, 0.08)
-BIAS_ACCEL_RANGE = (0.02, 0.12)
 
 
 @dataclass
@@ -33,15 +32,13 @@ class SynthImu:
     b_a: np.ndarray
 
 
-def initial_biases(rng: np.random.Generator, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Per-axis magnitudes drawn log-uniformly in the real ranges (times scale), with random
-    signs. The draws do not depend on scale: scale 0.5 halves the same biases."""
-
-    def draw(lo: float, hi: float) -> np.ndarray:
-        mag = np.exp(rng.uniform(np.log(lo), np.log(hi), 3))
-        return scale * mag * rng.choice([-1.0, 1.0], 3)
-
-    return draw(*BIAS_GYRO_RANGE), draw(*BIAS_ACCEL_RANGE)
+def groundtruth_biases(gt_t_ns: np.ndarray, b: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    """A ground-truth file's bias columns b [K,3] at its times gt_t_ns [K], linearly
+    interpolated at t_ns [M] (held at the ends): the measured bias history of a sequence."""
+    x = np.asarray(gt_t_ns, dtype=np.int64)
+    t = (np.asarray(t_ns, dtype=np.int64) - x[0]).astype(np.float64)
+    xf = (x - x[0]).astype(np.float64)
+    return np.stack([np.interp(t, xf, b[:, k]) for k in range(3)], axis=1)
 
 
 def synthesize_imu(
@@ -51,21 +48,21 @@ def synthesize_imu(
     noise: ImuNoise,
     seed: int,
     with_noise: bool = True,
-    initial_bias: bool = True,
+    bias_g: np.ndarray | None = None,
+    bias_a: np.ndarray | None = None,
     bias_walk: bool = True,
-    bias_scale: float = 1.0,
 ) -> SynthImu:
-    """IMU samples at t_ns [M] (spline time t = (t_ns - t_origin_ns) / 1e9); bias_scale
-    multiplies the initial biases (not the walk)."""
+    """IMU samples at t_ns [M] (spline time t = (t_ns - t_origin_ns) / 1e9). bias_g, bias_a:
+    the true biases before the walk, constant [3] or per sample [M,3] (None: zero); the walk
+    (noise densities of noise) is added on top when bias_walk."""
     t_s = (np.asarray(t_ns, dtype=np.int64) - t_origin_ns) / 1e9
     m = t_s.shape[0]
     dt = 1.0 / noise.rate_hz
-    rng_bias = np.random.default_rng([seed, 1])
     rng_walk = np.random.default_rng([seed, 2])
     rng_white = np.random.default_rng([seed, 3])
-    bg0, ba0 = initial_biases(rng_bias, bias_scale) if initial_bias else (np.zeros(3), np.zeros(3))
-    b_g = np.tile(bg0, (m, 1))
-    b_a = np.tile(ba0, (m, 1))
+    b_g = np.broadcast_to(np.zeros(3) if bias_g is None else np.asarray(bias_g, float), (m, 3))
+    b_a = np.broadcast_to(np.zeros(3) if bias_a is None else np.asarray(bias_a, float), (m, 3))
+    b_g, b_a = b_g.copy(), b_a.copy()
     if bias_walk:
         steps_g = noise.gyro_walk * np.sqrt(dt) * rng_walk.standard_normal((m, 3))
         steps_a = noise.accel_walk * np.sqrt(dt) * rng_walk.standard_normal((m, 3))

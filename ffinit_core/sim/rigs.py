@@ -1,72 +1,45 @@
 """The simulated sensor rigs: cam0 + IMU of TUM-VI (512), of EuRoC, and a RealSense D455.
 
-Numbers are the datasets' own calibrations, stored here so that simulation never needs
-../shared at run time: TUM-VI cam0 from the Kalibr camchain (T_cam_imu, inverted to T_I_C),
-EuRoC cam0 from its sensor.yaml (T_BS is already T_I_C: the EuRoC body frame is the IMU).
-The D455 rig is D455-*like* (the paper's self-collected data: 30 Hz RGB, 200 Hz consumer
-IMU): its numbers are the sensor's data-sheet class, not a calibration (docs/simulation.md).
+Every number is the calibration registry's (ffinit_core/world: ``rig.*`` the nominal
+geometry and rates, ``imu.*`` the noise densities, ``calib.*`` the calibration error): the
+datasets' own calibrations (TUM-VI cam0 from the Kalibr camchain, T_cam_imu inverted to
+T_I_C; EuRoC cam0 from its sensor.yaml, whose T_BS is T_I_C), and for the D455-like rig of
+the paper's self-collected data, sourced figures of that device (docs/simulation.md).
 
-Every rig also carries the defaults of its image formation (``Imaging``: exposure control,
-sensor noise, vignetting); docs/simulation.md gives the source of each number.
+A rig has two calibrations: the *nominal* one (``camera``, ``T_I_C``), which the sequence's
+sensor.yaml files give the estimator, and the *true* one (``true_camera``, ``true_T_I_C``,
+``time_offset_s``) the world is rendered with when the spec turns the calibration error on
+(``calib_error: true``): the residual error of a real calibration (registry ``calib.*``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ffinit_core.camera import CameraModel
 from ffinit_core.errors import ConfigError
-from ffinit_core.types import EUROC_IMU_NOISE, TUMVI_IMU_NOISE, ImuNoise
+from ffinit_core.types import ImuNoise
+from ffinit_core.world import REGISTRY
 
-_TUMVI_T_CAM_IMU = np.array(
-    [
-        [-0.9995250378696743, 0.029615343885863205, -0.008522328211654736, 0.04727988224914392],
-        [0.0075019185074052044, -0.03439736061393144, -0.9993800792498829, -0.047443232143367084],
-        [-0.02989013031643309, -0.998969345370175, 0.03415885127385616, -0.0681999605066297],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
-_EUROC_T_BS = np.array(
-    [
-        [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],
-        [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768],
-        [-0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
-
-
-@dataclass(frozen=True)
-class Imaging:
-    """Image-formation defaults of a rig (the ``image`` section of a spec, sim/spec.py).
-
-    exposure: "auto" (follows the scene's brightness) or "fixed"; ref_exposure_ms: the
-    exposure at which the renderer's grey levels are what the sensor reads (unit gain, no
-    vignetting, light 1), i.e. the rig's typical indoor exposure; min/max_exposure_ms: the
-    auto-exposure's range, max_gain its gain range [1, max_gain] used once the exposure is
-    at its maximum; ae_target: the mean grey level auto-exposure aims at.
-    electrons_per_dn: photo-electrons per grey level at unit gain (shot noise: variance
-    gain / electrons_per_dn per grey level); read_noise_dn: read noise std at unit gain
-    [grey levels]; vignetting: exponent k of the falloff cos(field angle)^k.
-    """
-
-    exposure: str
-    ref_exposure_ms: float
-    min_exposure_ms: float
-    max_exposure_ms: float
-    max_gain: float
-    ae_target: float
-    electrons_per_dn: float
-    read_noise_dn: float
-    vignetting: float
+RIGS = ("tumvi", "euroc", "d455")
+_SOURCE = {
+    "tumvi": "TUM-VI 512 cam0, Kalibr camchain-imucam (T_cam_imu inverted)",
+    "euroc": "EuRoC cam0 sensor.yaml T_BS",
+    "d455": "D455-like RGB cam (640x480 pinhole) + BMI055 IMU (OpenVINS rs_d455, "
+    "librealsense), docs/simulation.md",
+}
 
 
 @dataclass(frozen=True, eq=False)
 class Rig:
-    """cam0 model, T_I_C [4,4] (camera -> IMU), IMU noise densities, rates, source note,
-    and the defaults of its image formation."""
+    """cam0 model and T_I_C [4,4] (camera -> IMU) as the estimator gets them (nominal), IMU
+    noise densities, rates, a source note, and the true calibration the world renders with
+    under calibration error (equal to the nominal one without it)."""
 
     name: str
     camera: CameraModel
@@ -75,103 +48,56 @@ class Rig:
     camera_rate_hz: float
     imu_rate_hz: float
     source: str
-    imaging: Imaging
+    true_camera: CameraModel
+    true_T_I_C: np.ndarray
+    time_offset_s: float = 0.0
+
+    @property
+    def calib_error(self) -> bool:
+        """True when the world's calibration differs from the nominal one."""
+        return bool(
+            self.time_offset_s != 0.0
+            or not np.array_equal(self.true_T_I_C, self.T_I_C)
+            or not np.array_equal(self.true_camera.intrinsics, self.camera.intrinsics)
+        )
 
 
-def _tumvi() -> Rig:
-    cam = CameraModel(
-        "equidistant",
-        512,
-        512,
-        np.array([190.97847715128717, 190.9733070521226, 254.93170605935475, 256.8974428996504]),
-        np.array(
-            [
-                0.0034823894022493434,
-                0.0007150348452162257,
-                -0.0020532361418706202,
-                0.00020293673591811182,
-            ]
-        ),
-    )
+def rig_values(name: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The registry's rig, imu and calib values of rig name, with overrides {name: value}."""
+    if name not in RIGS:
+        raise ConfigError("rig", name, f"one of {list(RIGS)}")
+    ctx = {"rig": name}
+    vals = REGISTRY.values(("rig", "imu", "calib"), ctx)
+    for key, val in (overrides or {}).items():
+        if key in vals:
+            vals[key] = REGISTRY.check_override(key, val, ctx)
+    return vals
+
+
+def get_rig(name: str, overrides: Mapping[str, Any] | None = None,
+            calib_error: bool = False) -> Rig:  # fmt: skip
+    """The rig called name (tumvi | euroc | d455) from the registry, with overrides of its
+    rig / imu / calib parameters; calib_error: render with the true calibration."""
+    v = rig_values(name, overrides)
+    w, h = v["rig.resolution"]
+    intr = np.array(v["rig.intrinsics"], float)
+    dist = np.array(v["rig.distortion"], float)
+    camera = CameraModel(v["rig.camera_model"], int(w), int(h), intr, dist)
+    T_I_C = np.array(v["rig.T_I_C"], float)
+    noise = ImuNoise(v["imu.gyro_noise"], v["imu.gyro_walk"], v["imu.accel_noise"],
+                     v["imu.accel_walk"], v["rig.imu_rate_hz"])  # fmt: skip
+    true_camera, true_T, offset = camera, T_I_C, 0.0
+    if calib_error:
+        f = np.array(v["calib.focal_error_rel"], float)
+        pp = np.array(v["calib.principal_point_error_px"], float)
+        true_intr = np.concatenate([intr[:2] * (1.0 + f), intr[2:] + pp])
+        true_camera = CameraModel(camera.model, camera.width, camera.height, true_intr, dist)
+        dR = Rotation.from_rotvec(np.radians(v["calib.rotation_error_deg"])).as_matrix()
+        true_T = T_I_C.copy()
+        true_T[:3, :3] = T_I_C[:3, :3] @ dR
+        true_T[:3, 3] = T_I_C[:3, 3] + np.array(v["calib.translation_error_m"], float)
+        offset = float(v["calib.time_offset_ms"]) * 1e-3
     return Rig(
-        "tumvi",
-        cam,
-        np.linalg.inv(_TUMVI_T_CAM_IMU),
-        TUMVI_IMU_NOISE,
-        20.0,
-        200.0,
-        "TUM-VI 512 cam0, Kalibr camchain-imucam (T_cam_imu inverted)",
-        # Auto exposure of a few ms indoors (TUM-VI paper); the 512 images are the 1024
-        # sensor binned 2x2, so 4x the electrons per grey level of one sensor pixel.
-        Imaging("auto", 4.0, 0.02, 20.0, 4.0, 110.0, 160.0, 0.35, 1.0),
-    )
-
-
-def _euroc() -> Rig:
-    cam = CameraModel(
-        "pinhole-radtan",
-        752,
-        480,
-        np.array([458.654, 457.296, 367.215, 248.375]),
-        np.array([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]),
-    )
-    return Rig(
-        "euroc",
-        cam,
-        _EUROC_T_BS.copy(),
-        EUROC_IMU_NOISE,
-        20.0,
-        200.0,
-        "EuRoC cam0 sensor.yaml T_BS",
-        # MT9V034 global shutter under the VI-Sensor's auto exposure (max 500 rows ~ 16 ms)
-        # and auto gain (analog gain 16..64 = 1x..4x).
-        Imaging("auto", 10.0, 0.05, 16.0, 4.0, 110.0, 80.0, 0.35, 1.5),
-    )
-
-
-#: D455 IMU (Bosch BMI055) noise densities from its data sheet: gyro 0.014 deg/s/sqrt(Hz),
-#: accel 150 ug/sqrt(Hz); bias walks (not in the data sheet) as VINS-Fusion's RealSense
-#: config suggests for this IMU (gyr_w 4e-5, acc_w 2e-3).
-D455_IMU_NOISE = ImuNoise(2.44e-4, 4.0e-5, 1.47e-3, 2.0e-3, 200.0)
-#: D455-like colour camera T_I_C: optical axis along the IMU's x (camera x = -y_I, y = -z_I),
-#: 3 cm beside the IMU (a RealSense's IMU sits near the depth module, not the RGB sensor).
-_D455_T_I_C = np.array(
-    [
-        [0.0, 0.0, 1.0, 0.005],
-        [-1.0, 0.0, 0.0, -0.03],
-        [0.0, -1.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
-
-
-def _d455() -> Rig:
-    # 640x480 of the OV9782 global-shutter RGB sensor (90 x 65 deg at its full 1280x800);
-    # an undistorted pinhole of ~80 deg horizontal field of view at 640x480.
-    cam = CameraModel("pinhole", 640, 480, np.array([385.0, 385.0, 320.0, 240.0]))
-    return Rig(
-        "d455",
-        cam,
-        _D455_T_I_C.copy(),
-        D455_IMU_NOISE,
-        30.0,
-        200.0,
-        "D455-like RGB cam (640x480 pinhole) + BMI055-class IMU, data-sheet values",
-        # Consumer RGB auto exposure indoors runs long (up to the 33 ms frame time);
-        # small pixels: few electrons per grey level.
-        Imaging("auto", 8.0, 0.02, 30.0, 8.0, 110.0, 28.0, 0.4, 1.5),
-    )
-
-
-RIGS = ("tumvi", "euroc", "d455")
-
-
-def get_rig(name: str) -> Rig:
-    """The rig called name (tumvi | euroc | d455)."""
-    if name == "tumvi":
-        return _tumvi()
-    if name == "euroc":
-        return _euroc()
-    if name == "d455":
-        return _d455()
-    raise ConfigError("rig", name, f"one of {list(RIGS)}")
+        name, camera, T_I_C, noise, float(v["rig.camera_rate_hz"]), float(v["rig.imu_rate_hz"]),
+        _SOURCE[name], true_camera, true_T, offset,
+    )  # fmt: skip

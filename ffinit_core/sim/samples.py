@@ -1,7 +1,8 @@
 """Shipped sample sequences: specs in sample_data/<name>/, frames rendered on first use.
 
 The rendered folder is sample_data/<name>/render/ (gitignored) and holds the hash of the
-spec (and of the trajectory file it replays) that produced it: a changed spec re-renders.
+spec, of the trajectory file it replays and of the registry's world values for its rig and
+scene that produced it: a changed spec or registry value re-renders.
 """
 
 from __future__ import annotations
@@ -16,17 +17,21 @@ from ffinit_core.errors import DataError
 from ffinit_core.io.atomic import write_text_atomic
 from ffinit_core.sim.generate import generate
 from ffinit_core.sim.spec import load_spec, normalize_spec
+from ffinit_core.world import REGISTRY, SIM_AREAS
 
 RENDER_DIR = "render"
 HASH_FILE = "spec.sha256"
 #: Bump when the simulator's output changes for the same spec (renderer, texture, writer).
-SIM_VERSION = 2
+SIM_VERSION = 3
 
 
 def spec_hash(sample_dir: Path) -> str:
-    """Hash of the normalized spec, the replayed trajectory file and SIM_VERSION."""
+    """Hash of the normalized spec, the registry's world values of its rig and scene, the
+    replayed trajectory file and SIM_VERSION."""
     spec = normalize_spec(load_spec(sample_dir / "spec.yaml"))
     h = hashlib.sha256(json.dumps(spec, sort_keys=True).encode())
+    world = REGISTRY.values(SIM_AREAS, {"rig": spec["rig"], "scene": spec["scene"]})
+    h.update(json.dumps(world, sort_keys=True, default=list).encode())
     h.update(str(SIM_VERSION).encode())
     if spec["trajectory"]["type"] == "replay":
         gt = Path(spec["trajectory"]["gt_file"])

@@ -22,21 +22,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ffinit_core.errors import ConfigError
+from ffinit_core.world import REGISTRY
 
 SCENES = (
     "room", "lowtex", "repetitive", "outdoor", "office", "printer", "lift", "outdoor_far",
     "open_sky",
 )  # fmt: skip
-#: Scene brightness relative to the indoor lighting a rig's reference exposure is for
-#: (image.light): daylight outdoors is ~20x an office's ~500 lux; a lift cabin is dimmer.
-SCENE_LIGHT = {"outdoor": 20.0, "outdoor_far": 20.0, "open_sky": 20.0, "lift": 0.6}
-#: Period of the "tiles" pattern [m]: the printer room's fronts (paper trays, vents) are fine.
-TILE_M = {"printer": 0.06}
-TEXEL_M = 0.005  # texture resolution on surfaces: 5 mm per texel
+TEXEL_M = float(REGISTRY.value("texture.texel_m"))  # texture resolution on surfaces
 TEX_SIZE = 2048  # texels per side (periodic): 10.24 m before the pattern repeats
-ROOM_MARGIN_M = 1.2  # walls beyond the trajectory's extent (>= 1 m)
-CLEARANCE_M = 0.35  # objects keep at least this far from the trajectory's bounding box
-SKY_LEVEL = 235.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,26 +59,67 @@ class Scene:
     boxes: list[Box]
     texture: np.ndarray
     mips: list[np.ndarray] = field(default_factory=list)
-    sky: float = SKY_LEVEL
+    sky: float = 235.0
     tile_m: float = 0.25
 
 
+@dataclass(frozen=True)
+class Texture:
+    """The surface texture's statistics: periodic pink noise with amplitude ~ wavelength^slope
+    between min_wavelength_m and max_wavelength_m, mixed with a soft threshold of itself
+    (edge_mix: weight of tanh(2.5 x), crisp blob edges) and normalized to unit std. Defaults:
+    the registry's ``texture.*``."""
+
+    slope: float = float(REGISTRY.value("texture.slope"))
+    min_wavelength_m: float = float(REGISTRY.value("texture.min_wavelength_m"))
+    max_wavelength_m: float = float(REGISTRY.value("texture.max_wavelength_m"))
+    edge_mix: float = float(REGISTRY.value("texture.edge_mix"))
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """What a scene is built with besides its kind and seed (registry ``texture.*``,
+    ``scene.*``): the texture; contrast: of the walls (and furniture) of the room kinds and
+    the self-collected indoor scenes (None: the kind's registry value); the room's margin
+    beyond the motion, the objects' clearance from it, the sky's grey level, the tiles'
+    period (None: the kind's registry value)."""
+
+    texture: Texture = Texture()
+    contrast: float | None = None
+    room_margin_m: float = float(REGISTRY.value("scene.room_margin_m"))
+    clearance_m: float = float(REGISTRY.value("scene.clearance_m"))
+    sky_level: float = float(REGISTRY.value("scene.sky_level"))
+    tile_m: float | None = None
+
+    def wall_contrast(self, kind: str) -> float | None:
+        if self.contrast is not None:
+            return self.contrast
+        if REGISTRY.has("texture.contrast", kind):
+            return float(REGISTRY.value("texture.contrast", {"scene": kind}))
+        return None
+
+    def tiles(self, kind: str) -> float:
+        return float(REGISTRY.value("scene.tile_m", {"scene": kind})) if self.tile_m is None \
+            else self.tile_m
+
+
 @functools.lru_cache(maxsize=4)
-def texture_pyramid(seed: int) -> tuple[np.ndarray, ...]:
-    """Periodic multi-scale noise (wavelengths 2 cm .. 2.5 m, amplitude ~ wavelength^1.3)
-    as a mip pyramid: level L has TEX_SIZE / 2^L texels per side and no wavelength below
-    4 * 2^L texels of level 0 (cut in the spectrum, so every level is the same pattern).
-    Cached per seed; the arrays are read-only."""
+def texture_pyramid(seed: int, texture: Texture = Texture()) -> tuple[np.ndarray, ...]:
+    """Periodic multi-scale noise (texture's band and slope) as a mip pyramid: level L has
+    TEX_SIZE / 2^L texels per side and, from level 1, no wavelength below 4 of its texels (cut in
+    the spectrum, so every level is the same pattern). Cached per (seed, texture); the arrays
+    are read-only."""
     import scipy.fft
 
     n = TEX_SIZE
     white = np.random.default_rng([seed, 8]).standard_normal((n, n)).astype(np.float32)
     F = scipy.fft.rfft2(white, workers=2)
     f = np.hypot(np.fft.rfftfreq(n)[None, :], np.fft.fftfreq(n)[:, None]) / TEXEL_M  # 1/m
-    band = (f > 1 / 2.5) & (f < 1 / 0.02)
-    F = F * np.where(band, np.maximum(f, 1e-9) ** -1.3, 0.0).astype(np.float32)
+    band = (f > 1 / texture.max_wavelength_m) & (f < 1 / texture.min_wavelength_m)
+    F = F * np.where(band, np.maximum(f, 1e-9) ** -texture.slope, 0.0).astype(np.float32)
     levels: list[np.ndarray] = []
     scale = 1.0
+    w = np.float32(texture.edge_mix)
     for lvl in range(5):
         m = n >> lvl
         if lvl == 0:
@@ -93,13 +127,13 @@ def texture_pyramid(seed: int) -> tuple[np.ndarray, ...]:
         else:  # the low-frequency block of the spectrum, finer scales removed
             F_l = np.concatenate([F[: m // 2, : m // 2 + 1], F[n - m // 2 :, : m // 2 + 1]])
             f_l = np.concatenate([f[: m // 2, : m // 2 + 1], f[n - m // 2 :, : m // 2 + 1]])
-            F_l = F_l * (f_l < 1 / (0.02 * 2**lvl))
+            F_l = F_l * (f_l < 1 / (4 * TEXEL_M * 2**lvl))
         tex = scipy.fft.irfft2(F_l, s=(m, m), workers=2) * (m * m / (n * n))
         if lvl == 0:
             scale = 1.0 / tex.std()
         tex = tex * scale
         # A soft threshold of the same field adds crisp blob edges: corners for KLT.
-        levels.append((0.6 * tex + 0.5 * np.tanh(2.5 * tex)).astype(np.float32))
+        levels.append(((1 - w) * tex + w * np.tanh(2.5 * tex)).astype(np.float32))
     norm = np.float32(1.0 / levels[0].std())
     out = tuple(lv * norm for lv in levels)
     for lv in out:
@@ -107,19 +141,22 @@ def texture_pyramid(seed: int) -> tuple[np.ndarray, ...]:
     return out
 
 
-def _room_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str) -> list[Box]:
+def _room_boxes(
+    rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str, prm: SceneParams
+) -> list[Box]:
     """The room around the trajectory box [lo, hi], plus furniture and posters along the
-    walls (never inside the trajectory's box grown by CLEARANCE_M)."""
-    contrast = {"room": 38.0, "lowtex": 1.5, "repetitive": 30.0}[kind]
+    walls (never inside the trajectory's box grown by the clearance)."""
+    contrast = prm.wall_contrast(kind)
+    margin, clearance = prm.room_margin_m, prm.clearance_m
     pattern = "tiles" if kind == "repetitive" else "noise"
-    r_lo, r_hi = lo - ROOM_MARGIN_M, hi + ROOM_MARGIN_M
+    r_lo, r_hi = lo - margin, hi + margin
     boxes = [Box(r_lo, r_hi, True, 140.0, contrast, rng.uniform(0, TEX_SIZE, 2), pattern)]
     n_obj = 8 if kind != "lowtex" else 3
     for _ in range(n_obj):
         axis = int(rng.integers(0, 2))  # against a wall of x or y
         side = int(rng.integers(0, 2))
         b_lo, b_hi = np.empty(3), np.empty(3)
-        depth = rng.uniform(0.3, ROOM_MARGIN_M - CLEARANCE_M)  # stays out of the keep-out box
+        depth = rng.uniform(0.3, margin - clearance)  # stays out of the keep-out box
         if side == 0:
             b_lo[axis], b_hi[axis] = r_lo[axis], r_lo[axis] + depth
         else:
@@ -211,27 +248,30 @@ def _against_wall(rng, r_lo, r_hi, depth_rng, width_rng, height_rng) -> tuple[np
 
 
 #: Rooms of the self-collected scenes: margin beyond the trajectory per axis [m] (x, y,
-#: below, above), wall albedo and texture contrast.
+#: below, above) and wall albedo (their contrast: the registry's texture.contrast).
 _INDOOR = {
-    "office": ((2.4, 2.0, 1.2, 1.3), 150.0, 30.0),
-    "printer": ((1.8, 1.6, 1.2, 1.3), 200.0, 1.2),
-    "lift": ((0.5, 0.5, 1.15, 0.9), 150.0, 2.5),
+    "office": ((2.4, 2.0, 1.2, 1.3), 150.0),
+    "printer": ((1.8, 1.6, 1.2, 1.3), 200.0),
+    "lift": ((0.5, 0.5, 1.15, 0.9), 150.0),
 }
 
 
-def _indoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str):
+def _indoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind: str,
+                  prm: SceneParams):  # fmt: skip
     """office: a deep room, textured walls, desks, shelves and posters (complex depth);
     printer: white near-blank walls, a copier and shelves whose fronts carry a periodic
     pattern (repetitive texture, few corners elsewhere); lift: a cabin a little larger than
     the motion, brushed-metal walls (almost no texture), a control panel and a handrail."""
-    (mx, my, mdown, mup), wall_albedo, wall_contrast = _INDOOR[kind]
+    (mx, my, mdown, mup), wall_albedo = _INDOOR[kind]
+    wall_contrast = prm.wall_contrast(kind)
+    clearance = prm.clearance_m
     r_lo = lo - np.array([mx, my, mdown])
     r_hi = hi + np.array([mx, my, mup])
     boxes = [Box(r_lo, r_hi, True, wall_albedo, wall_contrast, rng.uniform(0, TEX_SIZE, 2))]
     if kind == "office":
         for _ in range(12):  # desks, cabinets, shelves along the walls
             b_lo, b_hi = _against_wall(
-                rng, r_lo, r_hi, (0.4, mx - CLEARANCE_M), (0.5, 1.8), (0.7, 2.0)
+                rng, r_lo, r_hi, (0.4, mx - clearance), (0.5, 1.8), (0.7, 2.0)
             )
             boxes.append(_box(b_lo, b_hi, rng.uniform(60, 210), 40.0, rng))
         for _ in range(8):  # posters, screens, whiteboards on the walls
@@ -242,7 +282,7 @@ def _indoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, kind
     elif kind == "printer":
         for _ in range(3):  # copier and paper shelves: periodic fronts
             b_lo, b_hi = _against_wall(
-                rng, r_lo, r_hi, (0.4, mx - CLEARANCE_M), (0.5, 0.9), (0.8, 1.3)
+                rng, r_lo, r_hi, (0.4, mx - clearance), (0.5, 0.9), (0.8, 1.3)
             )
             boxes.append(_box(b_lo, b_hi, 150.0, 45.0, rng, "tiles"))
     else:  # lift
@@ -284,16 +324,23 @@ def _far_outdoor_boxes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
     return boxes
 
 
-def build_scene(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) -> Scene:
+def build_scene(
+    kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int,
+    params: SceneParams = SceneParams(),
+) -> Scene:  # fmt: skip
     """The scene of kind around the trajectory's bounding box [traj_lo, traj_hi] (m)."""
     if kind not in SCENES:
         raise ConfigError("scene", kind, f"one of {list(SCENES)}")
-    levels = texture_pyramid(int(seed))
-    boxes = scene_boxes(kind, traj_lo, traj_hi, seed)
-    return Scene(kind, boxes, levels[0], list(levels), tile_m=TILE_M.get(kind, 0.25))
+    levels = texture_pyramid(int(seed), params.texture)
+    boxes = scene_boxes(kind, traj_lo, traj_hi, seed, params)
+    return Scene(kind, boxes, levels[0], list(levels), sky=params.sky_level,
+                 tile_m=params.tiles(kind))  # fmt: skip
 
 
-def scene_boxes(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) -> list[Box]:
+def scene_boxes(
+    kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int,
+    params: SceneParams = SceneParams(),
+) -> list[Box]:  # fmt: skip
     """The geometry alone (no texture): the boxes of build_scene."""
     if kind not in SCENES:
         raise ConfigError("scene", kind, f"one of {list(SCENES)}")
@@ -304,5 +351,5 @@ def scene_boxes(kind: str, traj_lo: np.ndarray, traj_hi: np.ndarray, seed: int) 
     if kind in ("outdoor_far", "open_sky"):
         return _far_outdoor_boxes(rng, lo, hi, kind)
     if kind in _INDOOR:
-        return _indoor_boxes(rng, lo, hi, kind)
-    return _room_boxes(rng, lo, hi, kind)
+        return _indoor_boxes(rng, lo, hi, kind, params)
+    return _room_boxes(rng, lo, hi, kind, params)

@@ -17,11 +17,16 @@ Poisson-Gaussian model (Foi et al. 2008), exact in mean and variance:
 then rounded and clipped to 0..255 (quantization adds 1/12 DN^2 of variance).
 
 Auto exposure keeps the metered (centre-weighted) mean grey level of the last frame at the
-target: the
-exposure-gain product P = t g is multiplied each frame by (target / metered)^speed; the
-exposure takes P up to its maximum, the gain the rest (up to max_gain), as a camera that
-prefers exposure to gain. The first frame is metered on itself without saturation: the
-camera has settled before the sequence starts.
+target: the exposure-gain product P = t g is multiplied by (target / metered)^speed every
+``ae_period_frames`` frames, and only when that changes P by at least ``ae_step`` (relative:
+a camera whose exposure moves in steps; 1 and 0: every frame, continuously); the exposure
+takes P up to its maximum, the gain the rest (up to max_gain), as a camera that prefers
+exposure to gain. The first frame is metered on itself without saturation: the camera has
+settled before the sequence starts.
+
+Vignetting V(x): a measured radial profile (``vignette_profile``: V at radii 0, step, 2 step,
+... px from the principal point, linear between, held beyond) where the rig has one, else
+cos(theta)^k.
 """
 
 from __future__ import annotations
@@ -49,6 +54,10 @@ class SensorParams:
     electrons_per_dn: float
     read_noise_dn: float
     vignetting: float
+    vignette_profile: tuple[float, ...] = ()
+    vignette_step_px: float = 10.0
+    ae_period_frames: int = 1
+    ae_step: float = 0.0
 
     @classmethod
     def from_spec(cls, image: dict) -> SensorParams:
@@ -58,7 +67,8 @@ class SensorParams:
             image["ref_exposure_ms"] * ms, image["min_exposure_ms"] * ms,
             image["max_exposure_ms"] * ms, image["max_gain"], image["ae_target"],
             image["ae_speed"], image["light"], image["noise"], image["electrons_per_dn"],
-            image["read_noise_dn"], image["vignetting"],
+            image["read_noise_dn"], image["vignetting"], tuple(image["vignette_profile"]),
+            image["vignette_step_px"], image["ae_period_frames"], image["ae_step"],
         )  # fmt: skip
 
     def scale(self, exposure_s: float, gain: float) -> float:
@@ -78,6 +88,7 @@ class ExposureControl:
     def __init__(self, params: SensorParams):
         self.params = params
         self._product: float | None = None  # exposure x gain [s]
+        self._frames = 0  # frames exposed so far
 
     def settings(self, first_metered: float | None = None) -> tuple[float, float]:
         """(exposure_s, gain) of the next frame. first_metered: the mean grey level of the
@@ -94,12 +105,18 @@ class ExposureControl:
     def update(self, metered: float) -> None:
         """After a frame exposed with settings(): move toward the target brightness."""
         p = self.params
+        self._frames += 1
         if p.exposure == "fixed" or self._product is None:
             return
+        if self._frames % max(1, p.ae_period_frames):
+            return  # between exposure changes
         ratio = p.ae_target / max(metered, 1e-3)
         t, g = self._split(self._product)
         # the product actually used (clipped at the range ends), corrected
-        self._product = t * g * ratio**p.ae_speed
+        new = t * g * ratio**p.ae_speed
+        if p.ae_step > 0 and abs(np.log(new / (t * g))) < np.log1p(p.ae_step):
+            return  # too small a change for a stepping camera: held
+        self._product = new
 
     def _split(self, product: float) -> tuple[float, float]:
         p = self.params
@@ -108,9 +125,19 @@ class ExposureControl:
         return t, g
 
 
-def vignetting_map(rays_C: np.ndarray, exponent: float, shape: tuple[int, int]) -> np.ndarray:
-    """V = cos(theta)^k per pixel [H,W] float32 from the unit rays [H*W,3] (row-major);
-    0 for rays at or beyond 90 degrees."""
+def vignetting_map(rays_C: np.ndarray, exponent: float, shape: tuple[int, int],
+                   profile: tuple[float, ...] = (), step_px: float = 10.0,
+                   principal_point: tuple[float, float] | None = None) -> np.ndarray:  # fmt: skip
+    """V per pixel [H,W] float32: the radial profile (module doc) around principal_point when
+    one is given, else cos(theta)^k from the unit rays [H*W,3] (row-major; 0 for rays at or
+    beyond 90 degrees)."""
+    if profile:
+        h, w = shape
+        cx, cy = principal_point if principal_point is not None else ((w - 1) / 2, (h - 1) / 2)
+        yy, xx = np.mgrid[0:h, 0:w]
+        r = np.hypot(xx - cx, yy - cy)
+        knots = step_px * np.arange(len(profile))
+        return np.interp(r, knots, np.asarray(profile, float)).astype(np.float32)
     cos = np.clip(rays_C[:, 2], 0.0, 1.0).astype(np.float32)
     return (cos ** np.float32(exponent)).reshape(shape)
 

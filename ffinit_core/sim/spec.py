@@ -8,13 +8,22 @@ Spec (dict or YAML), every key optional::
     trajectory: {type: handheld, seed: 0} | {type: replay, gt_file: PATH, start_s: 0.0}
               | {type: figure_eight, seed: 0, size_m: [0.6, 0.3], period_s: 4.0,
                  pitch_deg: 0.0, yaw_amp_deg: 25.0}
-    imu: {noise: true, initial_bias: true, bias_walk: true, bias_scale: 1.0}
+    imu: {noise: true, initial_bias: true, bias_walk: true}
     image: {enabled: false} | {enabled: true, exposure: auto, blur: true, noise: true, ...}
+    calib_error: false
+    world: {imu.gyro_noise: 2.0e-4, texture.contrast: 30.0, ...}
     seeds: {motion: 0, imu: 0, scene: 0, image: 0}
 
 The normalized spec (``normalize_spec``) is what a sequence's spec.yaml holds; normalizing
-it again changes nothing. ``imu.bias_scale`` multiplies the size range of the initial biases
-(DESIGN §8's raw-sensor range at 1.0; sim/imu_synth.py).
+it again changes nothing. Every number of the world is the calibration registry's
+(ffinit_core/world) for the spec's rig and scene; ``world`` overrides any of them by name
+(areas rig, imu, calib, texture, scene; image formation's are the ``image`` keys), one at a
+time or several (the regime map's sweeps). The imu flags switch noise, initial biases and
+their random walk on or off (the biases themselves: registry ``imu.*_bias``, or the replayed
+EuRoC file's). ``calib_error: true`` renders the world with the true calibration (registry
+``calib.*``) while the sequence's sensor.yaml keeps the nominal one the estimator gets.
+A replayed trajectory may size its scene by a longer span of its file than it renders
+(``trajectory.scene_span_s``): a piece then sees the room of the whole sequence.
 
 ``image`` is the image formation (sim/imaging.py). Absent or ``enabled: false``: the
 renderer's noise-free instantaneous image, as before it existed. ``enabled: true`` fills
@@ -32,7 +41,8 @@ import yaml
 
 from ffinit_core.errors import ConfigError, DataError
 from ffinit_core.sim.rigs import RIGS, get_rig
-from ffinit_core.sim.scene import SCENE_LIGHT, SCENES
+from ffinit_core.sim.scene import SCENES
+from ffinit_core.world import REGISTRY
 
 DEFAULT_SPEC: dict[str, Any] = {
     "name": "sim",
@@ -40,11 +50,18 @@ DEFAULT_SPEC: dict[str, Any] = {
     "scene": "room",
     "duration_s": 3.0,
     "trajectory": {"type": "handheld"},
-    "imu": {"noise": True, "initial_bias": True, "bias_walk": True, "bias_scale": 1.0},
+    "imu": {"noise": True, "initial_bias": True, "bias_walk": True},
     "image": {"enabled": False},
+    "calib_error": False,
+    "world": {},
     "seeds": {"motion": 0, "imu": 0, "scene": 0, "image": 0},
 }
 _TOP_KEYS = set(DEFAULT_SPEC)
+#: Keys of a spec that switch parts of the world on or off (not registry parameters).
+SWITCHES = ("image.enabled", "image.blur", "image.noise", "imu.noise", "imu.initial_bias",
+            "imu.bias_walk", "calib_error")  # fmt: skip
+#: Registry areas a spec's ``world`` section may override (image formation: ``image`` keys).
+WORLD_AREAS = ("rig", "imu", "calib", "texture", "scene")
 
 #: Keys of the image section: (kind, lower bound, upper bound) of each, and what it means.
 IMAGE_KEYS: dict[str, tuple[str, float, float, str]] = {
@@ -67,6 +84,12 @@ IMAGE_KEYS: dict[str, tuple[str, float, float, str]] = {
     "electrons_per_dn": ("num", 0.1, 1e5, "photo-electrons per grey level at unit gain"),
     "read_noise_dn": ("num", 0.0, 50.0, "read noise std at unit gain [grey levels]"),
     "vignetting": ("num", 0.0, 8.0, "exponent k of the falloff cos(field angle)^k"),
+    "vignette_profile": ("profile", 0.0, 1.0, "the falloff V(r) at r = 0, step, 2 step, ... "
+                         "px from the principal point (empty: cos^k)"),
+    "vignette_step_px": ("num", 0.1, 1000.0, "radius step of vignette_profile [px]"),
+    "ae_period_frames": ("int", 1, 100, "auto: frames between exposure changes"),
+    "ae_step": ("num", 0.0, 1.0, "auto: smallest relative exposure change (smaller ones are "
+                "held)"),
 }  # fmt: skip
 
 
@@ -102,6 +125,10 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
             out[key] = spec[key]
     for key in ("imu", "seeds"):
         sub = spec.get(key) or {}
+        if key == "imu" and isinstance(sub, dict) and "bias_scale" in sub:
+            raise ConfigError("imu.bias_scale", sub["bias_scale"], "no such key: the initial "
+                              "biases are the registry's imu.gyro_bias / imu.accel_bias (set "
+                              "them in world:)")
         if not isinstance(sub, dict) or set(sub) - set(out[key]):
             raise ConfigError(key, sub, f"a mapping with keys among {sorted(out[key])}")
         out[key].update(sub)
@@ -123,10 +150,10 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     for key in ("noise", "initial_bias", "bias_walk"):
         if not isinstance(out["imu"][key], bool):
             raise ConfigError(f"imu.{key}", out["imu"][key], "true or false")
-    scale = out["imu"]["bias_scale"]
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 <= scale <= 10:
-        raise ConfigError("imu.bias_scale", scale, "a number between 0 and 10")
-    out["imu"]["bias_scale"] = float(scale)
+    if not isinstance(spec.get("calib_error", False), bool):
+        raise ConfigError("calib_error", spec["calib_error"], "true or false")
+    out["calib_error"] = spec.get("calib_error", False)
+    out["world"] = normalize_world(spec.get("world"), out["rig"], out["scene"])
     for key, val in out["seeds"].items():
         if isinstance(val, bool) or not isinstance(val, int) or val < 0:
             raise ConfigError(f"seeds.{key}", val, "a non-negative integer")
@@ -143,8 +170,9 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     elif kind == "figure_eight":
         out["trajectory"] = _figure_eight(traj, out["seeds"])
     elif kind == "replay":
-        if "gt_file" not in traj or set(traj) - {"type", "gt_file", "start_s"}:
-            raise ConfigError("trajectory", traj, "{type: replay, gt_file: PATH, start_s: S}")
+        if "gt_file" not in traj or set(traj) - {"type", "gt_file", "start_s", "scene_span_s"}:
+            raise ConfigError("trajectory", traj, "{type: replay, gt_file: PATH, start_s: S, "
+                              "scene_span_s: S (optional)}")
         start_s = traj.get("start_s", 0.0)
         if not _is_num(start_s) or not 0 <= start_s < 1e6:
             raise ConfigError("trajectory.start_s", start_s, "a number of seconds >= 0")
@@ -155,6 +183,12 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
             "gt_file": traj["gt_file"],
             "start_s": float(start_s),
         }
+        if "scene_span_s" in traj:
+            span = traj["scene_span_s"]
+            if not _is_num(span) or not out["duration_s"] <= span <= 1e6:
+                raise ConfigError("trajectory.scene_span_s", span,
+                                  "seconds from start_s, at least duration_s")
+            out["trajectory"]["scene_span_s"] = float(span)
     else:
         raise ConfigError("trajectory.type", kind, "handheld, replay or figure_eight")
     out["name"] = str(out["name"])
@@ -194,6 +228,31 @@ def _is_num(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float))
 
 
+def normalize_world(world: Any, rig: str, scene: str) -> dict[str, Any]:
+    """The spec's overrides of registry parameters, each checked against the registry (its
+    name, an area in WORLD_AREAS, a value of the parameter's kind; lists for vectors)."""
+    if world is None:
+        return {}
+    if not isinstance(world, dict):
+        raise ConfigError("world", world, "a mapping {parameter: value} of registry names")
+    ctx = {"rig": rig, "scene": scene}
+    out: dict[str, Any] = {}
+    for name in sorted(world):
+        if not isinstance(name, str) or name.split(".", 1)[0] not in WORLD_AREAS:
+            hint = " (image formation: the image section)" if str(name).startswith("image.") else ""
+            raise ConfigError(f"world.{name}", world[name],
+                              f"a registry parameter of {', '.join(WORLD_AREAS)}{hint}")
+        out[name] = _plain(REGISTRY.check_override(name, world[name], ctx))
+    return out
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists (YAML and JSON round trips give lists)."""
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
 def normalize_image(image: Any, rig: str, scene: str) -> dict[str, Any]:
     """The image section checked, with the rig's and the scene's defaults filled in when
     it is enabled (``True`` / ``False`` are shorthands for ``{enabled: ...}``)."""
@@ -212,26 +271,8 @@ def normalize_image(image: Any, rig: str, scene: str) -> dict[str, Any]:
     out: dict[str, Any] = {"enabled": enabled}
     given = {k: v for k, v in image.items() if k != "enabled"}
     if enabled:
-        d = get_rig(rig).imaging
-        defaults = {
-            "exposure": d.exposure,
-            "exposure_ms": d.ref_exposure_ms,
-            "gain": 1.0,
-            "ref_exposure_ms": d.ref_exposure_ms,
-            "min_exposure_ms": d.min_exposure_ms,
-            "max_exposure_ms": d.max_exposure_ms,
-            "max_gain": d.max_gain,
-            "ae_target": d.ae_target,
-            "ae_speed": 0.5,
-            "light": SCENE_LIGHT.get(scene, 1.0),
-            "blur": True,
-            "blur_step_px": 1.0,
-            "blur_max_renders": 4,
-            "noise": True,
-            "electrons_per_dn": d.electrons_per_dn,
-            "read_noise_dn": d.read_noise_dn,
-            "vignetting": d.vignetting,
-        }
+        ctx = {"rig": rig, "scene": scene}
+        defaults = {key: _plain(REGISTRY.value(f"image.{key}", ctx)) for key in IMAGE_KEYS}
         given = {**defaults, **given}
     for key in IMAGE_KEYS:
         if key in given:
@@ -249,6 +290,10 @@ def normalize_image(image: Any, rig: str, scene: str) -> dict[str, Any]:
 
 def _image_value(key: str, val: Any) -> Any:
     kind, lo, hi, what = IMAGE_KEYS[key]
+    if kind == "profile":
+        if not isinstance(val, list | tuple) or not all(_is_num(v) and lo <= v <= hi for v in val):
+            raise ConfigError(f"image.{key}", val, f"a list of numbers in {lo:g}..{hi:g} ({what})")
+        return [float(v) for v in val]
     if kind == "choice":
         if val not in ("auto", "fixed"):
             raise ConfigError(f"image.{key}", val, "auto or fixed")

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ffinit_core.io.world_calibration import format_world_calibration
 from ffinit_core.sim.rigs import Rig
 
 # Lossless PNG tuned for speed: zlib level 1 with run-length matching encodes a frame pair
@@ -56,6 +57,11 @@ def camera_yaml(rig: Rig, comment: str) -> str:
         f"distortion_model: {model}\n"
         f"distortion_coefficients: [{dist}]\n"
     )
+
+
+def world_calibration_yaml(rig: Rig) -> str:
+    """cam0/world_calibration.yaml: the true calibration the world is rendered with."""
+    return format_world_calibration(rig.true_T_I_C, rig.true_camera.intrinsics, rig.time_offset_s)
 
 
 def imu_yaml(rig: Rig) -> str:

@@ -8,4 +8,5 @@ duration_s: 25.0
 trajectory: {type: figure_eight, seed: 41, size_m: [0.4, 0.25], period_s: 3.5}
 imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true}
+calib_error: true
 seeds: {motion: 41, imu: 41, scene: 41, image: 41}

@@ -8,4 +8,5 @@ duration_s: 25.0
 trajectory: {type: figure_eight, seed: 21, size_m: [0.7, 0.35], period_s: 4.0}
 imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true}
+calib_error: true
 seeds: {motion: 21, imu: 21, scene: 21, image: 21}

@@ -7,4 +7,5 @@ duration_s: 25.0
 trajectory: {type: figure_eight, seed: 22, size_m: [0.9, 0.4], period_s: 3.5}
 imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true}
+calib_error: true
 seeds: {motion: 22, imu: 22, scene: 22, image: 22}

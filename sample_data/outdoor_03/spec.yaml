@@ -7,4 +7,5 @@ duration_s: 25.0
 trajectory: {type: figure_eight, seed: 53, size_m: [0.8, 0.4], period_s: 4.0, pitch_deg: 9}
 imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true}
+calib_error: true
 seeds: {motion: 53, imu: 53, scene: 53, image: 53}

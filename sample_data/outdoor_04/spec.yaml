@@ -8,4 +8,5 @@ duration_s: 25.0
 trajectory: {type: figure_eight, seed: 54, size_m: [0.8, 0.4], period_s: 4.0, pitch_deg: 25.0}
 imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true}
+calib_error: true
 seeds: {motion: 54, imu: 54, scene: 54, image: 54}

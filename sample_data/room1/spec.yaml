@@ -8,8 +8,8 @@ trajectory:
   type: replay
   gt_file: room1_motion.csv
   start_s: 1.0
-# IMU biases at 0.9x the raw-sensor range of DESIGN §8 (docs/emulator.md, "Calibration"): with
-# the full range a perfect model's zero-bias linear stage already errs 2.38 deg on average,
-# above the paper's pi3 row on TUM-VI (1.80 deg +30 %, same IMU as its VGGT row).
-imu: {noise: true, initial_bias: true, bias_walk: true, bias_scale: 0.9}
+# IMU: the TUM-VI rig's noise densities and residual biases (the calibration registry,
+# ffinit_core/world; docs/simulation.md). Noise-free images, no calibration error: the
+# tests' idealized sample.
+imu: {noise: true, initial_bias: true, bias_walk: true}
 seeds: {motion: 0, imu: 1, scene: 1}

@@ -6,6 +6,7 @@ rig: euroc
 scene: room
 duration_s: 143.0
 trajectory: {type: replay, gt_file: ../../../shared/data/euroc_gt/V1_01_easy.csv, start_s: 1.0}
-imu: {noise: true, initial_bias: true, bias_walk: true, bias_scale: 1.0}
+imu: {noise: true, initial_bias: true, bias_walk: true}
 image: {enabled: true, light: 2.0}
+calib_error: true
 seeds: {motion: 0, imu: 71, scene: 71, image: 71}
