@@ -422,6 +422,14 @@ class BaselineOptions(_Group):
         0.75, "obs.too_few_tracks: features in the window's tracks, as a fraction of "
         "tracker_features (OpenVINS: 0.75)", lo=0.0, hi=10.0,
     )  # fmt: skip
+    dongsi_residual_gate: bool = opt(
+        False, "nl.residual for Dong-Si: refuse a VI-BA whose mean reprojection residual "
+        "exceeds max_reproj_residual (OpenVINS has no such gate: off)",
+    )  # fmt: skip
+    dongsi_max_iterations: int = opt(
+        50, "nl.not_converged for Dong-Si: its VI-BA's iteration cap (OpenVINS "
+        "init_dyn_mle_max_iter)", lo=1, hi=1000, sweep=True,
+    )  # fmt: skip
     depth_sigma: float = opt(
         0.05, "depth factors of dep_ab / dep_const: sigma of log depth (0.05 = 5 %)",
         lo=0.0, hi=10.0, lo_open=True,

@@ -90,21 +90,44 @@ def test_dongsi_keyframes_are_its_selected_poses(results):
     assert res.refined.R_G_Ii.shape[0] == len(sel.t_ns) == res.truth.R_G_Ii.shape[0]
 
 
+def test_dongsi_runs_without_the_mean_residual_gate_and_with_openvins_iteration_cap(seq):
+    """OpenVINS's MLE has no mean-residual gate: with a threshold no VI-BA can meet (1e-6 px)
+    Dong-Si still initializes and records nl.residual as skipped; the option
+    dongsi_residual_gate brings the gate back. Its iteration cap is dongsi_max_iterations
+    (OpenVINS init_dyn_mle_max_iter, 50), not lm_max_iterations: capped at 1 the VI-BA
+    does not converge and says so with that limit."""
+    cfg = InitConfig.for_dataset("tumvi", model="perfect").replace(
+        method="dongsi", max_reproj_residual=1e-6
+    )
+    assert cfg.baselines.dongsi_max_iterations == 50 and not cfg.baselines.dongsi_residual_gate
+    t = seq.t0_ns + int(2.5e9)
+    off = initialize(seq, t, cfg)
+    assert off.success, off.failure
+    assert {c.name: c.status for c in off.checks}["nl.residual"] == "skipped"
+    assert off.refined.iterations < 50
+    on = initialize(seq, t, cfg.replace(dongsi_residual_gate=True))
+    assert not on.success and on.failure.reason == "nl.residual"
+    capped = initialize(seq, t, cfg.replace(dongsi_max_iterations=1, lm_max_iterations=100))
+    assert capped.failure.reason == "nl.not_converged" and "limit 1)" in capped.failure.message
+
+
 def test_depth_records_describe_the_affine(results):
     res, rec = results["dep_ab"]
     pri = rec.records["depth_priors"]
     assert len(pri) > 20 and np.all(pri.depth > 0)
     # perfect depth: metric = true_scale * predicted, no shift. The closed form's a and b
-    # trade off over the room's narrow depth range (measured a 4 % and 20 % off, b -0.06
-    # and 0.15 m, effective scale 8.6 %); the VI-BA with the depth factors separates them
-    # (measured a within 2 %, b <= 0.022 m in all five keyframes)
+    # trade off over the room's narrow depth range (measured, issue 14's world: a 4 % and
+    # 20 % off, b -0.06 and 0.15 m; issue 26's fitted texture: a 7.6 % off, b 0.04 m); the
+    # VI-BA with the depth factors separates them (measured: a within 2 %, b <= 0.022 m in
+    # all five keyframes; with the fitted texture's tracks a within 3.5 %, b <= 0.060 m;
+    # Dep.(Const.)'s a within 1.3 %)
     scale = rec.records["prediction"].meta["true_scale"]
     assert rec.records["depth_affine"].stage == "linear" and res.errors["scale_pct_linear"] < 15
     aff = rec.records["depth_affine_refined"]
     assert aff.stage == "refined" and aff.frame.tolist() == [0, 1, 2, 3, 4]
-    assert np.all(np.abs(aff.a / scale - 1) < 0.03) and np.all(np.abs(aff.b) < 0.05)
+    assert np.all(np.abs(aff.a / scale - 1) < 0.05) and np.all(np.abs(aff.b) < 0.08)
     const = results["dep_const"][1].records["depth_affine_refined"]
-    assert np.all(np.abs(const.a / scale - 1) < 0.01) and np.all(const.b == 0)
+    assert np.all(np.abs(const.a / scale - 1) < 0.02) and np.all(const.b == 0)
     traj = results["lc"][1].records["aligned_trajectory"]
     assert traj.R_G_Ci.shape[0] == 5 and np.linalg.norm(traj.b_g) < 0.2
 

@@ -13,9 +13,14 @@ from ffinit_core.init.records import Failure, RefinedSolution
 from ffinit_core.options import InitConfig
 
 
-def check_refined(refined: RefinedSolution, config: InitConfig) -> Failure | None:
-    """nl.not_converged, nl.residual or nl.scale_spread; None when the solution passes."""
-    limit = config.refine.lm_max_iterations
+def check_refined(
+    refined: RefinedSolution, config: InitConfig, *, max_iterations: int | None = None,
+    residual_gate: bool = True,
+) -> Failure | None:  # fmt: skip
+    """nl.not_converged, nl.residual or nl.scale_spread; None when the solution passes.
+    max_iterations: the solver's cap when a method sets its own (Dong-Si: OpenVINS's);
+    residual_gate False: no nl.residual (a method OpenVINS runs without it)."""
+    limit = config.refine.lm_max_iterations if max_iterations is None else max_iterations
     fail = checks.gate(
         "nl.not_converged",
         refined.iterations,
@@ -30,14 +35,15 @@ def check_refined(refined: RefinedSolution, config: InitConfig) -> Failure | Non
         return fail
     residual = float(refined.mean_residual_px)
     max_px = config.accept.max_reproj_residual_px
-    fail = checks.gate(
-        "nl.residual",
-        residual,
-        max_px,
-        lambda: f"mean reprojection residual {residual:.3f} px > {max_px} px",
-    )
-    if fail is not None:
-        return fail
+    if residual_gate:
+        fail = checks.gate(
+            "nl.residual",
+            residual,
+            max_px,
+            lambda: f"mean reprojection residual {residual:.3f} px > {max_px} px",
+        )
+        if fail is not None:
+            return fail
     spread = float(np.std(refined.scales))
     max_std = config.accept.max_scale_std
     return checks.gate(

@@ -65,10 +65,13 @@ def run(ctx: AttemptContext) -> None:
     front = ctx.check(in_front(info["landmarks_I0"], ctx.calib, cfg))
     L_G = info["landmarks_I0"][front] @ sol.R_G_I0.T
     uv = uv[front]
-    args = ("dongsi", uv, preint, sol, L_G, ctx.calib, cfg, ctx.pixel_scale(uv))
+    # The MLE as OpenVINS runs it: its iteration cap, no mean-residual gate unless asked.
+    ba_cfg = cfg.replace(lm_max_iterations=opts.dongsi_max_iterations)
+    args = ("dongsi", uv, preint, sol, L_G, ctx.calib, ba_cfg, ctx.pixel_scale(uv))
     hook = ctx.iteration_hook("refine")
     ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
-    finish_refined(ctx, ba.refined)
+    finish_refined(ctx, ba.refined, max_iterations=opts.dongsi_max_iterations,
+                   residual_gate=opts.dongsi_residual_gate)  # fmt: skip
 
 
 METHOD = Method(

@@ -71,11 +71,16 @@ def regional_scales(ctx: AttemptContext, inliers: Samples) -> Regions:
     return regions
 
 
-def finish_refined(ctx: AttemptContext, refined: RefinedSolution) -> None:
-    """Report the refined solution, run the nl checks, then the covariance stage."""
+def finish_refined(
+    ctx: AttemptContext, refined: RefinedSolution, *, max_iterations: int | None = None,
+    residual_gate: bool = True,
+) -> None:  # fmt: skip
+    """Report the refined solution, run the nl checks (check_refined's options), then the
+    covariance stage."""
     ctx.result.refined = refined
     ctx.report("refined", refined)
-    ctx.check(check_refined(refined, ctx.config))
+    ctx.check(check_refined(refined, ctx.config, max_iterations=max_iterations,
+                            residual_gate=residual_gate))  # fmt: skip
     cov = ctx.check(ctx.timed("covariance", newest_covariance, refined, ctx.config))
     ctx.result.covariance = cov
     ctx.report("covariance", cov)
