@@ -159,8 +159,14 @@ def test_tumvi_and_d455_biases_are_the_sourced_figures():
                                              4.881655968290166e-05], rtol=1e-12)  # fmt: skip
     np.testing.assert_allclose(d455.b_a[0], [-0.03024129862536047, -0.1153773358162399,
                                              0.08777283557915627], rtol=1e-12)  # fmt: skip
-    off = spec_imu({"rig": "d455", "duration_s": 1.0, "trajectory": {"type": "figure_eight"},
-                    "imu": {"noise": False, "bias_walk": False, "initial_bias": False}})
+    off = spec_imu(
+        {
+            "rig": "d455",
+            "duration_s": 1.0,
+            "trajectory": {"type": "figure_eight"},
+            "imu": {"noise": False, "bias_walk": False, "initial_bias": False},
+        }
+    )
     np.testing.assert_array_equal(off.b_g, 0.0)
 
 

@@ -99,8 +99,11 @@ class SceneParams:
         return None
 
     def tiles(self, kind: str) -> float:
-        return float(REGISTRY.value("scene.tile_m", {"scene": kind})) if self.tile_m is None \
+        return (
+            float(REGISTRY.value("scene.tile_m", {"scene": kind}))
+            if self.tile_m is None
             else self.tile_m
+        )
 
 
 @functools.lru_cache(maxsize=4)

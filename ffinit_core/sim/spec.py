@@ -126,9 +126,13 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
     for key in ("imu", "seeds"):
         sub = spec.get(key) or {}
         if key == "imu" and isinstance(sub, dict) and "bias_scale" in sub:
-            raise ConfigError("imu.bias_scale", sub["bias_scale"], "no such key: the initial "
-                              "biases are the registry's imu.gyro_bias / imu.accel_bias (set "
-                              "them in world:)")
+            raise ConfigError(
+                "imu.bias_scale",
+                sub["bias_scale"],
+                "no such key: the initial "
+                "biases are the registry's imu.gyro_bias / imu.accel_bias (set "
+                "them in world:)",
+            )
         if not isinstance(sub, dict) or set(sub) - set(out[key]):
             raise ConfigError(key, sub, f"a mapping with keys among {sorted(out[key])}")
         out[key].update(sub)
@@ -171,8 +175,11 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
         out["trajectory"] = _figure_eight(traj, out["seeds"])
     elif kind == "replay":
         if "gt_file" not in traj or set(traj) - {"type", "gt_file", "start_s", "scene_span_s"}:
-            raise ConfigError("trajectory", traj, "{type: replay, gt_file: PATH, start_s: S, "
-                              "scene_span_s: S (optional)}")
+            raise ConfigError(
+                "trajectory",
+                traj,
+                "{type: replay, gt_file: PATH, start_s: S, scene_span_s: S (optional)}",
+            )
         start_s = traj.get("start_s", 0.0)
         if not _is_num(start_s) or not 0 <= start_s < 1e6:
             raise ConfigError("trajectory.start_s", start_s, "a number of seconds >= 0")
@@ -186,8 +193,9 @@ def normalize_spec(spec: dict[str, Any]) -> dict[str, Any]:
         if "scene_span_s" in traj:
             span = traj["scene_span_s"]
             if not _is_num(span) or not out["duration_s"] <= span <= 1e6:
-                raise ConfigError("trajectory.scene_span_s", span,
-                                  "seconds from start_s, at least duration_s")
+                raise ConfigError(
+                    "trajectory.scene_span_s", span, "seconds from start_s, at least duration_s"
+                )
             out["trajectory"]["scene_span_s"] = float(span)
     else:
         raise ConfigError("trajectory.type", kind, "handheld, replay or figure_eight")
@@ -240,8 +248,11 @@ def normalize_world(world: Any, rig: str, scene: str) -> dict[str, Any]:
     for name in sorted(world):
         if not isinstance(name, str) or name.split(".", 1)[0] not in WORLD_AREAS:
             hint = " (image formation: the image section)" if str(name).startswith("image.") else ""
-            raise ConfigError(f"world.{name}", world[name],
-                              f"a registry parameter of {', '.join(WORLD_AREAS)}{hint}")
+            raise ConfigError(
+                f"world.{name}",
+                world[name],
+                f"a registry parameter of {', '.join(WORLD_AREAS)}{hint}",
+            )
         out[name] = _plain(REGISTRY.check_override(name, world[name], ctx))
     return out
 

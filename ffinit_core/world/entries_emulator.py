@@ -8,44 +8,66 @@ from ffinit_core.world.registry import MODEL_METHODS, Entry, Fit, Moves
 
 CAL = "benchmarks/calibrate_emulator.py"
 LIN3 = ("Grav. Lin. (°)", "Vel. Lin. (m/s)", "Scale Lin. (%)")
-WORLD_14 = ("in issue 14's world (TUM-VI biases drawn from EuRoC's raw range at 0.9x); "
-            "docs/emulator.md gives what the same values give in this world")
+WORLD_14 = (
+    "in issue 14's world (TUM-VI biases drawn from EuRoC's raw range at 0.9x, which "
+    "caused most of the linear error); with the sourced TUM-VI residual biases the "
+    "fit does not hold (docs/emulator.md: vggt 0.35 / 0.28 / 0.20 of the paper)"
+)
 VGGT_LIN = Fit(
-    "paper", "the paper's TUM-VI linear-stage averages of VGGT (2.97 deg / 0.39 m/s / 42.5 %) "
-    "within +/-30 % " + WORLD_14, "room1 (the sample)", CAL,
-    (("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[0]),
-     ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[1]),
-     ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[2]),
-     ("tab:tumvi_linear", "Ours", "Average"),
-     ("tab:model_ablation_linear", "Ours (VGGT)", "Average"),
-     ("tab:window_ablation", "Ours (FF) 0.5", LIN3[0]),
-     ("tab:window_ablation", "Ours (FF) 0.5", LIN3[1]),
-     ("tab:window_ablation", "Ours (FF) 0.5", LIN3[2])),
+    "paper",
+    "the paper's TUM-VI linear-stage averages of VGGT (2.97 deg / 0.39 m/s / 42.5 %) "
+    "within +/-30 % " + WORLD_14,
+    "room1 (the sample)",
+    CAL,
+    (
+        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[0]),
+        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[1]),
+        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[2]),
+        ("tab:tumvi_linear", "Ours", "Average"),
+        ("tab:model_ablation_linear", "Ours (VGGT)", "Average"),
+        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[0]),
+        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[1]),
+        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[2]),
+    ),
 )
 PI3_LIN = Fit(
-    "paper", "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % "
-    + WORLD_14, "room1 (the sample)", CAL,
-    (("tab:pi3_ablation", "Pts. 100", LIN3[0]), ("tab:pi3_ablation", "Pts. 100", LIN3[1]),
-     ("tab:pi3_ablation", "Pts. 100", LIN3[2]),
-     ("tab:model_ablation_linear", "Ours (pi3)", "Average")),
+    "paper",
+    "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % " + WORLD_14,
+    "room1 (the sample)",
+    CAL,
+    (
+        ("tab:pi3_ablation", "Pts. 100", LIN3[0]),
+        ("tab:pi3_ablation", "Pts. 100", LIN3[1]),
+        ("tab:pi3_ablation", "Pts. 100", LIN3[2]),
+        ("tab:model_ablation_linear", "Ours (pi3)", "Average"),
+    ),
 )
 FOCAL = Fit(
-    "paper", VGGT_LIN.target + "; among the sets inside the band, the one that lets the "
+    "paper",
+    VGGT_LIN.target + "; among the sets inside the band, the one that lets the "
     "README's `ffinit-run --seq room1 --t 12.5` pass the 0.55 px check (0.4-0.5 % fail it)",
-    VGGT_LIN.sequence, CAL, VGGT_LIN.cells,
+    VGGT_LIN.sequence,
+    CAL,
+    VGGT_LIN.cells,
 )
 BLUR = Fit(
-    "paper", "FF's success rate on TUM-VI (paper 94.7 % vggt, 92.0 % pi3): the largest gain "
+    "paper",
+    "FF's success rate on TUM-VI (paper 94.7 % vggt, 92.0 % pi3): the largest gain "
     "tried keeping vggt within 10 points (0, 0.25, 0.5, 1.0) " + WORLD_14,
-    "twin_room1 (image formation on)", CAL + " --seq twin_room1",
-    (("tab:tumvi_summary", "SR", "Ours (FF)"),
-     ("tab:tumvi_ablation", "Pts. 100 (Ours)", "SR (%)"),
-     ("tab:pi3_ablation", "Pts. 100", "SR (%)"),
-     ("tab:window_ablation", "Ours (FF) 0.5", "SR (%)")),
+    "twin_room1 (image formation on)",
+    CAL + " --seq twin_room1",
+    (
+        ("tab:tumvi_summary", "SR", "Ours (FF)"),
+        ("tab:tumvi_ablation", "Pts. 100 (Ours)", "SR (%)"),
+        ("tab:pi3_ablation", "Pts. 100", "SR (%)"),
+        ("tab:window_ablation", "Ours (FF) 0.5", "SR (%)"),
+    ),
 )
 HEAD = Fit(
-    "paper", "the paper's LC (1s) linear row (1.25 deg / 0.21 m/s / 13.73 %) " + WORLD_14,
-    "room1 (the sample)", "benchmarks/calibrate_lc_head.py",
+    "paper",
+    "the paper's LC (1s) linear row (1.25 deg / 0.21 m/s / 13.73 %) " + WORLD_14,
+    "room1 (the sample)",
+    "benchmarks/calibrate_lc_head.py",
     tuple(("tab:tumvi_ablation", "LC (1s)", c) for c in LIN3),
 )
 #: Where the image-dependent errors act: sequences with image formation (all twins and the
@@ -113,37 +135,100 @@ def _defaults() -> list[Entry]:
 
 def _profiles() -> list[Entry]:
     A, F = "assumed", "fitted"
-    chosen = ("no measurable effect on the linear stage or the refinement residual "
-              "(docs/emulator.md: depth errors along a pixel's ray are invisible to them); "
-              "chosen small")
-    blurd = ("the paper: 'motion blur compromises the 3D model predictions' (V1_03); 4 px "
-             "of blur doubles the depth errors (chosen, not fitted)")
-    sky = ("the paper: 'all methods fail on outdoor_04 ... open-sky scene, where the 3D model "
-           "produces unreliable predictions' (chosen, not tuned on a run)")
+    chosen = (
+        "no measurable effect on the linear stage or the refinement residual "
+        "(docs/emulator.md: depth errors along a pixel's ray are invisible to them); "
+        "chosen small"
+    )
+    blurd = (
+        "the paper: 'motion blur compromises the 3D model predictions' (V1_03); 4 px "
+        "of blur doubles the depth errors (chosen, not fitted)"
+    )
+    sky = (
+        "the paper: 'all methods fail on outdoor_04 ... open-sky scene, where the 3D model "
+        "produces unreliable predictions' (chosen, not tuned on a run)"
+    )
     sky_moves = Moves(methods=MODEL_METHODS, groups=("degraded",), sequences=SKY)
     head_moves = Moves(methods=("lc", "dep_ab", "dep_const"), models=("vggt",))
-    out = [Entry("emulator.mask_edges", "perfect", True, "", A,
-                 "perfect stays exact: edge cells dropped", "drop edge cells")]
+    out = [
+        Entry(
+            "emulator.mask_edges",
+            "perfect",
+            True,
+            "",
+            A,
+            "perfect stays exact: edge cells dropped",
+            "drop edge cells",
+        )
+    ]
     for p, fit, rot, trans, smooth, noise in (
         ("vggt", VGGT_LIN, 0.04, 0.0008, 0.03, 0.01),
         ("pi3", PI3_LIN, 0.02, 0.0003, 0.01, 0.005),
     ):  # fmt: skip
         mv = Moves(methods=MODEL_METHODS, models=(p,))
         out += [
-            Entry("emulator.pose_rot_deg", p, rot, "deg", F, CAL, "per-frame rotation error",
-                  (0.0, 0.3), fit, mv),
-            Entry("emulator.pose_trans_rel", p, trans, "", F, CAL,
-                  "per-frame translation error / mean depth", (0.0, 0.01), fit, mv),
-            Entry("emulator.depth_smooth", p, smooth, "", A, chosen, "smooth depth error",
-                  (0.0, 0.1)),
-            Entry("emulator.depth_noise", p, noise, "", A, chosen, "fine depth noise",
-                  (0.0, 0.05)),
-            Entry("emulator.blur_pose_gain", p, 0.25, "", F, CAL, "blur-dependent pose error",
-                  (0.0, 1.0), BLUR, Moves(methods=MODEL_METHODS, models=(p,))),
-            Entry("emulator.blur_depth_px", p, 4.0, "px", A, blurd,
-                  "blur at which the depth errors double", (0.0, 16.0)),
-            Entry("emulator.sky_pass_rate", p, 0.3, "", A, sky,
-                  "fraction of sky cells passing any threshold", (0.0, 1.0), None, sky_moves),
+            Entry(
+                "emulator.pose_rot_deg",
+                p,
+                rot,
+                "deg",
+                F,
+                CAL,
+                "per-frame rotation error",
+                (0.0, 0.3),
+                fit,
+                mv,
+            ),
+            Entry(
+                "emulator.pose_trans_rel",
+                p,
+                trans,
+                "",
+                F,
+                CAL,
+                "per-frame translation error / mean depth",
+                (0.0, 0.01),
+                fit,
+                mv,
+            ),
+            Entry(
+                "emulator.depth_smooth", p, smooth, "", A, chosen, "smooth depth error", (0.0, 0.1)
+            ),
+            Entry("emulator.depth_noise", p, noise, "", A, chosen, "fine depth noise", (0.0, 0.05)),
+            Entry(
+                "emulator.blur_pose_gain",
+                p,
+                0.25,
+                "",
+                F,
+                CAL,
+                "blur-dependent pose error",
+                (0.0, 1.0),
+                BLUR,
+                Moves(methods=MODEL_METHODS, models=(p,)),
+            ),
+            Entry(
+                "emulator.blur_depth_px",
+                p,
+                4.0,
+                "px",
+                A,
+                blurd,
+                "blur at which the depth errors double",
+                (0.0, 16.0),
+            ),
+            Entry(
+                "emulator.sky_pass_rate",
+                p,
+                0.3,
+                "",
+                A,
+                sky,
+                "fraction of sky cells passing any threshold",
+                (0.0, 1.0),
+                None,
+                sky_moves,
+            ),
         ]
     out += [
         Entry("emulator.intrinsics", "vggt", False, "", A, "VGGT takes no intrinsics",

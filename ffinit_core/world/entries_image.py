@@ -5,31 +5,75 @@ from __future__ import annotations
 
 from ffinit_core.world.registry import Entry, Fit
 
-VISENSOR = ("the VI-Sensor driver (ethz-asl/visensor_node cfg/visensor_node.cfg): auto "
-            "exposure with at most 500 rows (31.7 us per row of the MT9V034 at 26.66 MHz: "
-            "15.9 ms), auto gain 16..64 (1x..4x)")
-TUMVI_PAPER = ("TUM-VI paper (Schubert et al., IROS 2018): auto exposure, the same for both "
-               "cameras, each frame's exposure published (dso/cam0/times.txt)")
-NO_TIMES = ("no per-frame exposure file of TUM-VI is in ../shared, so the exposure range is "
-            "not measured: a few ms indoors (TUM-VI paper)")
+VISENSOR = (
+    "the VI-Sensor driver (ethz-asl/visensor_node cfg/visensor_node.cfg): auto "
+    "exposure with at most 500 rows (31.7 us per row of the MT9V034 at 26.66 MHz: "
+    "15.9 ms), auto gain 16..64 (1x..4x)"
+)
+TUMVI_PAPER = (
+    "TUM-VI paper (Schubert et al., IROS 2018): auto exposure, the same for both "
+    "cameras, each frame's exposure published (dso/cam0/times.txt)"
+)
+NO_TIMES = (
+    "no per-frame exposure file of TUM-VI is in ../shared, so the exposure range is "
+    "not measured: a few ms indoors (TUM-VI paper)"
+)
 CLIP = "../shared/data/euroc_v101_static (the first 2 s of EuRoC V1_01, a drone at rest)"
 STATS = "benchmarks/image_statistics.py"
-BASALT_VIG = ("the photometric vignette of {f} (VladyslavUsenko/basalt @ 0cef943), cam0: a "
-              "uniform cubic B-spline in the radius from the principal point, evaluated at "
-              "its knots")
+BASALT_VIG = (
+    "the photometric vignette of {f} (VladyslavUsenko/basalt @ 0cef943), cam0: a "
+    "uniform cubic B-spline in the radius from the principal point, evaluated at "
+    "its knots"
+)
 #: V(r) at r = 0, 10, 20, ... px (TUM-VI 512) and 0, 50, 100, ... px (EuRoC), module doc.
 TUMVI_VIGNETTE = (
-    0.9935, 0.9973, 0.997, 0.9962, 0.9973, 0.9986, 0.9992, 0.9971, 0.996, 0.9953, 0.9918,
-    0.9834, 0.9714, 0.956, 0.9379, 0.9196, 0.9023, 0.8839, 0.8632, 0.8444, 0.824, 0.8028,
-    0.781, 0.7582, 0.7342, 0.7103, 0.6873, 0.6642, 0.642, 0.6226, 0.5992, 0.5467, 0.4252,
-    0.2468, 0.1007, 0.0418, 0.0303, 0.0268, 0.0134, 0.01, 0.01,
+    0.9935,
+    0.9973,
+    0.997,
+    0.9962,
+    0.9973,
+    0.9986,
+    0.9992,
+    0.9971,
+    0.996,
+    0.9953,
+    0.9918,
+    0.9834,
+    0.9714,
+    0.956,
+    0.9379,
+    0.9196,
+    0.9023,
+    0.8839,
+    0.8632,
+    0.8444,
+    0.824,
+    0.8028,
+    0.781,
+    0.7582,
+    0.7342,
+    0.7103,
+    0.6873,
+    0.6642,
+    0.642,
+    0.6226,
+    0.5992,
+    0.5467,
+    0.4252,
+    0.2468,
+    0.1007,
+    0.0418,
+    0.0303,
+    0.0268,
+    0.0134,
+    0.01,
+    0.01,
 )
 EUROC_VIGNETTE = (1.0, 1.0, 1.0, 0.9962, 0.9785, 0.9586, 0.9178, 0.853, 0.7803, 0.6227, 0.1777)
 
 
 def _fit_clip(target: str) -> Fit:
-    return Fit("real", target, "the V1_01 clip twin (twin_V1_01's spec, its first 1.95 s)",
-               STATS)
+    return Fit("real", target, "the V1_01 clip twin (twin_V1_01's spec, its first 1.95 s)", STATS)
 
 
 def _image() -> list[Entry]:
@@ -136,19 +180,39 @@ def _image() -> list[Entry]:
               (0.1, 100.0)),
     ]  # fmt: skip
     for scene in ("outdoor", "outdoor_far", "open_sky"):
-        out.append(Entry("image.light", scene, 20.0, "", A,
-                         "daylight (10 000+ lux) against an office's ~500 lux",
-                         "scene brightness relative to the indoor reference", (5.0, 200.0)))
-    out.append(Entry("image.light", "lift", 0.6, "", A, "a lift cabin is dimmer than an "
-                     "office", "scene brightness relative to the indoor reference",
-                     (0.1, 1.0)))
+        out.append(
+            Entry(
+                "image.light",
+                scene,
+                20.0,
+                "",
+                A,
+                "daylight (10 000+ lux) against an office's ~500 lux",
+                "scene brightness relative to the indoor reference",
+                (5.0, 200.0),
+            )
+        )
+    out.append(
+        Entry(
+            "image.light",
+            "lift",
+            0.6,
+            "",
+            A,
+            "a lift cabin is dimmer than an office",
+            "scene brightness relative to the indoor reference",
+            (0.1, 1.0),
+        )
+    )
     return out
 
 
 def _texture() -> list[Entry]:
     A, F = "assumed", "fitted"
-    corners = _fit_clip("FAST-20 corners per frame, sparse 5x5 cells and static KLT jitter "
-                        "of the real clip (within +/-25 %)")
+    corners = _fit_clip(
+        "FAST-20 corners per frame, sparse 5x5 cells and static KLT jitter "
+        "of the real clip (within +/-25 %)"
+    )
     return [
         Entry("texture.slope", "*", 1.6, "", F, f"{CLIP} ({STATS})",
               "amplitude ~ wavelength^slope of the pink-noise texture", (1.0, 2.0), corners),

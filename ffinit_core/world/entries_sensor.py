@@ -7,22 +7,32 @@ import numpy as np
 
 from ffinit_core.world.registry import Entry
 
-TUMVI_CALIB = ("TUM-VI 512 calibration, Kalibr camchain-imucam (../shared/data/calib/"
-               "tumvi_512_camchain-imucam.yaml; TUM Visual-Inertial Dataset, CC BY 4.0)")
+TUMVI_CALIB = (
+    "TUM-VI 512 calibration, Kalibr camchain-imucam (../shared/data/calib/"
+    "tumvi_512_camchain-imucam.yaml; TUM Visual-Inertial Dataset, CC BY 4.0)"
+)
 EUROC_CALIB = "EuRoC MAV cam0/sensor.yaml (../shared/data/euroc_v101_static/mav0/cam0)"
 EUROC_IMU = "EuRoC MAV imu0/sensor.yaml (ADIS16448; ../shared/data/euroc_v101_static)"
-TUMVI_IMU = ("TUM-VI imu0 (BMI160) Kalibr imu.yaml values, the comment of ../shared/data/"
-             "calib/tumvi_512_camchain-imucam.yaml")
-RS_D455 = ("OpenVINS config/rs_d455/kalibr_imu_chain.yaml (rpng/open_vins @ 6948812), the "
-           "Allan-plot values it lists before inflating them (ar_table_dataset)")
+TUMVI_IMU = (
+    "TUM-VI imu0 (BMI160) Kalibr imu.yaml values, the comment of ../shared/data/"
+    "calib/tumvi_512_camchain-imucam.yaml"
+)
+RS_D455 = (
+    "OpenVINS config/rs_d455/kalibr_imu_chain.yaml (rpng/open_vins @ 6948812), the "
+    "Allan-plot values it lists before inflating them (ar_table_dataset)"
+)
 RS_D455_CAM = "OpenVINS config/rs_d455/kalibr_imucam_chain.yaml (rpng/open_vins @ 6948812)"
-BASALT_TUMVI = ("basalt data/tumvi_512_eucm_calib.json (VladyslavUsenko/basalt @ 0cef943), "
-                "calibrated on the TUM-VI calibration sequences")
+BASALT_TUMVI = (
+    "basalt data/tumvi_512_eucm_calib.json (VladyslavUsenko/basalt @ 0cef943), "
+    "calibrated on the TUM-VI calibration sequences"
+)
 BASALT_EUROC = "basalt data/euroc_eucm_calib.json (VladyslavUsenko/basalt @ 0cef943)"
-D435I_REPORT = ("a D435i's (BMI055) librealsense IMU calibration.json, librealsense issue "
-                "#6030 (2020-03-12); D455 and D435i carry the same Bosch BMI055, and a D455 "
-                "ships with zero IMU bias in its factory calibration (librealsense #11199), "
-                "so the biases a calibration finds stay in its data")
+D435I_REPORT = (
+    "a D435i's (BMI055) librealsense IMU calibration.json, librealsense issue "
+    "#6030 (2020-03-12); D455 and D435i carry the same Bosch BMI055, and a D455 "
+    "ships with zero IMU bias in its factory calibration (librealsense #11199), "
+    "so the biases a calibration finds stay in its data"
+)
 
 _TUMVI_T_CAM_IMU = (
     (-0.9995250378696743, 0.029615343885863205, -0.008522328211654736, 0.04727988224914392),
@@ -36,6 +46,8 @@ _EUROC_T_BS = (
     (-0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949),
     (0.0, 0.0, 0.0, 1.0),
 )
+
+
 def _inverse(T: tuple) -> tuple:
     """The inverse of a rigid 4x4 transform, as nested tuples."""
     return tuple(tuple(float(v) for v in row) for row in np.linalg.inv(np.array(T)))
@@ -54,10 +66,12 @@ _D455_T_I_C = (
 
 def _rig() -> list[Entry]:
     S, A = "sourced", "assumed"
-    d455 = ("D455 RGB (OV9782, global shutter) at 640x480: the data sheet's 90 x 65 deg at "
-            "1280x800 gives f = 640 px there, the 640x480 mode scales the 800 rows by 0.6: "
-            "f ~ 384 (OpenVINS's calibrated 848x480 D455, f 416.9 / 414.9 = 0.98 of the same "
-            "derivation, agrees); no distortion (assumed)")
+    d455 = (
+        "D455 RGB (OV9782, global shutter) at 640x480: the data sheet's 90 x 65 deg at "
+        "1280x800 gives f = 640 px there, the 640x480 mode scales the 800 rows by 0.6: "
+        "f ~ 384 (OpenVINS's calibrated 848x480 D455, f 416.9 / 414.9 = 0.98 of the same "
+        "derivation, agrees); no distortion (assumed)"
+    )
     return [
         Entry("rig.camera_model", "tumvi", "equidistant", "", S, TUMVI_CALIB, "cam0 model"),
         Entry("rig.camera_model", "euroc", "pinhole-radtan", "", S, EUROC_CALIB, "cam0 model"),
@@ -106,14 +120,46 @@ def _imu() -> list[Entry]:
                   4.132785219723178e-05), RS_D455),
     ):  # fmt: skip
         out += [
-            Entry("imu.gyro_noise", scope, gn, "rad/s/sqrt(Hz)", S, src,
-                  "gyroscope white noise density", (3e-5, 1e-3)),
-            Entry("imu.gyro_walk", scope, gw, "rad/s^2/sqrt(Hz)", S, src,
-                  "gyroscope bias random walk", (1e-7, 1e-4)),
-            Entry("imu.accel_noise", scope, an, "m/s^2/sqrt(Hz)", S, src,
-                  "accelerometer white noise density", (3e-4, 1e-2)),
-            Entry("imu.accel_walk", scope, aw, "m/s^3/sqrt(Hz)", S, src,
-                  "accelerometer bias random walk", dens),
+            Entry(
+                "imu.gyro_noise",
+                scope,
+                gn,
+                "rad/s/sqrt(Hz)",
+                S,
+                src,
+                "gyroscope white noise density",
+                (3e-5, 1e-3),
+            ),
+            Entry(
+                "imu.gyro_walk",
+                scope,
+                gw,
+                "rad/s^2/sqrt(Hz)",
+                S,
+                src,
+                "gyroscope bias random walk",
+                (1e-7, 1e-4),
+            ),
+            Entry(
+                "imu.accel_noise",
+                scope,
+                an,
+                "m/s^2/sqrt(Hz)",
+                S,
+                src,
+                "accelerometer white noise density",
+                (3e-4, 1e-2),
+            ),
+            Entry(
+                "imu.accel_walk",
+                scope,
+                aw,
+                "m/s^3/sqrt(Hz)",
+                S,
+                src,
+                "accelerometer bias random walk",
+                dens,
+            ),
         ]
     v101 = "../shared/data/euroc_gt/V1_01_easy.csv, first row (ffinit_core/sim/imu_synth.py)"
     out += [
@@ -152,13 +198,17 @@ def _imu() -> list[Entry]:
 
 def _calib() -> list[Entry]:
     M, S, A = "measured", "sourced", "assumed"
-    two = ("the difference of two published calibrations of the same rig: the world renders "
-           "with {b}, the estimator gets {a}")
+    two = (
+        "the difference of two published calibrations of the same rig: the world renders "
+        "with {b}, the estimator gets {a}"
+    )
     eu = two.format(b=BASALT_EUROC, a=EUROC_CALIB)
     tu = two.format(b=BASALT_TUMVI, a=TUMVI_CALIB)
     near = " (near the image centre, where the eucm and the dataset's models agree)"
-    d455_rot = (f"{RS_D455_CAM}: Kalibr's camera-IMU rotation of a D455 is 0.48 deg from the "
-                "axis-aligned design the factory calibration reports (the estimator's)")
+    d455_rot = (
+        f"{RS_D455_CAM}: Kalibr's camera-IMU rotation of a D455 is 0.48 deg from the "
+        "axis-aligned design the factory calibration reports (the estimator's)"
+    )
     none = "no source for this rig: 0 (a sweep explores it)"
     return [
         Entry("calib.rotation_error_deg", "euroc", (-0.19975254, -0.2790707, -0.00035106),
