@@ -1,6 +1,7 @@
 # Full-length synthetic twin of EuRoC V1_01_easy: the real ground-truth trajectory
 # (../shared/data, read in place), the EuRoC cam0 + IMU rig (20 Hz), a bright room (light 2:
-# short auto exposure), image formation on.
+# short auto exposure), image formation on,
+# the IMU biases of the ground-truth file, calibration error (registry, docs/simulation.md).
 name: twin_V1_01
 rig: euroc
 scene: room

@@ -1,5 +1,6 @@
 # Full-length synthetic twin of EuRoC V1_02_medium: real (fast) motion, EuRoC rig, bright room
-# (light 2), image formation on.
+# (light 2), image formation on,
+# the IMU biases of the ground-truth file, calibration error (registry, docs/simulation.md).
 name: twin_V1_02
 rig: euroc
 scene: room

@@ -1,6 +1,7 @@
 # Full-length synthetic twin of EuRoC V1_03_difficult: real fast motion, EuRoC rig, indoor
 # light 1 (auto exposure ~10 ms of the VI-Sensor's up to 16 ms): motion blur of several px,
-# image formation on.
+# image formation on,
+# the IMU biases of the ground-truth file, calibration error (registry, docs/simulation.md).
 name: twin_V1_03
 rig: euroc
 scene: room
