@@ -5,7 +5,10 @@ dependency; only ``if TYPE_CHECKING:`` blocks are skipped, they are annotations)
 unit of the same or a lower layer below, and the module graph has no cycle. So: the core
 never imports a UI (app, layouts, rerun, viser); types and geometry (camera, imu) import
 nothing of init; io never imports the simulator (the simulator registers itself); init
-never imports baselines or methods; features never imports init.
+never imports baselines or methods; features never imports init. The layouts never import
+the app (the entity paths live in layouts/entities.py, below both). No module names another
+of the project by a string (a forkserver preload, an ``import_module``): a hidden arrow the
+graph would not see.
 """
 
 from __future__ import annotations
@@ -118,6 +121,15 @@ def test_the_core_never_imports_a_user_interface():
     assert not bad, bad
 
 
+def test_the_layouts_never_import_the_app():
+    root = CORE.parent
+    bad = []
+    for path in (root / "layouts").rglob("*.py"):
+        name = ".".join(path.relative_to(root).with_suffix("").parts)
+        bad += [f"{name} -> {imp}" for imp in _imports(path, name) if imp.split(".")[0] == "app"]
+    assert not bad, bad
+
+
 def test_imports_point_down_the_layers():
     bad = []
     for module, targets in _graph().items():
@@ -177,3 +189,54 @@ def test_the_checks_see_a_forbidden_edge():
     lazy = _imports(CORE / "methods" / "base.py", "ffinit_core.methods.base")
     assert "ffinit_core.models.factory.make_model" in lazy  # inside AttemptContext.prediction
     assert LAYERS[_unit("ffinit_core.io.catalog")] < LAYERS[_unit("ffinit_core.sim.samples")]
+    blueprint = _imports(CORE.parent / "layouts" / "blueprints.py", "layouts.blueprints")
+    assert "layouts.entities.BOX" in blueprint  # an edge inside layouts is seen
+
+
+#: The project's packages: a string naming one of their modules is a hidden import.
+PROJECT = ("ffinit_core", "app", "layouts")
+
+
+def _project_modules() -> set[str]:
+    root = CORE.parent
+    out = set()
+    for package in PROJECT:
+        for path in (root / package).rglob("*.py"):
+            parts = list(path.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out.add(".".join(parts))
+    return out
+
+
+def _module_name_strings(source: str, modules: set[str]) -> list[str]:
+    """String constants (docstrings aside) that name a module of the project."""
+    tree = ast.parse(source)
+    docs = set()
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr):
+            docs.add(id(body[0].value))
+    return [
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str)
+        and id(node) not in docs and node.value.partition(":")[0] in modules
+    ]  # fmt: skip
+
+
+def test_no_module_is_named_by_a_string():
+    modules = _project_modules()
+    bad = []
+    for package in PROJECT:
+        for path in (CORE.parent / package).rglob("*.py"):
+            bad += [f"{path.relative_to(CORE.parent)}: {s!r}"
+                    for s in _module_name_strings(path.read_text(), modules)]  # fmt: skip
+    assert not bad, bad
+
+
+def test_the_string_check_sees_a_module_name():
+    """The check flags a preload list naming a module, not a docstring that mentions one."""
+    modules = _project_modules()
+    src = '"""Uses ffinit_core.explain."""\nPRELOAD = ("ffinit_core.explain",)\n'
+    assert _module_name_strings(src, modules) == ["ffinit_core.explain"]
