@@ -33,6 +33,7 @@ def run_json(method: str, t: float) -> dict:
         sys.exit(f"{' '.join(cmd)} failed: {out.stderr}")
     obj = json.loads(out.stdout)
     obj.pop("timing_ms", None)
+    obj.pop("checks", None)  # not in the golden files (tests/test_golden.py)
     return obj
 
 
