@@ -67,12 +67,16 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     rec = Recorder()
     res = initialize(seq, _t(seq, 1.2), CFG.replace(method=method), observers=(rec,))
     assert res.success, res.failure
-    names = [c.name for c in res.checks]
+    # Dong-Si runs without the mean-residual gate (OpenVINS has none): declared, skipped
+    skipped = [c.name for c in res.checks if c.status == "skipped"]
+    assert skipped == (["nl.residual"] if method == "dongsi" else [])
+    evaluated = [c for c in res.checks if c.status != "skipped"]
+    names = [c.name for c in evaluated]
     declared = checks.WINDOW_CHECKS + METHODS[method].checks
     # every declared check evaluated, in pipeline order (repeats: a second evaluation)
     assert list(dict.fromkeys(names)) == list(dict.fromkeys(n for n in declared if n in names))
-    assert set(declared) <= set(names)
-    for c in res.checks:
+    assert set(declared) <= set(names) | set(skipped)
+    for c in evaluated:
         assert c.status == "pass", c
         spec = checks.CHECKS[c.name]
         if spec.direction == "":  # a check without numbers (a model's camera poses given)
@@ -93,7 +97,8 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     win = rec.records["window"]
     assert by["obs.low_rotation"].measured == win.rotation_deg
     assert by["obs.too_few_frames"].measured == win.n_frames
-    assert by["nl.residual"].measured == res.refined.mean_residual_px
+    if method != "dongsi":
+        assert by["nl.residual"].measured == res.refined.mean_residual_px
     eig = np.linalg.eigvalsh(res.covariance.matrix)
     assert by["cov.singular"].measured == pytest.approx(eig.min(), rel=1e-9)
     if method in ("ff", "sc"):
@@ -102,8 +107,8 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
         assert by["lin.residual"].measured == res.linear.mean_residual
     # the --json contract carries them
     out = result_to_json(res)
-    assert [c["name"] for c in out["checks"]] == names
-    assert all(c["passed"] for c in out["checks"])
+    assert [c["name"] for c in out["checks"]] == [c.name for c in res.checks]
+    assert all(c["passed"] for c in out["checks"] if c["name"] not in skipped)
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,7 @@ true scale. Numbers measured while writing these tests are in docs/linear.md.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -111,27 +112,32 @@ def test_perfect_model_on_room1_bias_truth_and_zero(room1):
     # 0.054 deg / 0.0073 m/s / 0.60 %, the biases without noise (bias truth) 0.003 deg /
     # 0.015 % (issue 3 asked for 0.05 deg / 0.2 %, below what this IMU noise allows).
     assert med_t[0] < 0.07 and med_t[1] < 0.01 and med_t[2] < 0.8
-    # the sample's biases (|b_g| ~ 0.022 rad/s: ~0.6 deg over the window) explain the rest:
-    # measured medians with zero bias 2.28 deg, 0.42 m/s, 32 %
-    assert med_z[0] > 10 * med_t[0] and med_z[2] > 10 * med_t[2]
-    # ... shown with the same sequence's IMU regenerated with its biases but no noise (the
-    # images are shared): zero bias gives the same growth (measured 2.28 deg, 0.41 m/s,
-    # 31.5 %), bias truth is exact (0.003 deg, 0.015 %), so the noise costs only ~0.05 deg
+    # the sample's biases are TUM-VI's residual ones (basalt's calibration, |b_g| 7.6e-5
+    # rad/s: 0.002 deg over the window): zero bias adds little to the noise floor
+    # (measured medians 0.073 deg / 0.0086 m/s / 0.74 %)
+    assert med_t[0] < med_z[0] < 2 * med_t[0] and med_z[2] < 2 * med_t[2]
+    # ... and raw-sensor biases would dominate: the same sequence's IMU regenerated without
+    # noise and with EuRoC V1_01's biases (|b_g| 0.080 rad/s; the images are shared): zero
+    # bias grows > 10x (measured ~2.5 deg, ~38 %), bias truth is exact
     spec = copy.deepcopy(room1.spec)
     spec["imu"]["noise"] = False
+    spec["world"] = {"imu.gyro_bias": [-0.00224703, 0.0215352, 0.0770299],
+                     "imu.accel_bias": [-0.0180115, 0.0659796, 0.0309774]}  # fmt: skip
     sim = spec_imu(spec, room1.root.parent)
     assert np.array_equal(sim.imu.t_ns, room1.imu.t_ns)
-    np.testing.assert_allclose(sim.b_g, room1.gt.b_g, atol=1e-12)  # the same biases
+    np.testing.assert_allclose(sim.b_g[0], spec["world"]["imu.gyro_bias"], atol=1e-12)
     biased = copy.copy(room1)
     biased.imu = sim.imu
+    biased.gt = dataclasses.replace(room1.gt, b_g=sim.b_g, b_a=sim.b_a)  # its true biases
     b_zero = _errors(biased, times, InitConfig.for_dataset("tumvi", bias="zero"), model)
     b_truth = _errors(biased, times, InitConfig.for_dataset("tumvi", bias="truth"), model)
     med_bz, med_bt = np.median(b_zero, axis=0), np.median(b_truth, axis=0)
-    np.testing.assert_allclose(med_bz, med_z, rtol=0.1)
+    assert med_bz[0] > 10 * med_t[0] and med_bz[2] > 10 * med_t[2], med_bz
     assert med_bt[0] < 0.01 and med_bt[2] < 0.05
     # and the bias-truth error is the noise floor: the same noise samples without biases
     # give the same medians (measured 0.054 deg / 0.0073 m/s / 0.60 %)
     spec["imu"].update(noise=True, initial_bias=False, bias_walk=False)
+    spec["world"] = {}
     noisy = copy.copy(room1)
     noisy.imu = spec_imu(spec, room1.root.parent).imu
     n_zero = _errors(noisy, times, InitConfig.for_dataset("tumvi", bias="zero"), model)

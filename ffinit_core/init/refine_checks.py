@@ -14,13 +14,16 @@ from ffinit_core.options import InitConfig
 
 
 def check_refined(
-    refined: RefinedSolution, config: InitConfig, *, max_iterations: int | None = None,
-    residual_gate: bool = True,
+    refined: RefinedSolution, config: InitConfig, *,
+    max_iterations: tuple[int, str] | None = None, residual_gate: bool = True,
 ) -> Failure | None:  # fmt: skip
     """nl.not_converged, nl.residual or nl.scale_spread; None when the solution passes.
-    max_iterations: the solver's cap when a method sets its own (Dong-Si: OpenVINS's);
-    residual_gate False: no nl.residual (a method OpenVINS runs without it)."""
-    limit = config.refine.lm_max_iterations if max_iterations is None else max_iterations
+    max_iterations: (cap, option name) when a method caps its solver with an option of its
+    own (Dong-Si: OpenVINS's); residual_gate False: no nl.residual (a method OpenVINS runs
+    without it)."""
+    limit, option = (config.refine.lm_max_iterations, "lm_max_iterations")
+    if max_iterations is not None:
+        limit, option = max_iterations
     fail = checks.gate(
         "nl.not_converged",
         refined.iterations,
@@ -30,6 +33,7 @@ def check_refined(
             f"(limit {limit})"
         ),
         passed=bool(refined.converged),
+        option=option,
     )
     if fail is not None:
         return fail

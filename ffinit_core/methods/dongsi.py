@@ -70,8 +70,8 @@ def run(ctx: AttemptContext) -> None:
     args = ("dongsi", uv, preint, sol, L_G, ctx.calib, ba_cfg, ctx.pixel_scale(uv))
     hook = ctx.iteration_hook("refine")
     ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
-    finish_refined(ctx, ba.refined, max_iterations=opts.dongsi_max_iterations,
-                   residual_gate=opts.dongsi_residual_gate)  # fmt: skip
+    cap = (opts.dongsi_max_iterations, "dongsi_max_iterations")
+    finish_refined(ctx, ba.refined, max_iterations=cap, residual_gate=opts.dongsi_residual_gate)
 
 
 METHOD = Method(

@@ -72,8 +72,8 @@ def regional_scales(ctx: AttemptContext, inliers: Samples) -> Regions:
 
 
 def finish_refined(
-    ctx: AttemptContext, refined: RefinedSolution, *, max_iterations: int | None = None,
-    residual_gate: bool = True,
+    ctx: AttemptContext, refined: RefinedSolution, *,
+    max_iterations: tuple[int, str] | None = None, residual_gate: bool = True,
 ) -> None:  # fmt: skip
     """Report the refined solution, run the nl checks (check_refined's options), then the
     covariance stage."""
