@@ -15,7 +15,10 @@ from ffinit_core.init.window import attempt_times
 def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
     seq_dir = sim_dir(rig="euroc", duration_s=1.0, seed=2)  # shared with other tests' renders
     out = tmp_path / "out.rrd"
-    assert main(["--seq", str(seq_dir), "--record", str(out), "--all", "--model", "perfect"]) == 0
+    # the EuRoC rig's IMU biases are V1_01's (0.08 rad/s): at zero-bias linearization some
+    # 0.5 s windows fail RANSAC (lin.ransac_inliers); with the true biases every one succeeds
+    argv = ["--seq", str(seq_dir), "--record", str(out), "--all", "--model", "perfect"]
+    assert main([*argv, "--bias", "truth"]) == 0
     seq = sim_seq(rig="euroc", duration_s=1.0, seed=2)
     n = len(attempt_times(seq.frames.t_ns, 0.5))
     assert n == len(seq.frames) - 10  # at 20 Hz the first 10 frames lack a full 0.5 s window
@@ -33,10 +36,9 @@ def test_record_all_one_attempt_per_window(sim_dir, sim_seq, tmp_path, capsys):
     options = json.loads(column(ent[f"overview/{config}/params"], "params_json")[0][0])
     assert options["model"] == "perfect" and options["window"] == 0.5
     assert len(column(ent[f"overview/{config}/outcome"], "TextLog:text")) == n
-    # the emulated perfect model on a rendered room with a realistic IMU (noise, unknown
-    # biases): every window initializes, and its gravity error against the simulator's truth
-    # stays small (measured 0.24-0.49 deg over the 11 windows; the bias is not estimated
-    # exactly in 0.5 s)
+    # the emulated perfect model on a rendered room with a realistic IMU (noise, EuRoC's
+    # biases, given as the truth): every window initializes, and its gravity error against
+    # the simulator's truth stays small
     outcomes = [t[0] for t in column(ent[f"overview/{config}/outcome"], "TextLog:text")]
     gravity = column(ent[f"overview/{config}/gravity_deg"], "Scalars:scalars")
     errors = np.array([v[0] for v in gravity])

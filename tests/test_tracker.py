@@ -77,14 +77,15 @@ def test_raw_frame_tracks_follow_the_true_motion(seq):
 
 
 def _check_errors(err: np.ndarray, gap: np.ndarray) -> None:
-    """Measured (812 raw / 784 grid observations): one frame after the first observation
-    0.10 / 0.14 px median; over the 20 frames 0.44 / 0.54 px median, 90 % below 1.1 / 1.5
-    px. The growth with the gap (~0.035 px per frame) is KLT's translation-only patch model
-    on this renderer, not the tracker's chaining: OpenCV's LK run directly from the first
-    frame to frame 10 is off the truth by as much (0.52 px median). A wrong id, a mixed-up
-    pixel convention or a lost sub-pixel refinement shows as several pixels."""
-    assert np.median(err[gap == 1]) < 0.2
-    assert np.median(err) < 0.8 and np.quantile(err, 0.9) < 2.0
+    """Measured with the texture fitted to the real EuRoC clip (issue 26; 796 raw / 778 grid
+    observations): one frame after the first observation 0.14 / 0.26 px median; over the 20
+    frames 0.61 / 1.13 px median, 90 % below 1.4 / 3.2 px (issue 14's finer texture: 0.10 /
+    0.14, 0.44 / 0.54, 1.1 / 1.5 px). The growth with the gap is KLT's translation-only patch
+    model on this renderer, not the tracker's chaining: OpenCV's LK run directly from the
+    first frame to frame 10 was off the truth by as much. A wrong id, a mixed-up pixel
+    convention or a lost sub-pixel refinement shows as several pixels one frame after."""
+    assert np.median(err[gap == 1]) < 0.35
+    assert np.median(err) < 1.5 and np.quantile(err, 0.9) < 4.0
 
 
 def test_model_grid_tracks_follow_the_true_motion(seq):
@@ -126,8 +127,9 @@ def test_ids_are_unique_tracks_contiguous_and_replenished(seq):
 
 def test_forward_backward_check_rejects_steps_into_an_unrelated_image(seq):
     # After frame 0 a frame 1.5 s later, shifted by 7 px: none of frame 0's features can be
-    # followed there. Without the check LK still "converges" for some (measured 21 of 69);
-    # tracking back from them does not return to where they started (measured 0 kept).
+    # followed there. Without the check LK still "converges" for some (measured 36 of 66 on
+    # the fitted texture's large blobs; 21 of 69 before); tracking back from them does not
+    # return to where they started (measured 4 kept; 0 before).
     img = seq.frames.load_image(0)
     noise = np.roll(seq.frames.load_image(30), 7, axis=1)
     counts = {}
@@ -138,7 +140,7 @@ def test_forward_backward_check_rejects_steps_into_an_unrelated_image(seq):
         tracker.feed(noise, 1, 50_000_000)
         dense = tracker.database.dense(seq.calib.camera)
         counts[fb] = int(dense.valid[:, 1].sum()) if dense.num_frames > 1 else 0
-    assert counts[1.0] <= 0.1 * max(counts[0.0], 1) and counts[0.0] >= 10
+    assert counts[1.0] <= 0.15 * max(counts[0.0], 1) and counts[0.0] >= 10
 
 
 def test_pruning_bounds_the_database(seq):
