@@ -54,7 +54,9 @@ def test_true_start_tracks_to_the_end_under_2cm(from_truth):
     assert out.result.tracked.all() and out.result.duration_s > 2.9
     assert out.win_ate_m < 1e-9  # the window's keyframes are the truth itself
     assert out.traj_ate_m < 0.02
-    assert out.result.num_tracks.min() >= 50  # replenishment keeps the tracks alive
+    # replenishment keeps the tracks alive (measured min 27 on the texture fitted to the real
+    # EuRoC clip, issue 26: fewer FAST corners than the finer texture's 50+)
+    assert out.result.num_tracks.min() >= 20
 
 
 @pytest.mark.parametrize(
