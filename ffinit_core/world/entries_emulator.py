@@ -8,15 +8,15 @@ from ffinit_core.world.registry import MODEL_METHODS, Entry, Fit, Moves
 
 CAL = "benchmarks/calibrate_emulator.py"
 LIN3 = ("Grav. Lin. (°)", "Vel. Lin. (m/s)", "Scale Lin. (%)")
-WORLD_14 = (
-    "in issue 14's world (TUM-VI biases drawn from EuRoC's raw range at 0.9x, which "
-    "caused most of the linear error); with the sourced TUM-VI residual biases the "
-    "fit does not hold (docs/emulator.md: vggt 0.35 / 0.28 / 0.20 of the paper)"
+WORLD_14 = "in issue 14's world (TUM-VI biases: EuRoC's raw range x 0.9)"
+STALE = (
+    "; with the sourced TUM-VI residual biases the fit does not hold (docs/emulator.md: "
+    "{r} of the paper)"
 )
 VGGT_LIN = Fit(
     "paper",
     "the paper's TUM-VI linear-stage averages of VGGT (2.97 deg / 0.39 m/s / 42.5 %) "
-    "within +/-30 % " + WORLD_14,
+    "within +/-30 % " + WORLD_14 + STALE.format(r="0.35 / 0.28 / 0.20"),
     "room1 (the sample)",
     CAL,
     (
@@ -32,7 +32,9 @@ VGGT_LIN = Fit(
 )
 PI3_LIN = Fit(
     "paper",
-    "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % " + WORLD_14,
+    "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % "
+    + WORLD_14
+    + STALE.format(r="0.17 / 0.12 / 0.10"),
     "room1 (the sample)",
     CAL,
     (
