@@ -2,19 +2,20 @@
 every frame of the window, its own pose times and features (OpenVINS's selection rule, at
 least max(2, floor(L)) observations per feature), the closed form over feature positions,
 velocity and gravity, then the feature VI-BA (paper Eq. linear_feature,
-nonlinear_system_feature). No model. Tracking and selection are timed as "sampling" (the
+nonlinear_system_feature) with OpenVINS's iteration cap (``dongsi_max_iterations``, 50) and
+without the mean-residual gate OpenVINS does not have (``dongsi_residual_gate``, off). No
+model. Tracking and selection are timed as "sampling" (the
 observation stage of the timing contract). Its keyframes are the selected poses.
 """
 
 from __future__ import annotations
 
-from ffinit_core.baselines.dongsi import dongsi_linear, in_front, min_measurements, select_poses
-from ffinit_core.baselines.feature_ba import refine_features
+from ffinit_core.baselines.dongsi import min_measurements, select_poses
 from ffinit_core.baselines.records import PoseSelection
 from ffinit_core.imu import rotation_angle_deg
 from ffinit_core.init.checks import REFINED_CHECKS, gate
 from ffinit_core.methods.base import AttemptContext, Method
-from ffinit_core.methods.stages import finish_refined
+from ffinit_core.methods.stages import dongsi_start, feature_refinement
 
 
 def run(ctx: AttemptContext) -> None:
@@ -50,28 +51,11 @@ def run(ctx: AttemptContext) -> None:
     ))  # fmt: skip
     preint = ctx.use_poses(frame_index, rotation)
     uv = tracks.uv[used][:, cols]
-    sol, info = ctx.check(ctx.timed("linear", dongsi_linear, uv, preint, ctx.calib, cfg))
-    res.linear = sol
-    res.linear_info = {
-        "num_samples": int(info["num_features"]),
-        "inlier_ratio": None,
-        "singular_values": info["singular_values"],
-        "cond": info["cond"],
-        "num_poses": int(cols.size),
-        "num_singular_features": info["num_singular"],
-        "mean_residual": info["mean_residual"],
-    }
-    ctx.report("linear_solution", sol)
-    front = ctx.check(in_front(info["landmarks_I0"], ctx.calib, cfg))
-    L_G = info["landmarks_I0"][front] @ sol.R_G_I0.T
-    uv = uv[front]
+    sol, front, L_G = dongsi_start(ctx, uv, preint, num_poses=cols.size)
     # The MLE as OpenVINS runs it: its iteration cap, no mean-residual gate unless asked.
-    ba_cfg = cfg.replace(lm_max_iterations=opts.dongsi_max_iterations)
-    args = ("dongsi", uv, preint, sol, L_G, ctx.calib, ba_cfg, ctx.pixel_scale(uv))
-    hook = ctx.iteration_hook("refine")
-    ba = ctx.check(ctx.timed("refine", refine_features, *args, on_iteration=hook))
     cap = (opts.dongsi_max_iterations, "dongsi_max_iterations")
-    finish_refined(ctx, ba.refined, max_iterations=cap, residual_gate=opts.dongsi_residual_gate)
+    feature_refinement(ctx, "dongsi", uv[front], preint, sol, L_G, max_iterations=cap,
+                       residual_gate=opts.dongsi_residual_gate)  # fmt: skip
 
 
 METHOD = Method(
