@@ -99,9 +99,10 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     assert by["obs.low_rotation"].margin == pytest.approx(
         win.rotation_deg - accept.min_rotation_deg, abs=1e-12
     )
-    assert by["nl.residual"].margin == pytest.approx(
-        res.refined.mean_residual_px - accept.max_reproj_residual_px, abs=1e-12
-    )
+    if method != "dongsi":  # Dong-Si: no mean-residual gate (skipped, above)
+        assert by["nl.residual"].margin == pytest.approx(
+            res.refined.mean_residual_px - accept.max_reproj_residual_px, abs=1e-12
+        )
     assert by["obs.low_rotation"].measured == win.rotation_deg
     assert by["obs.too_few_frames"].measured == win.n_frames
     if method != "dongsi":
