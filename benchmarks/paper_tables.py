@@ -7,12 +7,8 @@ One ``PaperTable`` per table label, its cells as printed (bold dropped): ``"3.22
 joined by ``&``, must occur in that table's body (spaces and ``\\textbf`` removed), so a typo
 here is found, not carried into docs/reproduction.md.
 
-``CALIBRATED`` names the cells the emulator was tuned to (docs/emulator.md): the vggt and
-pi3 linear errors (gravity, velocity, linear scale: the paper's TUM-VI averages, tuned on the
-room1 sample and checked on twin_room1), the LC (1s) row's linear errors (the camera-head
-error, tuned on room1) and FF's success rate (``blur_pose_gain``, tuned on twin_room1 against
-the paper's 94.7 %: the SR cells of FF's default row, pooled over the three TUM-VI twins).
-Every other cell of ours is a prediction of the synthetic world and the emulator.
+Which of our cells a fitted parameter moves (their ‡) is the calibration registry's
+(``ffinit_core/world``: ``fitted_parameters``, ``moved_by``), not a list kept here.
 """
 
 from __future__ import annotations
@@ -201,22 +197,6 @@ PAPER: dict[str, PaperTable] = {
         }),
     )
 }  # fmt: skip
-
-_LIN3 = ("Grav. Lin. (°)", "Vel. Lin. (m/s)", "Scale Lin. (%)")
-#: (table, row, column) of the cells the emulator was calibrated to (module doc).
-CALIBRATED: frozenset[tuple[str, str, str]] = frozenset(
-    [("tab:tumvi_linear", "Ours", "room1")]
-    + [("tab:model_ablation_linear", r, "room1") for r in ("Ours (VGGT)", "Ours (pi3)")]
-    + [("tab:tumvi_ablation", r, c) for r in ("Pts. 100 (Ours)", "LC (1s)") for c in _LIN3]
-    + [("tab:pi3_ablation", "Pts. 100", c) for c in _LIN3]
-    + [("tab:window_ablation", "Ours (FF) 0.5", c) for c in _LIN3]
-    # blur_pose_gain, calibrated on twin_room1 against FF's success (issue 14 part 4)
-    + [("tab:tumvi_summary", "SR", "Ours (FF)"),
-       ("tab:tumvi_ablation", "Pts. 100 (Ours)", "SR (%)"),
-       ("tab:pi3_ablation", "Pts. 100", "SR (%)"),
-       ("tab:window_ablation", "Ours (FF) 0.5", "SR (%)")]
-)  # fmt: skip
-
 
 def _table_body(tex: str, label: str) -> str:
     """The text between ``\\label{label}`` and the next ``\\end{tabular``, normalized."""

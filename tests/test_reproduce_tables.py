@@ -69,3 +69,32 @@ def test_paper_cells_and_ratios_from_a_hand_made_segments_csv(tmp_path):
     assert cells.format_cell("1.25/0.021", (None, 0.042)) == "1.25/0.021 → –/0.042 (–/2.00)"
     assert cells.format_cell("✓", False) == "✓ → ✗ (differs)"
     assert cells.format_cell("2.10", None) == "2.10 → n/r"
+
+
+def test_fitted_marks_follow_the_registry():
+    """‡ sits on every cell a paper-fitted parameter moves, whatever the method: the
+    emulator's fitted errors move every method that reads the model (FF, SC, LC, the depth
+    baselines) and no Dong-Si cell; the camera head (fitted to LC (1s)) moves LC; a
+    parameter fitted to the real clip (the texture) moves everything but is no ‡."""
+    cells, document = _package("cells"), _package("document")
+    tables = _load("paper_tables")
+    t = tables.PAPER["tab:tumvi_linear"]
+    rows = {"Dong-Si": ("tumvi_vggt", "dongsi"), "Ours": ("tumvi_vggt", "ff")}
+    ours = {("Ours", "room1"): (1.0, 0.1), ("Dong-Si", "room1"): (2.0, 0.2)}
+    text = cells.markdown_table(t, ours, rows, ("room1",), origin=cells.rows_origin(rows))
+    lines = {ln.split("|")[1].strip(): ln for ln in text.splitlines()[2:]}
+    assert "‡" in lines["Ours"] and "‡" not in lines["Dong-Si"]
+    assert {e.name for e in cells.fitted_movers("tumvi_vggt", "dongsi")} == set()
+    lc = {e.name for e in cells.fitted_movers("tumvi_vggt_w1.0", "lc")}
+    assert "emulator.head_trans_rel" in lc and "emulator.pose_rot_deg" in lc
+    pi3 = cells.fitted_movers("tumvi_pi3", "ff")
+    assert pi3 and all(e.scope == "pi3" for e in pi3)
+    # the self-collected table: columns are methods, rows sequences
+    origin = cells.columns_origin("degraded_2s")
+    assert origin("printer_01", "Dong-Si") == ("degraded_2s", "dongsi", "printer_01")
+    assert cells.fitted_movers(*origin("printer_01", "Ours (FF)"))
+    assert not cells.fitted_movers(*origin("printer_01", "Dong-Si"))
+    # without an origin nothing is marked; the legend names the fitted parameters
+    assert "‡" not in cells.markdown_table(t, ours, rows, ("room1",))
+    legend = document.legend()
+    assert "`emulator.blur_pose_gain` (vggt, pi3)" in legend and "`texture.slope`" in legend

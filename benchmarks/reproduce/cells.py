@@ -1,17 +1,60 @@
 """Cells: ours beside the paper's (``paper → ours (ratio)``), and our values of each table's
-cells from the runs' results."""
+cells from the runs' results. A cell is marked ‡ when a parameter of the world or the
+emulator fitted to the paper's tables moves it: the calibration registry
+(``ffinit_core.world.moved_by``) says which, from the cell's run (group, model), method and
+sequence (``Origin``)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
-from paper_tables import CALIBRATED, PAPER, PaperTable, parse_cell
+from paper_tables import PAPER, PaperTable, parse_cell
 
+from ffinit_core.world import Entry, moved_by
 from reproduce.results import Results
-from reproduce.runs import GROUPS, METHOD_OF, PAPER_SEQ
+from reproduce.runs import GROUPS, METHOD_OF, PAPER_SEQ, RUN_BY_NAME
 from reproduce.statistics import InitOnly, Stats, stats
+
+#: Where a cell of ours comes from: (row, column) -> (run name, registered method, sequence
+#: or "*" for a cell pooled over the run's group), or None (no run of ours).
+Origin = Callable[[str, str], "tuple[str, str, str] | None"]
+#: The paper's sequence column -> our twin.
+TWIN_OF = {paper: twin for twin, paper in PAPER_SEQ.items()}
+
+
+def fitted_movers(run: str, method: str, sequence: str = "*") -> list[Entry]:
+    """The registry's paper-fitted parameters that move the result of method in run (on
+    sequence, or pooled over the run's group)."""
+    r = RUN_BY_NAME.get(run)
+    return [] if r is None else moved_by(method, r.group, r.model, sequence)
+
+
+def rows_origin(rows: dict[str, tuple[str, str]]) -> Origin:
+    """Tables whose rows are (run, method) and whose columns are metrics or the paper's
+    sequences (a twin's column is that twin; others pool the group)."""
+
+    def origin(row: str, col: str) -> tuple[str, str, str] | None:
+        if row not in rows:
+            return None
+        run, method = rows[row]
+        return run, method, TWIN_OF.get(col, "*")
+
+    return origin
+
+
+def columns_origin(run: str) -> Origin:
+    """Tables whose columns are the paper's method labels, in one run; a row named after a
+    sequence of ours is that sequence, others pool the group."""
+    group = RUN_BY_NAME[run].group if run in RUN_BY_NAME else ""
+
+    def origin(row: str, col: str) -> tuple[str, str, str] | None:
+        if col not in METHOD_OF:
+            return None
+        return run, METHOD_OF[col], row if row in GROUPS.get(group, ()) else "*"
+
+    return origin
 
 
 # ---------------------------------------------------------------------------- formatting
@@ -22,7 +65,7 @@ def _decimals(text: str) -> int:
 def format_cell(paper: str, ours: Any, calibrated: bool = False) -> str:
     """``paper → ours (ratio)``: ours with the paper's decimals, ratio = ours / paper per
     component (``–`` where either is missing); ✓/✗ cells say "same" or "differs"; ``‡``
-    marks a calibrated cell. ours None: not run."""
+    marks a cell a paper-fitted parameter moves. ours None: not run."""
     mark = "‡ " if calibrated else ""
     p = parse_cell(paper)
     if ours is None:
@@ -51,8 +94,10 @@ def markdown_table(
     columns: Iterable[str],
     first: str = "",
     extra: dict[str, dict[str, str]] | None = None,
+    origin: Origin | None = None,
 ) -> str:
-    """The rows x columns of a paper table with our cells (missing key: not run)."""
+    """The rows x columns of a paper table with our cells (missing key: not run); origin:
+    where each cell of ours comes from, for its ‡ (module doc)."""
     columns = list(columns)
     lines = [f"| {first} | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
     for r in rows:
@@ -62,7 +107,9 @@ def markdown_table(
                 cells.append(extra[c].get(r, "–"))
                 continue
             paper = table.cell(r, c) if r in table.rows else "-"
-            cells.append(format_cell(paper, ours.get((r, c)), (table.label, r, c) in CALIBRATED))
+            where = origin(r, c) if origin is not None else None
+            fitted = bool(where and fitted_movers(*where))
+            cells.append(format_cell(paper, ours.get((r, c)), fitted))
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -17,10 +17,13 @@ from typing import Any
 import numpy as np
 from paper_tables import PAPER, PaperTable, parse_cell
 
+from ffinit_core.world import fitted_parameters
 from reproduce.cells import (
     ablation_cells,
+    columns_origin,
     linear_cells,
     markdown_table,
+    rows_origin,
     run_stats,
     self_collected_cells,
     summary_cells,
@@ -71,14 +74,30 @@ QUICK_NOTE = (
 LEGEND = (
     "Each cell reads **paper → ours (ours / paper)**, ours printed with the paper's "
     "decimals; a pair a/b has a ratio per component; `–` no value, `n/r` not run. "
-    "**‡ calibrated**: the emulator's error parameters were tuned until these came out "
-    "(docs/emulator.md: vggt / pi3 linear gravity, velocity and scale errors against the "
-    "paper's TUM-VI averages on the room1 sample and twin_room1, LC (1s) against its row "
-    "on room1, `blur_pose_gain` against FF's success rate on twin_room1: FF's SR cells "
-    "pool that twin with room2 / room3); "
-    "**every other cell of ours is a prediction** of the synthetic world (image "
-    "formation, twins of the real motions, docs/simulation.md) and the frozen emulator."
+    "**‡ fitted**: a parameter fitted to the paper's tables moves this cell (all methods "
+    "it moves: the calibration registry, `ffinit_core/world`, docs/emulator.md): "
 )
+
+
+def _names(entries) -> str:
+    """name (scopes) of entries, in registry order."""
+    scopes: dict[str, list[str]] = {}
+    for e in entries:
+        scopes.setdefault(e.name, []).append(e.scope)
+    return ", ".join(f"`{n}` ({', '.join(s)})" for n, s in scopes.items())
+
+
+def legend() -> str:
+    """How to read a cell, and the fitted parameters from the registry: those fitted to the
+    paper's tables (‡) and those fitted to real data (not ‡: a measurement's target)."""
+    real = fitted_parameters("real")
+    return (
+        LEGEND + _names(fitted_parameters("paper")) + ". "
+        "Fitted to real data, not to a table (no ‡): " + _names(real)
+        + (f" ({real[0].fit.sequence}, {real[0].fit.script})" if real else "") + ". "
+        "**Every cell without ‡ is a prediction** of the synthetic world (sourced, measured "
+        "and assumed parameters, docs/simulation.md) and the frozen emulator."
+    )
 
 
 def _generated(d: Draft) -> str:
@@ -154,7 +173,7 @@ def header(d: Draft) -> None:
     d.add("# The paper's tables, reproduced on the synthetic twins", "")
     if d.info["mode"] == "quick":
         d.add(QUICK_NOTE, "")
-    d.add(_generated(d), "", LEGEND, "", _ours(d), "", _sr(d), "")
+    d.add(_generated(d), "", legend(), "", _ours(d), "", _sr(d), "")
     d.add(f"Transcription: {n_checked} rows of the paper's tables checked against "
           f"ff-vio-init.tex" + (f"; **problems**: {problems}" if problems else ", all match."),
           "")  # fmt: skip
@@ -200,7 +219,7 @@ def _linear_section(t: PaperTable, res: Results, rows: dict, seqs: tuple[str, ..
     # the paper's mean over the same three sequences, computed from its cells
     tmp = PaperTable(t.label, t.title, (*cols, "mean"),
                      {r: (*(t.cell(r, c) for c in cols), mean_paper[r]) for r in rows})  # fmt: skip
-    body = markdown_table(tmp, cells, rows, tmp.columns)
+    body = markdown_table(tmp, cells, rows, tmp.columns, origin=rows_origin(rows))
     miss = [r for r in t.rows if r not in rows]
     extra = (
         f"mean: of the three sequences (the paper's: of its three cells). Columns "
@@ -263,7 +282,7 @@ def summary_tables(d: Draft) -> None:
         t = PAPER[label]
         cols = [c for c in t.columns if c in METHOD_OF]
         cells = summary_cells(res, run, cols)
-        body = markdown_table(t, cells, t.rows, cols)
+        body = markdown_table(t, cells, t.rows, cols, origin=columns_origin(run))
         miss = [c for c in t.columns if c not in METHOD_OF]
         extra = f"Not covered: {', '.join(miss)} (not registered methods)." if miss else ""
         d.section(label, t.title, body, extra)
@@ -284,21 +303,26 @@ def ablation_tables(d: Draft) -> None:
     rows |= {"Pts. 100 (Ours)": ("tumvi_vggt", "ff"), "w/o RANSAC": ("tumvi_vggt_noransac", "ff"),
              "Global Scale": ("tumvi_vggt_grid1", "ff"), "LC (1s)": ("tumvi_vggt_w1.0", "lc"),
              "w/ SC": ("tumvi_vggt", "sc")}  # fmt: skip
-    d.section(t.label, t.title, markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns),
+    body = markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns,
+                          origin=rows_origin(rows))  # fmt: skip
+    d.section(t.label, t.title, body,
               "w/o SC (our linear system + a feature VI-BA without the scale constraint) is not "
               "a registered method: not covered.")  # fmt: skip
     t = PAPER["tab:pi3_ablation"]
     rows = {f"Pts. {k}": (f"tumvi_pi3_K{k}", "ff") for k in (20, 50, 200, 500, 1000)}
     rows |= {"Pts. 100": ("tumvi_pi3", "ff"), "w/o RANSAC": ("tumvi_pi3_noransac", "ff"),
              "Global Scale": ("tumvi_pi3_grid1", "ff")}  # fmt: skip
-    d.section(t.label, t.title, markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns))
+    body = markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns,
+                          origin=rows_origin(rows))  # fmt: skip
+    d.section(t.label, t.title, body)
     t = PAPER["tab:window_ablation"]
     rows = {}
     for m, meth in (("Ours (SC)", "sc"), ("Ours (FF)", "ff")):
         for w, run in (("0.5", "tumvi_vggt"), ("1.0", "tumvi_vggt_w1.0"),
                        ("1.5", "tumvi_vggt_w1.5"), ("2.0", "tumvi_vggt_w2.0")):  # fmt: skip
             rows[f"{m} {w}"] = (run, meth)
-    body = markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns[1:], "window (s)")
+    body = markdown_table(t, ablation_cells(d.res, rows), t.rows, t.columns[1:], "window (s)",
+                          origin=rows_origin(rows))  # fmt: skip
     d.section(t.label, t.title, body)
 
 
@@ -309,7 +333,8 @@ def self_collected_table(d: Draft) -> None:
     cols = [c for c in t.columns if c in METHOD_OF]
     d.self_collected = self_collected_cells(d.res)
     tracked = "degraded_2s" in d.tracked_runs
-    d.section(t.label, t.title, markdown_table(t, d.self_collected, t.rows, cols),
+    body = markdown_table(t, d.self_collected, t.rows, cols, origin=columns_origin("degraded_2s"))
+    d.section(t.label, t.title, body,
               "Ours ✓: the method initialized in the sequence's one segment (2 s window)"
               + (", and its track stayed under 0.5 m" if tracked else " (SR_init: not tracked)")
               + ". Not covered: sqrtVINS, DRT.")  # fmt: skip
