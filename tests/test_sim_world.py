@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import yaml
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.camera import model_grid_for
@@ -261,3 +262,31 @@ def test_d455_frames_are_at_30_hz_off_the_imu_grid(tmp_path_factory):
     rec = read_records(seq.root / "mav0")
     assert np.array_equal(rec["t_ns"], seq.frames.t_ns)
     assert np.all(rec["exposure_s"] <= 1 / 30)
+
+
+def test_calibration_error_renders_the_true_camera_and_the_emulator_sees_it(tmp_path_factory):
+    """With calib_error the estimator's sensor.yaml keeps the nominal calibration; the world
+    renders the true one, OpenVINS rs_d455's Kalibr result for a D455 (camera-IMU rotation
+    0.478 deg from the axis-aligned design, image time = stamp + 2.524 ms), written to
+    world_calibration.yaml; the emulator's camera poses are the true ones (so its maps are
+    what the images show), 0.478 deg off the nominal."""
+    on = read_sequence(_piece(tmp_path_factory, "lift_01", 1.0, calib_error=True))
+    off = read_sequence(_piece(tmp_path_factory, "lift_01", 1.0, calib_error=False))
+    np.testing.assert_array_equal(on.calib.T_I_C, off.calib.T_I_C)  # the nominal one
+    world = (on.root / "mav0" / "cam0" / "world_calibration.yaml").read_text()
+    assert not (off.root / "mav0" / "cam0" / "world_calibration.yaml").exists()
+    data = yaml.safe_load(world)
+    assert data["time_offset_s"] == pytest.approx(0.002524377913673846, rel=1e-12)
+    T = np.array(data["T_I_C"]).reshape(4, 4)
+    dR = Rotation.from_matrix(on.calib.T_I_C[:3, :3].T @ T[:3, :3])
+    assert np.degrees(dR.magnitude()) == pytest.approx(0.4782, abs=1e-3)
+    t = on.frames.t_ns[[0, 10, 20]]
+    emu = Emulator(on, "perfect")
+    R_rel, _ = emu._relative_poses(t)
+    # the truth: ground truth at the true image times, the true camera-IMU rotation
+    R_G_C = on.gt.rotation(t + 2_524_378).as_matrix() @ T[:3, :3]
+    np.testing.assert_allclose(R_rel, R_G_C[0].T @ R_G_C, atol=1e-9)
+    R_nom, _ = Emulator(off, "perfect")._relative_poses(t)
+    assert np.degrees(Rotation.from_matrix(R_nom[2].T @ R_rel[2]).magnitude()) > 0.01
+    # the images are the true camera's
+    assert not np.array_equal(on.frames.load_image(5), off.frames.load_image(5))

@@ -76,11 +76,10 @@ class Emulator:
 
         #: per-frame exposure and blur of a sequence rendered with image formation, or None
         self._formation = read_records(sequence.root / "mav0")
-        #: the camera the world was rendered with (T_I_C, time offset): the truth a model
-        #: sees; the sequence's calib is the nominal one the estimator gets
+        # the world's camera (T_I_C, time offset) a model sees; calib is the nominal one
         world = read_world_calibration(sequence.root / "mav0")
-        self._R_I_C = sequence.calib.R_I_C if world is None else world.R_I_C
-        self._p_I_C = sequence.calib.p_I_C if world is None else world.p_I_C
+        truth = world if world is not None else sequence.calib
+        self._R_I_C, self._p_I_C = truth.R_I_C, truth.p_I_C
         self._offset_ns = 0 if world is None else int(round(world.time_offset_s * 1e9))
         if self._formation is not None and not np.array_equal(
             self._formation["t_ns"], sequence.frames.t_ns
