@@ -170,3 +170,25 @@ def test_fitted_parameters_name_their_cells_and_what_they_move():
     assert all(e.scope in ("pi3", "*") for e in moved_by("ff", "euroc", "pi3"))
     # the texture fit (to real data) moves every method on every group
     assert {e.name for e in moved_by("dongsi", "degraded", kind="real")} >= {"texture.slope"}
+
+
+def test_one_parameter_at_a_time_reaches_the_rendered_world():
+    """The regime map's unit (issue 27): every sweepable sim parameter has a unit, a default
+    and a plausible range containing it, and with_override sets one of them in a spec that
+    the simulator accepts and reads back."""
+    from ffinit_core.sim.generate import make_rig, world_value
+    from ffinit_core.sim.spec import with_override
+
+    for e in REGISTRY.sweepable(reg.SIM_AREAS):
+        lo, hi = e.range
+        v = e.value
+        size = float(np.linalg.norm(v)) if isinstance(v, tuple) else float(v)
+        assert lo <= size <= hi, (e.name, e.scope, v, e.range)
+    base = {"rig": "euroc", "duration_s": 1.0}
+    spec = normalize_spec(with_override(base, "calib.time_offset_ms", 1.5))
+    assert make_rig(spec).time_offset_s == pytest.approx(1.5e-3)
+    spec = normalize_spec(with_override(base, "image.ae_target", 120.0))
+    assert spec["image"]["enabled"] and spec["image"]["ae_target"] == 120.0
+    spec = normalize_spec(with_override(base, "texture.slope", 1.2))
+    assert world_value(spec, "texture.slope") == 1.2
+    assert world_value(normalize_spec(base), "texture.slope") == REGISTRY.value("texture.slope")

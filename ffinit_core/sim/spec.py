@@ -236,6 +236,23 @@ def _is_num(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float))
 
 
+def with_override(spec: dict[str, Any], name: str, value: Any) -> dict[str, Any]:
+    """A copy of spec with one registry parameter set (image formation's in the image
+    section, enabled; the others in ``world``; a calib one turns calib_error on): what a
+    sweep of one parameter renders."""
+    out = copy.deepcopy(spec)
+    area, _, key = name.partition(".")
+    if area == "image":
+        image = out.get("image")
+        image = {"enabled": image} if isinstance(image, bool) else dict(image or {})
+        out["image"] = {"enabled": True, **image, key: value}
+    else:
+        out["world"] = {**(out.get("world") or {}), name: value}
+        if area == "calib":
+            out["calib_error"] = True
+    return out
+
+
 def normalize_world(world: Any, rig: str, scene: str) -> dict[str, Any]:
     """The spec's overrides of registry parameters, each checked against the registry (its
     name, an area in WORLD_AREAS, a value of the parameter's kind; lists for vectors)."""

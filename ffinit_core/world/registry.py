@@ -204,6 +204,12 @@ class Registry:
         default = self.value(name, context)
         return coerce(name, value, default)
 
+    def sweepable(self, areas: Iterable[str] | None = None) -> list[Entry]:
+        """The entries a sweep can vary (those with a plausible range), of these areas."""
+        areas = None if areas is None else set(areas)
+        return [e for e in self.entries
+                if e.range is not None and (areas is None or e.area in areas)]  # fmt: skip
+
     def fitted(self, kind: str | None = None) -> list[Entry]:
         """The fitted entries (of one Fit.kind: "paper" or "real")."""
         return [
