@@ -67,12 +67,16 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     rec = Recorder()
     res = initialize(seq, _t(seq, 1.2), CFG.replace(method=method), observers=(rec,))
     assert res.success, res.failure
-    names = [c.name for c in res.checks]
+    # Dong-Si runs without the mean-residual gate (OpenVINS has none): declared, skipped
+    skipped = [c.name for c in res.checks if c.status == "skipped"]
+    assert skipped == (["nl.residual"] if method == "dongsi" else [])
+    evaluated = [c for c in res.checks if c.status != "skipped"]
+    names = [c.name for c in evaluated]
     declared = checks.WINDOW_CHECKS + METHODS[method].checks
     # every declared check evaluated, in pipeline order (repeats: a second evaluation)
     assert list(dict.fromkeys(names)) == list(dict.fromkeys(n for n in declared if n in names))
-    assert set(declared) <= set(names)
-    for c in res.checks:
+    assert set(declared) <= set(names) | set(skipped)
+    for c in evaluated:
         assert c.status == "pass", c
         spec = checks.CHECKS[c.name]
         if spec.direction == "":  # a check without numbers (a model's camera poses given)
@@ -95,12 +99,14 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
     assert by["obs.low_rotation"].margin == pytest.approx(
         win.rotation_deg - accept.min_rotation_deg, abs=1e-12
     )
-    assert by["nl.residual"].margin == pytest.approx(
-        res.refined.mean_residual_px - accept.max_reproj_residual_px, abs=1e-12
-    )
+    if method != "dongsi":  # Dong-Si: no mean-residual gate (skipped, above)
+        assert by["nl.residual"].margin == pytest.approx(
+            res.refined.mean_residual_px - accept.max_reproj_residual_px, abs=1e-12
+        )
     assert by["obs.low_rotation"].measured == win.rotation_deg
     assert by["obs.too_few_frames"].measured == win.n_frames
-    assert by["nl.residual"].measured == res.refined.mean_residual_px
+    if method != "dongsi":
+        assert by["nl.residual"].measured == res.refined.mean_residual_px
     eig = np.linalg.eigvalsh(res.covariance.matrix)
     assert by["cov.singular"].measured == pytest.approx(eig.min(), rel=1e-9)
     if method in ("ff", "sc"):
@@ -109,8 +115,8 @@ def test_a_success_reports_every_check_with_its_measured_value(seq, method):
         assert by["lin.residual"].measured == res.linear.mean_residual
     # the --json contract carries them
     out = result_to_json(res)
-    assert [c["name"] for c in out["checks"]] == names
-    assert all(c["passed"] for c in out["checks"])
+    assert [c["name"] for c in out["checks"]] == [c.name for c in res.checks]
+    assert all(c["passed"] for c in out["checks"] if c["name"] not in skipped)
 
 
 def _window_rotation(seq, t_new_ns: int) -> float:

@@ -24,6 +24,7 @@ LAYERS = {
     "jit": 0,
     "types": 1,
     "options": 1,
+    "world": 1,
     "camera": 2,
     "imu": 2,
     "io": 3,

@@ -94,7 +94,9 @@ def test_true_start_tracks_to_the_end_under_2cm(clean, from_truth):
     assert out.failure is None and out.tracked
     assert out.result.tracked.all() and out.result.duration_s > 2.9
     assert _rows_ate(clean, out.result) < 0.02
-    assert out.result.num_tracks.min() >= 50  # replenishment keeps the tracks alive
+    # replenishment keeps the tracks alive (measured min 27 on the texture fitted to the real
+    # EuRoC clip, issue 26: fewer FAST corners than the finer texture's 50+)
+    assert out.result.num_tracks.min() >= 20
 
 
 @pytest.mark.parametrize(

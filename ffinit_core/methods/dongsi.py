@@ -2,7 +2,9 @@
 every frame of the window, its own pose times and features (OpenVINS's selection rule, at
 least max(2, floor(L)) observations per feature), the closed form over feature positions,
 velocity and gravity, then the feature VI-BA (paper Eq. linear_feature,
-nonlinear_system_feature). No model. Tracking and selection are timed as "sampling" (the
+nonlinear_system_feature) with OpenVINS's iteration cap (``dongsi_max_iterations``, 50) and
+without the mean-residual gate OpenVINS does not have (``dongsi_residual_gate``, off). No
+model. Tracking and selection are timed as "sampling" (the
 observation stage of the timing contract). Its keyframes are the selected poses.
 """
 
@@ -50,7 +52,10 @@ def run(ctx: AttemptContext) -> None:
     preint = ctx.use_poses(frame_index, rotation)
     uv = tracks.uv[used][:, cols]
     sol, front, L_G = dongsi_start(ctx, uv, preint, num_poses=cols.size)
-    feature_refinement(ctx, "dongsi", uv[front], preint, sol, L_G)
+    # The MLE as OpenVINS runs it: its iteration cap, no mean-residual gate unless asked.
+    cap = (opts.dongsi_max_iterations, "dongsi_max_iterations")
+    feature_refinement(ctx, "dongsi", uv[front], preint, sol, L_G, max_iterations=cap,
+                       residual_gate=opts.dongsi_residual_gate)  # fmt: skip
 
 
 METHOD = Method(

@@ -94,11 +94,16 @@ def refinement(ctx: AttemptContext, solve: Callable[..., Any], *args: Any) -> An
     return ctx.check(ctx.timed("refine", solve, *args, on_iteration=hook))
 
 
-def finish_refined(ctx: AttemptContext, refined: RefinedSolution) -> None:
-    """Report the refined solution, run the nl checks, then the covariance stage."""
+def finish_refined(
+    ctx: AttemptContext, refined: RefinedSolution, *,
+    max_iterations: tuple[int, str] | None = None, residual_gate: bool = True,
+) -> None:  # fmt: skip
+    """Report the refined solution, run the nl checks (check_refined's options), then the
+    covariance stage."""
     ctx.result.refined = refined
     ctx.report("refined", refined)
-    ctx.check(check_refined(refined, ctx.config))
+    ctx.check(check_refined(refined, ctx.config, max_iterations=max_iterations,
+                            residual_gate=residual_gate))  # fmt: skip
     cov = ctx.check(ctx.timed("covariance", newest_covariance, refined, ctx.config))
     ctx.result.covariance = cov
     ctx.report("covariance", cov)
@@ -153,12 +158,20 @@ def feature_refinement(
     landmarks_G: np.ndarray,
     depth: DepthFactors | None = None,
     scales: Callable[[FeatureBA], np.ndarray] | None = None,
+    *,
+    max_iterations: tuple[int, str] | None = None,
+    residual_gate: bool = True,
 ) -> None:
     """The feature VI-BA (baselines.feature_ba.refine_features, timed as refine) from the
     start states and landmarks, then ``finish_refined``. With depth factors (Dep.(AB),
     Dep.(Const.)) the scale is the depth's (metric off), the refined per-keyframe affines are
-    reported and ``scales(ba)`` gives the refined solution's scales."""
-    args = (method, uv, preint, start, landmarks_G, ctx.calib, ctx.config, ctx.pixel_scale(uv))
+    reported and ``scales(ba)`` gives the refined solution's scales. max_iterations: (cap,
+    option) of a method capping the VI-BA with its own option; residual_gate: the nl.residual
+    check (finish_refined)."""
+    cfg = ctx.config
+    if max_iterations is not None:
+        cfg = cfg.replace(lm_max_iterations=max_iterations[0])
+    args = (method, uv, preint, start, landmarks_G, ctx.calib, cfg, ctx.pixel_scale(uv))
     if depth is not None:
         args += (depth, False)
     ba = refinement(ctx, refine_features, *args)
@@ -169,4 +182,4 @@ def feature_refinement(
         )
     if scales is not None:
         ba.refined.scales = scales(ba)
-    finish_refined(ctx, ba.refined)
+    finish_refined(ctx, ba.refined, max_iterations=max_iterations, residual_gate=residual_gate)
