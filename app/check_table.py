@@ -18,6 +18,9 @@ from ffinit_core.init.records import Check
 
 #: A pass with less room than this (relative to the threshold) is a near miss.
 NEAR_MISS = 0.10
+#: Checks whose room is no measure of luck: the first window of a sequence spans exactly
+#: the window length (margin = the check's 1 ms tolerance), so it is never a near miss.
+NO_NEAR_MISS = {"obs.window_outside"}
 TONES = {
     "fail": ("#b71c1c", "#ffebee"),
     "near": ("#8a5a00", "#fff4d6"),
@@ -47,7 +50,7 @@ def tone(check: Check) -> str:
         return check.status
     spec = CHECKS.get(check.name)
     slack = check.slack
-    if spec is not None and spec.exact:
+    if (spec is not None and spec.exact) or check.name in NO_NEAR_MISS:
         return "pass"
     return "near" if slack is not None and slack < NEAR_MISS else "pass"
 
@@ -59,13 +62,30 @@ def row(check: Check) -> Row:
         f"{check.direction} {fmt(check.threshold, unit)}" if check.threshold is not None else ""
     )
     margin = ""
-    if check.margin is not None:
+    if check.margin is not None and check.margin == 0:
+        margin = "0 (at the threshold)"  # a strict relation fails there: 100 < 100
+    elif check.margin is not None:
         sign = "+" if check.margin > 0 else ""
         margin = f"{sign}{fmt(check.margin, unit)}"
         slack = check.slack
         if slack is not None and abs(slack) != float("inf") and check.threshold:
-            margin += f" ({100 * slack:+.0f} %)"
+            pct = round(100 * slack)
+            margin += f" ({pct:+d} %)" if pct else f" ({'+' if slack > 0 else '−'}<1 %)"
     return Row(check.name, measured, relation, margin, check.status, tone(check), check.note)
+
+
+def in_pipeline_order(checks: list[Check]) -> list[Check]:
+    """The checks as evaluated, with each skipped one moved to its place in the pipeline
+    (``ffinit_core.init.checks.CHECKS`` order: RANSAC off records ``lin.ransac_inliers``
+    after the check that failed, yet it comes before ``lin.residual``)."""
+    order = {name: k for k, name in enumerate(CHECKS)}
+    out = [c for c in checks if c.status != "skipped"]
+    for c in (c for c in checks if c.status == "skipped"):
+        k = order.get(c.name)
+        at = next((j for j, d in enumerate(out) if k is not None and order.get(d.name, -1) > k),
+                  len(out))  # fmt: skip
+        out.insert(at, c)
+    return out
 
 
 def checks_html(checks: list[Check]) -> str:
@@ -73,7 +93,7 @@ def checks_html(checks: list[Check]) -> str:
     if not checks:
         return ""
     body = []
-    for c in checks:
+    for c in in_pipeline_order(checks):
         r = row(c)
         fg, bg = TONES.get(r.tone, ("#000", "transparent"))
         weight = "700" if r.tone == "fail" else "400"
@@ -99,7 +119,7 @@ def checks_markdown(checks: list[Check]) -> str:
     """The same table in markdown (the Rerun viewer's TextDocument); fails and near misses
     in bold."""
     lines = ["| check | measured | pass if | margin | status |", "|---|---|---|---|---|"]
-    for c in checks:
+    for c in in_pipeline_order(checks):
         r = row(c)
         status = {"fail": "**FAIL**", "near": "pass (near miss)"}.get(r.tone, r.status)
         name = r.name + (f" ({r.note})" if r.note else "")

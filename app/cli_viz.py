@@ -27,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from app.cli_common import OneLineParser, add_option_arguments, launch, option_overrides
+from app.recording import recordings_dir
+from app.rerun_stream import IMAGE_SCALE, MAX_POINTS
 from ffinit_core.errors import ConfigError, FFInitError
 
 
@@ -55,6 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun-web-port", type=_port, default=9090, help="Rerun web viewer port")
     p.add_argument("--no-rerun", action="store_true", help="do not start the Rerun viewer")
     p.add_argument("--record", type=Path, default=None, help="write the session's .rrd here")
+    p.add_argument(
+        "--record-dir",
+        type=Path,
+        default=None,
+        help="folder of the panel's Save recording (default: the user data folder, "
+        "$XDG_DATA_HOME/ffinit/recordings or ~/.local/share/ffinit/recordings)",
+    )
     p.add_argument("--all", action="store_true", help="headless: run every window into --record")
     p.add_argument("--open", action="store_true", help="open the page in a browser")
     p.add_argument("--cache", default=None, help="prediction cache folder")
@@ -67,6 +76,19 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=8,
         help="every n-th point-map pixel goes to world/points/all (file size)",
+    )
+    p.add_argument(
+        "--max-points",
+        type=int,
+        default=MAX_POINTS,
+        help=f"at most this many points in world/points/all, thinned evenly (default {MAX_POINTS})",
+    )
+    p.add_argument(
+        "--image-scale",
+        type=float,
+        default=IMAGE_SCALE,
+        help="keyframe images in Rerun at this share of the model grid, 0 < s <= 1 "
+        f"(default {IMAGE_SCALE}; 1: full resolution)",
     )
     p.add_argument(
         "--overview",
@@ -233,12 +255,12 @@ def main_record_all(args: argparse.Namespace) -> int:
     from ffinit_core.io.atomic import atomic_path
     from layouts.blueprints import overview
 
-    rec = new_stream()
+    rec = new_stream(file=True)
     target = Path(args.record)
     with atomic_path(target, suffix=".rrd.tmp") as tmp:
         rec.save(tmp, default_blueprint=overview())
         try:
-            sink = RerunSink(rec, points_stride=args.points_stride)
+            sink = RerunSink(rec, live=False, **_sink_options(args))
             session = _session(args, sink)
             n = len(session.attempt_times())
             options = session.config().to_dict()
@@ -299,7 +321,12 @@ def main_interactive(args: argparse.Namespace) -> int:
         rec.set_sinks(rr.GrpcSink(grpc_url), default_blueprint=overview(marker=args.viewer_marker))
     # Without the viewer the stream has no sink and would buffer every attempt: book only.
     live = rec if proc is not None else None
-    sink = RerunSink(live, book=book, points_stride=args.points_stride, marker=args.viewer_marker)
+    sink = RerunSink(
+        live, book=book, marker=args.viewer_marker, **_sink_options(args),
+        layout=lambda n: overview(num_keyframes=n, marker=args.viewer_marker),
+    )  # fmt: skip
+    record_dir = args.record_dir or recordings_dir()
+    print(f"ffinit-viz: Save recording writes to {record_dir.resolve()}", file=sys.stderr)
     server = panel = None
     try:
         session = _session(args, sink)
@@ -317,6 +344,7 @@ def main_interactive(args: argparse.Namespace) -> int:
             window_index=args.start_window,
             rerun_viewer_url=viewer_url,
             save_path=args.record,
+            record_dir=record_dir,
             force=args.force,
             overview=args.overview,
             track=args.track,
@@ -348,9 +376,21 @@ def main_interactive(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sink_options(args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "points_stride": args.points_stride,
+        "max_points": args.max_points,
+        "image_scale": args.image_scale,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     if args.points_stride < 1:
         raise ConfigError("points-stride", args.points_stride, "a pixel stride of 1 or more")
+    if args.max_points < 1:
+        raise ConfigError("max-points", args.max_points, "a number of points of 1 or more")
+    if not 0.0 < args.image_scale <= 1.0:
+        raise ConfigError("image-scale", args.image_scale, "a share of the model grid in (0, 1]")
     if args.record is not None and args.record.exists() and not args.force:
         raise FFInitError(f"--record {args.record} exists: choose another path or add --force")
     if not args.all:

@@ -1,25 +1,24 @@
 """The debugger's "why?": an explanation of the current window, shaped for the panel.
 
-Plain functions the panel (and the lead's Rerun wiring) call; nothing here imports viser or
-rerun. ``run_explain`` explains the attempt of a window with the panel's options (never
-raises: a bad option or a bug is the outcome's ``error``); ``table_rows`` are the rows of
-the table under the status (``table_html``: the same as HTML); ``tooltip`` is the verdict
-for the outcome strip; ``entity_name`` names a substituted attempt's own Rerun entity
-(``why/<name>``), so a user flips between the original and e.g. ``why/the_true_biases``.
-``observers_for(label)`` is where a sink per substituted attempt plugs in.
+Plain functions the panel calls; nothing here imports viser or rerun. ``run_explain``
+explains the attempt of a window with the panel's options (never raises: a bad option or a
+bug is the outcome's ``error``); ``table_rows`` are the rows of the why? table (``table_html``:
+the same as HTML, titled with the attempt it explains, greyed when stale); ``tooltip`` is the
+verdict for the outcome strip; ``WhyRecorder`` is the ``observers_for`` that records each
+substituted attempt on the Rerun sink's ``why`` timeline.
 """
 
 from __future__ import annotations
 
 import html
 import logging
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from ffinit_core.explain import Explanation, explain_attempt
+from ffinit_core.explain.verdict import fixes
 from ffinit_core.session import InitializerSession
 
 log = logging.getLogger(__name__)
@@ -73,47 +72,105 @@ def run_explain(
     return ExplainOutcome(window_index, t_new_ns, e, None, 1e3 * (time.perf_counter() - start))
 
 
+#: The errors the why? table shows, each with its change from the original: key of
+#: ``Outcome.errors`` (refined, else linear), header, unit, format.
+ERROR_COLUMNS = (
+    ("gravity_deg", "gravity", "°", ".2f"),
+    ("velocity_mps", "velocity", "m/s", ".3f"),
+    ("scale_pct", "scale", "%", ".1f"),
+)
+
+
+def headline(o: Any, key: str) -> float | None:
+    """An outcome's error ``key`` (gravity_deg, velocity_mps, scale_pct): refined, else
+    linear (the verdict's headline, ``Outcome.gravity_deg``)."""
+    value = o.errors.get(f"{key}_refined")
+    return o.errors.get(f"{key}_linear") if value is None else value
+
+
+@dataclass(frozen=True)
+class WhyLabel:
+    """Which attempt a why? explains: its number, window and time (the table's title)."""
+
+    attempt: int
+    window_index: int
+    t_s: float
+
+    def text(self) -> str:
+        return f"attempt {self.attempt} · window {self.window_index} · t = {self.t_s:.2f} s"
+
+
 def table_rows(e: Explanation) -> list[dict[str, Any]]:
     """One row per attempt (original, then each substitution), then the not-possible ones:
-    attempt, outcome (success / failing check), measured, threshold, gravity (deg), change."""
-    g0 = e.original.gravity_deg
+    attempt, outcome (success / failing check), measured, threshold, each error of
+    ERROR_COLUMNS with its change from the original (``change_deg``, ``change_mps``,
+    ``change_pct``), and ``fix``: on a failure, whether the substitution fixes it (the checks
+    pass and the gravity error falls: ``verdict.fixes``), else None."""
+    base = e.original
     rows = []
-    for label, o in [("original", e.original)] + [(t.label, t.outcome) for t in e.trials]:
-        g = o.gravity_deg
-        rows.append({
+    for label, o, trial in [("original", base, None)] + [(t.label, t.outcome, t) for t in e.trials]:
+        row = {
             "attempt": label,
             "outcome": "success" if o.success else o.reason,
             "measured": o.measured,
             "threshold": o.threshold,
-            "gravity_deg": g,
-            "change_deg": None if label == "original" or g is None or g0 is None else g - g0,
-        })  # fmt: skip
+            "fix": None if trial is None or base.success else fixes(base, trial),
+        }
+        for key, _, unit, _ in ERROR_COLUMNS:
+            value, value0 = headline(o, key), headline(base, key)
+            row[key] = value
+            change = None if trial is None or value is None or value0 is None else value - value0
+            row[f"change_{_UNIT_KEY[unit]}"] = change
+        rows.append(row)
     for n in e.not_possible:
-        rows.append({"attempt": n["label"], "outcome": f"not possible: {n['why']}",
-                     "measured": None, "threshold": None, "gravity_deg": None,
-                     "change_deg": None})  # fmt: skip
+        row = {"attempt": n["label"], "outcome": f"not possible: {n['why']}", "measured": None,
+               "threshold": None, "fix": None}  # fmt: skip
+        for key, _, unit, _ in ERROR_COLUMNS:
+            row[key] = row[f"change_{_UNIT_KEY[unit]}"] = None
+        rows.append(row)
     return rows
 
 
-def table_html(e: Explanation) -> str:
-    """The table under the status as HTML (``gui.add_html``): attempt, outcome, measured /
-    threshold, gravity and its change; the verdict last. id ``ffinit-why`` for the tests."""
+_UNIT_KEY = {"°": "deg", "m/s": "mps", "%": "pct"}
+
+
+def table_html(e: Explanation, label: WhyLabel | None = None, stale: str = "") -> str:
+    """The why? block (``gui.add_html``; id ``ffinit-why``, ``data-attempt`` /
+    ``data-window`` / ``data-stale`` for the tests): a collapsible section titled with the
+    attempt it explains and its verdict, the table (outcome, measured / threshold, gravity,
+    velocity and scale with their changes, whether it is a fix). ``stale``: why the panel no
+    longer shows that attempt; the block is then greyed and says so."""
 
     def num(x: Any, fmt: str = ".3g") -> str:
         return "–" if x is None else format(x, fmt)
 
-    head = "".join(f"<th>{h}</th>" for h in ("attempt", "outcome", "measured / threshold",
-                                               "gravity (°)", "change (°)"))  # fmt: skip
+    heads = ["attempt", "outcome", "measured / threshold"]
+    heads += [f"{name} ({unit})" for _, name, unit, _ in ERROR_COLUMNS] + ["fix"]
+    head = "".join(f"<th>{h}</th>" for h in heads)
     body = []
     for r in table_rows(e):
         mt = "" if r["measured"] is None else f"{num(r['measured'])} / {num(r['threshold'])}"
-        change = "" if r["change_deg"] is None else format(r["change_deg"], "+.2f")
-        cells = (r["attempt"], r["outcome"], mt, num(r["gravity_deg"], ".2f"), change)
+        cells = [r["attempt"], r["outcome"], mt]
+        for key, _, unit, fmt in ERROR_COLUMNS:
+            change = r[f"change_{_UNIT_KEY[unit]}"]
+            text = num(r[key], fmt)
+            if change is not None:
+                text += f" ({change:+{fmt}})"
+            cells.append(text)
+        cells.append({True: "yes", False: "no", None: ""}[r["fix"]])
         body.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
+    title = "why?" + (f" · {label.text()}" if label is not None else "")
+    attrs = f'data-cause="{html.escape(e.cause)}" data-stale="{int(bool(stale))}"'
+    if label is not None:
+        attrs += f' data-attempt="{label.attempt}" data-window="{label.window_index}"'
+    style = "opacity:0.45" if stale else ""
+    note = (f'<div style="color:#b71c1c;font-size:0.8em">{html.escape(stale)}</div>'
+            if stale else "")  # fmt: skip
     return (
-        f'<div id="ffinit-why" data-cause="{html.escape(e.cause)}">'
-        f'<table style="font-size:0.8em"><tr>{head}</tr>{"".join(body)}</table>'
-        f"<p><b>why?</b> {html.escape(e.verdict)}</p></div>"
+        f'<div id="ffinit-why" {attrs} style="{style}">{note}<details open>'
+        f"<summary><b>{html.escape(title)}</b>: {html.escape(e.verdict)}</summary>"
+        '<div style="overflow-x:auto"><table style="font-size:0.75em;white-space:nowrap">'
+        f"<tr>{head}</tr>{''.join(body)}</table></div></details></div>"
     )
 
 
@@ -122,29 +179,25 @@ def tooltip(e: Explanation) -> str:
     return f"why? {e.verdict}"
 
 
-def entity_name(label: str) -> str:
-    """``why/<slug>`` of a substituted attempt (``the true biases`` -> ``why/the_true_biases``)."""
-    slug = re.sub(r"[^0-9a-zA-Z]+", "_", label).strip("_").lower() or "attempt"
-    return f"why/{slug}"
-
-
 class WhyRecorder:
-    """observers_for of a "why?" (explain_view.run_explain): opens one Rerun attempt per
-    substituted attempt and closes the previous one; ``close()`` ends the last."""
+    """observers_for of a "why?" (explain_view.run_explain): opens one substituted attempt
+    on the sink's ``why`` timeline per substitution (``RerunSink.begin_why``: never the
+    ``attempt`` timeline, whose cursor stays on the attempt the panel shows) and closes the
+    previous one; ``close()`` ends the last. ``indices``: the why-timeline index of each."""
 
-    def __init__(self, panel: Any, t_new_ns: int, params: dict[str, Any]):
-        self.panel, self.t_new_ns, self.params = panel, int(t_new_ns), params
+    def __init__(self, sink: Any, of_attempt: int, t_new_ns: int, params: dict[str, Any]):
+        self.sink, self.of_attempt = sink, int(of_attempt)
+        self.t_new_ns, self.params = int(t_new_ns), params
         self.open = False
+        self.indices: list[int] = []
 
     def __call__(self, label: str) -> tuple[Any, ...]:
-        sink = self.panel.sink
         self.close()
-        attempt = self.panel.next_attempt_index()
-        sink.begin_attempt(attempt, self.t_new_ns, {**self.params, "why": label})
+        self.indices.append(self.sink.begin_why(self.of_attempt, self.t_new_ns, self.params, label))
         self.open = True
-        return (sink,)
+        return (self.sink,)
 
     def close(self) -> None:
         if self.open:
-            self.panel.sink.end_attempt()
+            self.sink.end_attempt()
             self.open = False

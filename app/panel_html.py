@@ -21,17 +21,25 @@ SYNTHETIC_NOTE = (
     "**Synthetic data, emulated model.** The sequences are rendered by the simulator and the "
     "point maps come from an emulator of a feed-forward model (no real network runs here)."
 )
-#: Keeps the status folder (``#ffinit-status`` and the Cancel button) at the top of the
-#: scrolling panel: the folder is made sticky, its ancestors inside the scroll area lose
-#: their ``overflow: hidden`` (which would stop a sticky child from sticking).
+#: Keeps the status folder (``#ffinit-status``, Cancel, why?) at the top of the scrolling
+#: panel, at most a third of its height (``PIN_MAX``; a longer why? scrolls inside it): the
+#: folder is made sticky, its ancestors inside the scroll area lose their ``overflow:
+#: hidden`` (which would stop a sticky child from sticking).
+PIN_MAX = "33vh"
 PIN_CSS = (
     "<style>"
     ".mantine-ScrollArea-viewport div:has(.mantine-Paper-root #ffinit-status)"
     "{overflow:visible !important}"
     ".mantine-ScrollArea-viewport .mantine-Paper-root:has(#ffinit-status)"
-    "{position:sticky;top:0;z-index:20;background:#fff;box-shadow:0 2px 4px #0002}"
+    "{position:sticky;top:0;z-index:20;background:#fff;box-shadow:0 2px 4px #0002;"
+    f"max-height:{PIN_MAX};overflow-y:auto}}"
     "</style>"
 )
+#: The headline's colour per outcome: a failure of any category reads as one (the strip's
+#: grey for obs looked like a disabled control), a cancelled attempt as the user's stop.
+HEADLINE_COLORS = {"obs": "#8a3b00", "cancelled": "#1a4f8b"}
+#: Timed stages in pipeline order: a failed attempt stopped in the last one it timed.
+STAGE_ORDER = ("window", "prediction", "sampling", "linear", "ransac", "refine", "covariance")
 
 
 def provenance_note(synthetic: bool, model: str, cached: bool = False) -> str:
@@ -61,6 +69,7 @@ def _verdict(outcome: AttemptOutcome) -> tuple[str, str, str, str, str]:
     f = res.failure
     kind = outcome_of(res)
     title = "CANCELLED" if kind == "cancelled" else f"FAILED · {f.category}"
+    color = HEADLINE_COLORS.get(kind, OUTCOME_COLORS.get(kind, "#000"))
     message = f.message
     if f.measured is not None and f.threshold is not None:
         margin = f.measured - f.threshold
@@ -68,7 +77,7 @@ def _verdict(outcome: AttemptOutcome) -> tuple[str, str, str, str, str]:
             f" (measured {fmt(f.measured)}, threshold {fmt(f.threshold)}, "
             f"margin {'+' if margin > 0 else ''}{fmt(margin)})"
         )
-    return kind, OUTCOME_COLORS.get(kind, "#000"), title, f.reason, message
+    return kind, color, title, f.reason, message
 
 
 def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int = 0) -> str:
@@ -102,26 +111,65 @@ def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int =
             ("scale_pct", "%", "scale"),
         ):
             rows += (
-                f"<tr><td>{label}</td><td>{fmt(e.get(key + '_linear'), unit)}</td>"
-                f"<td>{fmt(e.get(key + '_refined'), unit)}</td></tr>"
+                f"<td>{label} {fmt(e.get(key + '_linear'), unit)} / "
+                f"{fmt(e.get(key + '_refined'), unit)}</td>"
             )
-    timing = ""
-    if res is not None and res.timing_ms:
-        timing = " · ".join(f"{k} {fmt_ms(v)}" for k, v in res.timing_ms.items())
+    timing = timing_text(res) if res is not None else ""
     return (
         f'{PIN_CSS}<div id="ffinit-status" data-attempt="{outcome.attempt}" '
         f'data-window="{outcome.window_index}" data-outcome="{kind}" '
         f'data-reason="{html.escape(reason)}" {attrs}>'
-        f'<div style="font-size:2.1em;font-weight:800;color:{color};line-height:1.1">{title}</div>'
-        f'<div style="font-size:1.25em;font-weight:600;color:{color}">{html.escape(reason)}</div>'
-        f'<div style="font-size:0.95em">{html.escape(message or "")}</div>'
+        f'<div style="font-size:1.7em;font-weight:800;color:{color};line-height:1.1">{title}'
+        f' <span style="font-size:0.6em;font-weight:600">{html.escape(reason)}</span></div>'
+        f'<div style="font-size:0.9em">{html.escape(message or "")}</div>'
         f'<div style="font-size:0.8em;color:#555">{html.escape(head)}</div>{busy}'
-        "<table style='width:100%;font-size:0.85em'>"
-        "<tr><th></th><th>linear</th><th>refined</th></tr>"
-        f"{rows}</table>"
+        "<table style='font-size:0.8em;white-space:nowrap'>"
+        f"<tr><td style='color:#555'>linear / refined</td>{rows}</tr></table>"
         f"{track_html(outcome)}"
         f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div></div>'
     )
+
+
+def timing_text(res: Any) -> str:
+    """``window 12 ms · prediction 470 ms · ... · total 560 ms``; on a failure the stage it
+    stopped in says so (sc times its KLT tracking under ``refine``: ``refine 19 ms (stopped:
+    obs.too_few_tracks)``, not a refinement that ran)."""
+    timing = {k: v for k, v in (res.timing_ms or {}).items() if v is not None}
+    stopped = None
+    if res.failure is not None:
+        ran = [k for k in STAGE_ORDER if k in timing]
+        stopped = ran[-1] if ran else None
+    parts = []
+    for k, v in timing.items():
+        text = f"{k} {fmt_ms(v)}"
+        if k == stopped:
+            text += f" (stopped: {res.failure.reason})"
+        parts.append(text)
+    return " · ".join(parts)
+
+
+def input_note_html(note: str, kind: str) -> str:
+    """The note under the controls (``#ffinit-input-note``, ``data-kind``): red for an entry
+    refused (the previous value kept), dark amber for one rounded or clamped."""
+    color = "#b71c1c" if kind == "invalid" else "#8a5a00"
+    return (
+        f'<div id="ffinit-input-note" data-kind="{html.escape(kind)}" '
+        f'style="color:{color};font-weight:600;font-size:0.85em">{html.escape(note)}</div>'
+    )
+
+
+def consistency_html(result: Any) -> str:
+    """The attempt's consistency beside its checks (``#ffinit-consistency``): the place for
+    a covariance-consistency row (e.g. NEES against its chi-square bounds); empty until an
+    attempt reports one (``InitResult.consistency``, when a method provides it)."""
+    rows = getattr(result, "consistency", None) if result is not None else None
+    if not rows:
+        return ""
+    cells = "".join(
+        f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(str(v))}</td></tr>"
+        for k, v in dict(rows).items()
+    )
+    return f'<table id="ffinit-consistency" style="font-size:0.75em">{cells}</table>'
 
 
 def track_html(outcome: AttemptOutcome) -> str:
@@ -148,7 +196,8 @@ def compare_html(compare: dict[str, Any] | None) -> str:
     if not compare:
         return ""
     out = [
-        "<table id='ffinit-compare' style='width:100%;font-size:0.75em'><tr><th>method</th>"
+        "<div style='overflow-x:auto'><table id='ffinit-compare' "
+        "style='font-size:0.75em;white-space:nowrap'><tr><th>method</th>"
         "<th>outcome</th><th>gravity</th><th>velocity</th><th>scale</th><th>total</th>"
         "<th>failing check</th></tr>"
     ]
@@ -172,7 +221,7 @@ def compare_html(compare: dict[str, Any] | None) -> str:
             f"<td>{fmt_ms((r.timing_ms or {}).get('total'))}</td>"
             f"<td>{html.escape(check)}</td></tr>"
         )
-    out.append("</table>")
+    out.append("</table></div>")
     return "".join(out)
 
 

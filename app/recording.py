@@ -124,7 +124,7 @@ class RecordingBook:
             raise ConfigError("record", str(target), "a file that does not exist yet (or --force)")
         ops = self.snapshot()
         with atomic_path(target, suffix=".tmp") as tmp:
-            rec = new_stream(self.recording_id, self.application_id)
+            rec = new_stream(self.recording_id, self.application_id, file=True)
             rec.save(tmp, default_blueprint=blueprint)
             stream = StreamTarget(rec)
             for op in ops:
@@ -134,13 +134,28 @@ class RecordingBook:
         return target
 
 
-def new_stream(recording_id: str | None = None, application_id: str = APPLICATION_ID):
-    """A RecordingStream with only the ``attempt`` and ``sensor_time`` timelines.
+#: A file's batcher: chunks of up to this many seconds / bytes of log calls, so one chunk of
+#: an entity spans many attempts (each chunk carries its own schema, ~1 kB: with the
+#: default 8 ms tick every attempt's ~100 entities were ~100 chunks).
+FILE_BATCH_S = 30.0
+FILE_BATCH_BYTES = 8 << 20
+
+
+def new_stream(
+    recording_id: str | None = None, application_id: str = APPLICATION_ID, file: bool = False
+):
+    """A RecordingStream with only the ``attempt`` and ``sensor_time`` timelines; ``file``:
+    batched for a file (``FILE_BATCH_S``), not for a live viewer.
 
     Without a sink (``save``, ``memory_recording``, ``set_sinks``) the stream buffers
     everything it is given: give it one or do not log to it.
     """
-    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    batcher = (
+        rr.ChunkBatcherConfig(flush_tick=FILE_BATCH_S, flush_num_bytes=FILE_BATCH_BYTES)
+        if file
+        else None
+    )
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     return rec
@@ -162,6 +177,10 @@ class StreamTarget:
                 else:
                     self.rec.set_time(name, duration=float(value))
             self.rec.log(op.path, op.archetype, static=op.static)
+
+    def flush(self) -> None:
+        """Start sending what was logged (without waiting for it)."""
+        self.rec.flush(timeout_sec=0.0)
 
 
 # --------------------------------------------------------------------- reading back
@@ -195,9 +214,18 @@ def column(batches: list[Any], name: str) -> list[Any]:
     return rows
 
 
-def default_save_path(sequence: Any) -> Path:
+def recordings_dir() -> Path:
+    """Where the panel's Save recording writes without ``--record-dir``: the user data
+    folder (``$XDG_DATA_HOME/ffinit/recordings``, else ``~/.local/share/ffinit/recordings``),
+    never the working folder."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "ffinit" / "recordings"
+
+
+def default_save_path(sequence: Any, folder: Path | None = None) -> Path:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return Path("recordings") / f"ffinit-{getattr(sequence, 'name', 'seq')}-{stamp}.rrd"
+    name = f"ffinit-{getattr(sequence, 'name', 'seq')}-{stamp}.rrd"
+    return Path(folder or recordings_dir()) / name
 
 
 def unused_path(path: Path) -> Path:

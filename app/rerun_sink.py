@@ -18,8 +18,10 @@ without a pose this time keeps its entity with a frustum too small to see (no ``
 from __future__ import annotations
 
 import json
+import zlib
 from typing import Any
 
+import cv2
 import numpy as np
 import rerun as rr
 
@@ -98,13 +100,18 @@ class RerunSink(AttemptStream):
         for i in range(pixels.shape[1]):
             sel = valid[:, i]
             self._emit(
-                E.TRACKS.format(i=i), rr.Points2D(pixels[sel, i], colors=colors[sel], radii=1.5)
+                E.TRACKS.format(i=i),
+                rr.Points2D(self._shown_px(pixels[sel, i]), colors=colors[sel], radii=1.5),
             )
 
     def _window_keyframes(self) -> np.ndarray | None:
         """Frame indices of the keyframes whose images this attempt logged."""
         window = self._records.get("window")
         return None if window is None else np.asarray(window.frame_index)
+
+    def _shown_px(self, px: np.ndarray) -> np.ndarray:
+        """Model-grid pixels -> pixels of the logged image (``image_scale``)."""
+        return np.asarray(px, float) * self.image_scale
 
     def _grid_pixels(self, uv: np.ndarray) -> np.ndarray | None:
         """Normalized coordinates [...,2] -> model-grid pixels (None without a grid)."""
@@ -131,7 +138,7 @@ class RerunSink(AttemptStream):
             sel = np.all(np.isfinite(px[:, cols[i]]), axis=1)
             self._emit(
                 E.FRAME_TRACKS.format(i=int(i)),
-                rr.Points2D(px[sel, cols[i]], colors=colors[sel], radii=1.5),
+                rr.Points2D(self._shown_px(px[sel, cols[i]]), colors=colors[sel], radii=1.5),
             )
 
     def _log_pose_selection(self, sel: Any) -> None:
@@ -160,7 +167,7 @@ class RerunSink(AttemptStream):
             self._emit(
                 E.DEPTH_PRIORS.format(i=int(i)),
                 rr.Points2D(
-                    np.asarray(priors.pixel, float)[sel],
+                    self._shown_px(np.asarray(priors.pixel, float)[sel]),
                     colors=colors[sel],
                     radii=2.5,
                     labels=[f"{d:.2f}" for d in depth[sel]],
@@ -180,14 +187,27 @@ class RerunSink(AttemptStream):
             self._emit(path, rr.BarChart(bars))
 
     def _log_images(self, window: Window) -> None:
+        """The keyframe images at the display scale as JPEG (rr.EncodedImage), each under
+        its camera's Pinhole (created here if this is the first attempt with that many
+        keyframes, so no image is ever without its pinhole ancestor); an image with the
+        same pixels as the one its entity shows is not sent again."""
         images = window.keyframe_images()  # the display reads them: loaded here if not yet
         if not isinstance(images, np.ndarray):
             return
         for i, img in enumerate(images):
-            image = rr.Image(np.ascontiguousarray(img), color_model="L")
-            if self.jpeg_quality:
-                image = image.compress(self.jpeg_quality)
-            self._emit(E.IMAGE.format(i=i), image)
+            self._ensure_pinhole("estimate", i, img.shape[:2])
+            key = (img.shape, zlib.crc32(np.ascontiguousarray(img)), self.image_scale)
+            self._emit_delta(E.IMAGE.format(i=i), key, lambda img=img: self._encoded(img))
+        self._keyframes["estimate"] = max(self._keyframes["estimate"], len(images))
+
+    def _encoded(self, img: np.ndarray) -> Any:
+        h, w = img.shape[:2]
+        size = (max(1, round(w * self.image_scale)), max(1, round(h * self.image_scale)))
+        small = img if size == (w, h) else cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+            return rr.Image(np.ascontiguousarray(small), color_model="L")
+        return rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg")
 
     def _log_result(self, result: InitResult) -> None:
         scene = attempt_scene(result, self._records, self.R_I_C, self.p_I_C, self.points_stride)
@@ -268,15 +288,19 @@ class RerunSink(AttemptStream):
                 self._emit(
                     E.SAMPLES_2D.format(i=i),
                     rr.Points2D(
-                        scene.sample_pixel[sel],
+                        self._shown_px(scene.sample_pixel[sel]),
                         class_ids=class_ids[sel],
                         radii=2.0,
                         show_labels=False,
                     ),
                 )
         if scene.points_all is not None:
-            colors = palette(max(scene.n_keyframes, 1))[scene.points_all_frame]
-            self._emit(E.POINTS_ALL, rr.Points3D(scene.points_all, colors=colors, radii=0.005))
+            keep = thinned(len(scene.points_all), self.max_points)
+            colors = palette(max(scene.n_keyframes, 1))[scene.points_all_frame[keep]]
+            self._emit(
+                E.POINTS_ALL,
+                rr.Points3D(scene.points_all[keep].astype(np.float32), colors=colors, radii=0.008),
+            )
         if scene.grid_strips is not None:
             n = int(round(len(scene.grid_strips) ** 0.5))
             self._emit(
@@ -324,18 +348,9 @@ class RerunSink(AttemptStream):
         n_now = 0 if cameras is None else len(cameras[1])
         n = max(self._keyframes[which], n_now)
         self._keyframes[which] = n
-        K, width, height = self._grid_camera(scene)
         for i in range(n):
             path = E.KEYFRAME.format(pose=which, i=i)
-            if path not in self._pinholes:
-                self._pinholes.add(path)
-                pinhole = rr.Pinhole(
-                    image_from_camera=K,
-                    resolution=[width, height],
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    color=color,
-                )
-                self._emit(path, pinhole, static=True, commit=True)
+            self._ensure_pinhole(which, i, scene.image_hw)
             if i < n_now:
                 R_W_C, p_W_C = cameras
                 pose = rr.Transform3D(translation=p_W_C[i], mat3x3=R_W_C[i])
@@ -344,14 +359,38 @@ class RerunSink(AttemptStream):
                 pose = rr.Transform3D(translation=np.zeros(3), mat3x3=np.eye(3))
                 depth = HIDDEN_DEPTH_M
             self._emit(path, pose)
-            self._emit(path, rr.Pinhole.from_fields(image_plane_distance=depth))
+            self._emit_delta(
+                path, depth, lambda d=depth: rr.Pinhole.from_fields(image_plane_distance=d),
+                slot=path + "#frustum",
+            )  # fmt: skip
 
-    def _grid_camera(self, scene: AttemptScene) -> tuple[np.ndarray, int, int]:
+    def _ensure_pinhole(self, which: str, i: int, image_hw: Any = None) -> None:
+        """The static Pinhole of keyframe ``i`` (logged once, before anything below it)."""
+        path = E.KEYFRAME.format(pose=which, i=i)
+        if path in self._pinholes:
+            return
+        self._pinholes.add(path)
+        K, width, height = self._grid_camera(image_hw)
+        color = BLUE if which == "estimate" else GREEN
+        pinhole = rr.Pinhole(
+            image_from_camera=K,
+            resolution=[width, height],
+            camera_xyz=rr.ViewCoordinates.RDF,
+            color=color,
+        )
+        self._emit(path, pinhole, static=True, commit=True)
+
+    def _grid_camera(self, image_hw: Any = None) -> tuple[np.ndarray, int, int]:
+        """The model-grid camera at the display scale (the logged images' pixels)."""
         if self.grid is not None:
-            return np.asarray(self.grid.K, float), int(self.grid.width), int(self.grid.height)
-        h, w = scene.image_hw or (392, 518)
-        f = 0.6 * w
-        return np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1]]), int(w), int(h)
+            K, w, h = np.asarray(self.grid.K, float), int(self.grid.width), int(self.grid.height)
+        else:
+            h, w = image_hw or (392, 518)
+            f = 0.6 * w
+            K = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1]])
+        s = self.image_scale
+        width, height = max(1, round(w * s)), max(1, round(h * s))
+        return np.diag([s, s, 1.0]) @ K, width, height
 
     def _log_errors(self, errors: dict) -> None:
         for key in E.ERROR_METRICS:
@@ -423,12 +462,16 @@ class RerunSink(AttemptStream):
         for t_ns, err in zip(np.asarray(track.t_ns), np.asarray(track.error_m), strict=True):
             if np.isfinite(err):
                 times = (*attempt_time, ("sensor_time", "duration", self.sensor_time_s(t_ns)))
-                op = LogOp(E.TRACK_ERROR, rr.Scalars(float(err)), False, times)
-                if self.target is not None:
-                    self.target.apply(op)
-                self._ops.append(op)
+                self._ops.append(LogOp(E.TRACK_ERROR, rr.Scalars(float(err)), False, times))
         self._now.setdefault(E.TRACK_ERROR, set()).add(rr.Scalars)
         self._emit(E.TRACK_OUTCOME, rr.TextLog(track_text(track), level=track_level(track)))
+
+
+def thinned(n: int, at_most: int) -> np.ndarray:
+    """Indices of at most ``at_most`` of ``n`` items, evenly spread (all when fewer)."""
+    if n <= at_most:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, at_most).round().astype(int))
 
 
 def track_level(track: Any) -> str:

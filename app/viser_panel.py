@@ -8,16 +8,22 @@ app/viser_scene.py). The panel keeps that attempt only, and a bounded list of su
 (app/history.py). The sequence overview runs in the same worker between requests. The
 Rerun web viewer is embedded in a docked panel.
 
-The panel cannot freeze: every control is held to its option's range (a value outside is
-clamped, with a message), the status says which attempt runs in which stage and how many
-requests wait, Cancel stops a running attempt at its next checkpoint (a ``cancelled``
-outcome), a newer request replaces an attempt that has run longer than ``SUPERSEDE_S``, and
-a user's request interrupts a running overview step. The status block is pinned at the top.
+The panel cannot freeze: every control is held to its option's range (a typed number read
+as a number, app/controls.py ``parse``: a value outside is clamped, an integer rounded, both
+with a note, an unreadable entry a red note that keeps the previous value; a field is read
+``TYPING_S`` after its last keystroke), the status says which attempt runs in which stage
+and how many requests wait, Cancel stops a running attempt at its next checkpoint (a
+``cancelled`` outcome), a newer request replaces an attempt that has run longer than
+``SUPERSEDE_S``, and a user's request interrupts a running overview step. The status block
+is pinned at the top (at most a third of the panel's height). The window slider keeps the
+time under inspection when the window length changes (the window ending nearest the time
+the user last chose). why? is app/panel_why.py.
 """
 
 from __future__ import annotations
 
 import html
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -29,12 +35,20 @@ import numpy as np
 import viser
 
 from app.check_table import checks_html
-from app.controls import CONTROLS, HANDLE_NAMES, clamp, option_control
+from app.controls import CONTROLS, HANDLE_NAMES, INVALID, is_number, option_control, parse, shown
 from app.evidence import legend_html
-from app.explain_view import WhyRecorder
 from app.history import PanelHistory
-from app.overview import OverviewJob, counts, strip_html
-from app.panel_html import compare_html, evidence_html, provenance_note, status_html
+from app.overview import strip_html
+from app.panel_html import (
+    compare_html,
+    consistency_html,
+    evidence_html,
+    input_note_html,
+    provenance_note,
+    status_html,
+)
+from app.panel_overview import NO_JUMP, PanelOverview
+from app.panel_why import WHY_HINT, WhyPanel
 from app.recording import default_save_path, unused_path
 from app.scene import AttemptScene, attempt_scene, compare_gravity, track_paths
 from app.viser_scene import SCENE_STRIDE, draw_attempt
@@ -43,12 +57,13 @@ from ffinit_core.methods.base import CancelToken
 from ffinit_core.options import OPTIONS
 from ffinit_core.session import InitializerSession
 
-NO_JUMP = "—"
-MAX_JUMP_OPTIONS = 300
 #: A newer request replaces (cancels) a running attempt older than this (seconds).
 SUPERSEDE_S = 1.0
 #: How often the running indicator is refreshed (seconds).
 TICK_S = 0.25
+#: A number field is read this long after its last keystroke (a half-typed ``1e`` or ``0.``
+#: is never read, nor rewritten under the user's cursor).
+TYPING_S = 0.7
 
 
 @dataclass
@@ -61,7 +76,7 @@ class Running:
     started: float
 
 
-class VizPanel:
+class VizPanel(PanelOverview):
     """The controls, scene and status of one ``ffinit-viz`` session."""
 
     def __init__(
@@ -75,6 +90,7 @@ class VizPanel:
         window_index: int = 0,
         rerun_viewer_url: str | None = None,
         save_path: Path | None = None,
+        record_dir: Path | None = None,
         force: bool = False,
         auto_run: bool = True,
         overview: bool = True,
@@ -88,6 +104,7 @@ class VizPanel:
         self.sink = sink
         self.book = book
         self.save_path = save_path
+        self.record_dir = record_dir  # Save recording's folder (None: recordings_dir())
         self.force = force
         self.on_applied = on_applied
         self.history = PanelHistory()  # the current attempt + bounded summaries
@@ -95,18 +112,20 @@ class VizPanel:
         self._lock = threading.Lock()
         self._closed = False
         self._nodes: dict[str, Any] = {}
-        self._overview: OverviewJob | None = None
+        self._overview = None  # the running OverviewJob (app/panel_overview.py)
         self._overview_drawn = 0.0
         self._saved: set[Path] = set()  # files this session wrote (updated in place)
         self._running: Running | None = None
         self._shown: AttemptOutcome | None = None  # the outcome the status shows
-        self.why: Any = None  # the last "why?" (explain_view.ExplainOutcome)
         #: window index -> the verdict of its "why?" under the overview's configuration (the
         #: strip's tooltip); emptied when the configuration changes, at most one per window
         self._verdicts: dict[int, str] = {}
         self._status_key: tuple = ()
         self._valid: dict[str, Any] = {}  # the last value of every control within its range
         self._fixing: set[str] = set()  # controls being set back into range
+        self._typing: dict[str, threading.Timer] = {}  # number fields read after TYPING_S
+        self._moving = False  # the panel moves the window slider itself
+        self._t_inspect: int | None = None  # newest time of the window the user chose
         self.worker = LatestWorker(
             self._handle,
             on_dropped=self._dropped,
@@ -136,12 +155,13 @@ class VizPanel:
         with gui.add_folder("Status"):  # pinned at the top (PIN_CSS)
             self.h_status = gui.add_html(status_html(None))
             self.h_cancel = gui.add_button("Cancel", color="red", hint="stop the running attempt")
-            self.h_why = gui.add_button(
-                "why?", hint="re-run this window with each ingredient ideal (docs/explain.md)"
-            )
+            self.h_why = gui.add_button("why?", hint=WHY_HINT)
             self.h_why_table = gui.add_html("")
+        self._why = WhyPanel(self, self.h_why_table)
         with gui.add_folder("Checks"):
             self.h_checks = gui.add_html("")
+            # the attempt's consistency (e.g. NEES of its covariance) beside its checks
+            self.h_consistency = gui.add_html("")
             self.h_compare_table = gui.add_html("")
             gui.add_html(legend_html())
         with gui.add_folder("Evidence"):
@@ -161,10 +181,10 @@ class VizPanel:
                 name: option_control(gui, OPTIONS[name], label, cfg.get(name), methods)
                 for name, label in CONTROLS.items()
             }
-            self.h_input_note = gui.add_markdown("")
+            self.h_input_note = gui.add_html(input_note_html("", ""))
         for name, handle in self._controls.items():  # h_K, h_window_s, h_grid_n, h_seed, ...
             setattr(self, f"h_{HANDLE_NAMES.get(name, name)}", handle)
-            self._valid[name] = handle.value
+            self._valid[name] = cfg.get(name) if is_number(OPTIONS[name]) else handle.value
         with gui.add_folder("Run"):
             self.h_run = gui.add_button("Run", color="blue")
             self.h_auto = gui.add_checkbox("auto-run", auto_run)
@@ -182,7 +202,7 @@ class VizPanel:
         for name, handle in self._controls.items():
             handle.on_update(lambda _e, name=name: self._control_changed(name))
         self.h_model.on_update(lambda _e: self._update_provenance())
-        self.h_window.on_update(lambda _e: self._changed(config_changed=False))
+        self.h_window.on_update(lambda _e: self._window_moved())
         self.h_compare.on_update(lambda _e: self._changed(config_changed=False))
         self.h_run.on_click(lambda _e: self.request_run())
         self.h_cancel.on_click(lambda _e: self.cancel())
@@ -213,35 +233,86 @@ class VizPanel:
         self.h_provenance.content = self._provenance(str(self.h_model.value))
 
     def params(self) -> dict[str, Any]:
-        """The option values the controls hold now, cast to each option's type (every
-        control is held to its range by ``_control_changed``)."""
+        """The option values the controls hold now (a number: the last one its field read),
+        cast to each option's type."""
         values = {}
         for name, handle in self._controls.items():
-            kind, value = OPTIONS[name].kind, handle.value
+            kind = OPTIONS[name].kind
+            value = self._valid[name] if is_number(OPTIONS[name]) else handle.value
             values[name] = kind(value) if kind in (int, float, bool) else value
         return values
 
+    @property
+    def why(self) -> Any:
+        """The last why? (explain_view.ExplainOutcome), None before the first."""
+        return self._why.outcome
+
     # ------------------------------------------------------------------ requests (light)
     def _control_changed(self, name: str) -> None:
-        """A control changed: hold it to its option's range (clamp with a message, or go
-        back to the last valid value), then run."""
+        """A control changed: a number field is read ``TYPING_S`` after its last keystroke,
+        any other control at once."""
         if name in self._fixing:
             return
-        handle = self._controls[name]
-        spec = OPTIONS[name]
-        value, note = clamp(spec, handle.value, self._valid.get(name))
-        if note:
-            self.h_input_note.content = f"**{html.escape(note)}**"
-            if value != handle.value:
-                self._fixing.add(name)
-                try:
-                    handle.value = value
-                finally:
-                    self._fixing.discard(name)
+        self._why.stale("a control changed")
+        if not is_number(OPTIONS[name]):
+            self._read_control(name)
+            return
+        with self._lock:
+            old = self._typing.pop(name, None)
+            if old is not None:
+                old.cancel()
+            timer = threading.Timer(TYPING_S, self._read_control, args=(name,))
+            timer.daemon = True
+            self._typing[name] = timer
+        timer.start()
+
+    def _read_control(self, name: str) -> None:
+        """Read a control, hold it to its option's range (the note says how, red when the
+        entry was refused and the previous value kept), then run."""
+        with self._lock:
+            timer = self._typing.pop(name, None)
+        if timer is not None:
+            timer.cancel()
+        if self._closed:
+            return
+        handle, spec = self._controls[name], OPTIONS[name]
+        if is_number(spec):
+            value, note, kind = parse(spec, handle.value, self._valid.get(name))
+            if kind and kind != INVALID and handle.value != shown(spec, value):
+                self._set_quietly(name, shown(spec, value))
         else:
-            self.h_input_note.content = ""
+            value, note, kind = handle.value, "", ""
+        self.h_input_note.content = input_note_html(note, kind)
+        if kind == INVALID:
+            return  # nothing runs: the previous value stays
+        changed = value != self._valid.get(name)
         self._valid[name] = value
-        self._changed(config_changed=True, window_changed=name == "window")
+        if changed or kind:
+            self._changed(config_changed=True, window_changed=name == "window")
+
+    def _set_quietly(self, name: str, value: Any) -> None:
+        self._fixing.add(name)
+        try:
+            self._controls[name].value = value
+        finally:
+            self._fixing.discard(name)
+
+    def flush_controls(self) -> None:
+        """Read every number field now (tests and Run do not wait for the typing pause)."""
+        for name in list(self._typing):
+            self._read_control(name)
+
+    def _window_moved(self) -> None:
+        """The user moved the window slider: that window's time is the one to keep."""
+        if self._moving:
+            return
+        self._why.stale("the window changed")
+        try:
+            ends = self.session.attempt_times(self._window_s)
+            self._t_inspect = int(ends[min(int(self.h_window.value), len(ends) - 1)])
+        except Exception:  # noqa: BLE001 - no windows: nothing to keep
+            self._t_inspect = None
+        self._changed(config_changed=False)
 
     def _changed(
         self, config_changed: bool, window_changed: bool = False, track_changed: bool = False
@@ -253,77 +324,37 @@ class VizPanel:
         if self.h_auto.value:
             self.request_run()
 
-    def request_run(self) -> int:
-        """Post the current handles as a request (what Run and auto-run do); returns its id."""
-        with self._lock:  # read and submit together: the last submitter holds the newest values
+    def submit(self, make: Callable[[int], Request]) -> int:
+        """Post the request ``make(request_id)`` (read and submitted under the panel's
+        lock: the last submitter holds the newest values); returns its id."""
+        with self._lock:
             self._request_id += 1
             rid = self._request_id
-            request = Request(
-                rid,
-                int(self.h_window.value),
-                self.params(),
-                bool(self.h_compare.value),
-                bool(self.h_track.value),
-            )
+            request = make(rid)
             running = self._running
             if running is not None and time.perf_counter() - running.started > SUPERSEDE_S:
                 running.token.cancel("replaced by a newer request")
             self.worker.submit(request)
         return rid
 
-    def request_explain(self) -> int:
-        """Post "why?" for the current window and options (runs on the worker thread, like
+    def request_run(self) -> int:
+        """Post the current handles as a request (what Run and auto-run do); returns its id."""
+        if threading.current_thread() is not self._play_thread:
+            self.flush_controls()
+        return self.submit(
+            lambda rid: Request(
+                rid,
+                int(self.h_window.value),
+                self.params(),
+                bool(self.h_compare.value),
+                bool(self.h_track.value),
+            )
+        )
+
+    def request_explain(self) -> int | None:
+        """Post "why?" for the attempt the status shows (runs on the worker thread, like
         every attempt: the session is never used from two threads); returns its id."""
-        with self._lock:
-            self._request_id += 1
-            rid = self._request_id
-            self.h_why_table.content = "<p>why? explaining this window…</p>"
-            self.worker.submit(Request(rid, int(self.h_window.value), self.params(), explain=True))
-        return rid
-
-    def _explain(self, request: Request) -> None:
-        """The explanation's table under the status (the shown attempt is reused when it is
-        the same window with the same options)."""
-        from app.explain_view import run_explain, table_html, tooltip
-
-        shown = self._shown
-        same = (shown is not None and shown.result is not None
-                and shown.window_index == request.window_index
-                and all(shown.params.get(k) == v for k, v in request.params.items()))  # fmt: skip
-        recorder = self._why_recorder(request)
-        try:
-            out = run_explain(self.session, request.window_index, request.params,
-                              original=shown.result if same else None,
-                              observers_for=recorder)  # fmt: skip
-        finally:
-            if recorder is not None:
-                recorder.close()
-        self.why = out
-        if out.explanation is not None:
-            self.h_why_table.content = table_html(out.explanation)
-            self._verdicts[int(request.window_index)] = tooltip(out.explanation)
-            if self._overview is not None:
-                self._draw_overview(force=True)
-        else:
-            self.h_why_table.content = f"<p>why? {html.escape(str(out.error))}</p>"
-
-    def _why_recorder(self, request: Request) -> WhyRecorder | None:
-        """With a Rerun sink: every substituted attempt of a "why?" recorded as its own
-        attempt (its own index on the ``attempt`` timeline, titled ``why: <substitution>``),
-        so a user flips between the original and, e.g., "with the true biases"."""
-        if self.sink is None:
-            return None
-        try:
-            config = self.session.config(request.params)
-            t_new = self.session.t_new_at(request.window_index, config.window.window_s)
-        except Exception:  # noqa: BLE001 - run_explain reports the bad parameter
-            return None
-        params = {**config.to_dict(), "window_index": int(request.window_index)}
-        return WhyRecorder(self, t_new, params)
-
-    def next_attempt_index(self) -> int:
-        attempt, self._attempts = self._attempts, self._attempts + 1
-        return attempt
+        return self._why.request()
 
     def cancel(self) -> bool:
         """Stop the running attempt (and forget the waiting request); True if one ran."""
@@ -342,7 +373,8 @@ class VizPanel:
 
     def _resize_window_slider(self, keep_time: bool = False) -> None:
         """The slider's range for the window length; with keep_time the window that ends
-        nearest the time under inspection (not the same index) is selected."""
+        nearest the time the user last chose (not the same index, and not the time of a
+        window a longer length forced: 2.50 s -> 10 s long -> 0.5 s is 2.50 s again)."""
         try:
             window_s = self.session.config(self.params()).window.window_s
             ends = self.session.attempt_times(window_s)
@@ -350,24 +382,30 @@ class VizPanel:
             return
         if len(ends) == 0:
             return
-        old = self.session.attempt_times(self._window_s)
-        index = int(self.h_window.value)
-        t_keep = int(old[min(index, len(old) - 1)]) if len(old) and keep_time else None
+        if self._t_inspect is None:
+            old = self.session.attempt_times(self._window_s)
+            if len(old):
+                self._t_inspect = int(old[min(int(self.h_window.value), len(old) - 1)])
+        t_keep = self._t_inspect if keep_time else None
         self._window_s = window_s
         n = len(ends)
-        if self.h_window.max != n - 1:
-            self.h_window.max = n - 1
-        if t_keep is not None:
-            new = int(np.argmin(np.abs(ends.astype(np.int64) - t_keep)))
-            if new != int(self.h_window.value):
-                self.h_window.value = new
-        elif self.h_window.value > n - 1:
-            self.h_window.value = n - 1
+        self._moving = True
+        try:
+            if self.h_window.max != n - 1:
+                self.h_window.max = n - 1
+            if t_keep is not None:
+                new = int(np.argmin(np.abs(ends.astype(np.int64) - t_keep)))
+                if new != int(self.h_window.value):
+                    self.h_window.value = new
+            elif self.h_window.value > n - 1:
+                self.h_window.value = n - 1
+        finally:
+            self._moving = False
 
     # ------------------------------------------------------------------ worker side
     def _handle(self, request: Request) -> None:
         if request.explain:
-            self._explain(request)
+            self._why.run(request)
             return
         attempt, self._attempts = self._attempts, self._attempts + 1
         token = CancelToken()
@@ -381,7 +419,7 @@ class VizPanel:
         finally:
             self._running = None
         if self.sink is not None:
-            self.sink.log_request(request.request_id, request.params, "ran")
+            self.sink.log_request(request.request_id, _logged(request), "ran")
         scene = self.apply(outcome)
         self.history.add(outcome, scene, (time.perf_counter() - request.submitted) * 1e3)
         if self.on_applied is not None:
@@ -389,7 +427,7 @@ class VizPanel:
 
     def _dropped(self, request: Request) -> None:
         if self.sink is not None:
-            self.sink.log_request(request.request_id, request.params, "dropped")
+            self.sink.log_request(request.request_id, _logged(request), "dropped")
 
     def _error(self, request: Request, exc: BaseException) -> None:
         outcome = AttemptOutcome(
@@ -406,8 +444,13 @@ class VizPanel:
         scene = self.scene_of(outcome)
         self._shown = outcome
         self._refresh_status(force=True)
+        label = self._why.label
+        if label is not None and label.attempt != outcome.attempt:
+            self._why.stale(f"for attempt {label.attempt}; the panel shows attempt "
+                            f"{outcome.attempt}")  # fmt: skip
         res = outcome.result
         self.h_checks.content = checks_html(res.checks) if res is not None else ""
+        self.h_consistency.content = consistency_html(res)
         self.h_compare_table.content = compare_html(outcome.compare)
         self.h_evidence.content = evidence_html(res, outcome.attempt)
         self.draw_scene(scene)
@@ -419,7 +462,7 @@ class VizPanel:
         """``running attempt k · stage refine · 2 s`` or "" when nothing runs."""
         running = self._running
         if running is None:
-            return ""
+            return self._why.running_text()
         stage = running.token.stage or "start"
         elapsed = time.perf_counter() - running.started
         return f"running attempt {running.attempt} · stage {stage} · {elapsed:.0f} s"
@@ -463,72 +506,6 @@ class VizPanel:
             self._nodes.pop(name).remove()
         self._nodes.update(drawn)
 
-    # ------------------------------------------------------------------ overview
-    def restart_overview(self) -> None:
-        """Start the overview of the current configuration (cancels the previous one)."""
-        self._verdicts = {}  # they were for the old configuration
-        if self._overview is not None:
-            self._overview.cancel()
-        if not self.h_overview_on.value:
-            self._overview = None
-            self.h_overview.content = (
-                '<div id="ffinit-overview" data-done="0">overview off '
-                '(tick "sequence overview")</div>'
-            )
-            return
-        try:
-            self._overview = OverviewJob(
-                self.session, self.params(), self.sink, track=bool(self.h_track.value)
-            )
-        except Exception:  # noqa: BLE001 - a bad parameter shows in the status instead
-            self._overview = None
-            return
-        self._draw_overview(force=True)
-        self.worker.wake()
-
-    def _overview_step(self) -> bool:
-        job = self._overview
-        if job is None or job.done:
-            return False
-        more = job.step()
-        self._draw_overview(force=not more)
-        return more
-
-    def _draw_overview(self, force: bool = False) -> None:
-        job = self._overview
-        if job is None or (not force and time.monotonic() - self._overview_drawn < 0.5):
-            return
-        self._overview_drawn = time.monotonic()
-        entries = job.snapshot()
-        self.h_overview.content = strip_html(
-            entries, job.total, int(self.h_window.value), notes=self._verdicts
-        )
-        fails = [f"{e.window_index}: {e.reason}" for e in entries if e.outcome != "success"]
-        options = (NO_JUMP, *fails[:MAX_JUMP_OPTIONS])
-        if tuple(self.h_failures.options) != options:
-            self.h_failures.options = options
-
-    def _jump_to_selected(self) -> None:
-        """The 'jump to failure' list: its entries are '<window>: <reason>'; after the jump
-        the list goes back to its blank entry (a second pick of the same failure works)."""
-        choice = self.h_failures.value
-        if choice != NO_JUMP:
-            self.h_window.value = int(choice.split(":", 1)[0])
-            self.h_failures.value = NO_JUMP
-
-    def overview_counts(self) -> dict[str, int] | None:
-        return counts(self._overview.snapshot()) if self._overview is not None else None
-
-    def jump_to_next_failure(self) -> None:
-        """Move the window slider to the next window the overview found failing."""
-        if self._overview is None:
-            return
-        current = int(self.h_window.value)
-        fails = [e.window_index for e in self._overview.snapshot() if e.outcome != "success"]
-        after = [i for i in fails if i > current] or fails
-        if after:
-            self.h_window.value = after[0]
-
     # ------------------------------------------------------------------ play, save, close
     def _play_loop(self) -> None:
         """Play steps the window; every tick the running indicator is refreshed."""
@@ -550,7 +527,9 @@ class VizPanel:
             return None
         from layouts.blueprints import overview as overview_layout
 
-        target = Path(path or self.save_path or default_save_path(self.session.sequence))
+        target = Path(
+            path or self.save_path or default_save_path(self.session.sequence, self.record_dir)
+        )
         # A file this session saved itself is updated in place (so --record holds the whole
         # session after Ctrl-C even when "Save recording" was pressed before); any other
         # existing file is never overwritten without --force.
@@ -565,21 +544,31 @@ class VizPanel:
             if dropped:
                 note += f"; the oldest {dropped} left out: the session's book is bounded"
             self.h_saved.content = note + ")"
+            print(f"ffinit-viz: saved {out.resolve()}", file=sys.stderr, flush=True)
             return out
         except Exception as exc:  # noqa: BLE001 - shown, the app keeps running
             self.h_saved.content = f"**not saved:** {html.escape(str(exc))}"
             return None
 
     def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Read the number fields still in their typing pause, then wait for the worker."""
+        self.flush_controls()
         return self.worker.wait_idle(timeout)
 
     def close(self) -> None:
         self._closed = True
+        for timer in list(self._typing.values()):
+            timer.cancel()
         if self._overview is not None:
             self._overview.cancel()
         if self._running is not None:
             self._running.token.cancel("the panel closed")
         self.worker.stop()
+
+
+def _logged(request: Request) -> dict[str, Any]:
+    """What the request log keeps of a request: its options and its window."""
+    return {**request.params, "window_index": int(request.window_index)}
 
 
 def _model_grid(sequence: Any) -> Any:

@@ -231,11 +231,13 @@ def run_request(
         compared = {config.method: result}
         for method in session.methods():
             if method != config.method:
+                _mark(cancel, f"compare {method}")
                 compared[method] = session.attempt(t_new_ns, config, method=method, cancel=cancel)
         if sink is not None:
             sink.log_compare(compared)
     tracked, track_error = None, None
     if track and result.success:
+        _mark(cancel, "track (VIO)")  # the running line: not the attempt's last stage
         tracked, track_error = track_attempt(session, result, config)
         if sink is not None and tracked is not None:
             sink.log_track(tracked)
@@ -254,6 +256,12 @@ def run_request(
         tracked,
         track_error,
     )
+
+
+def _mark(token: Any, stage: str) -> None:
+    """Say on the cancel token which step of the request runs (the running indicator)."""
+    if token is not None and hasattr(token, "stage"):
+        token.stage = stage
 
 
 def track_attempt(session: InitializerSession, result: Any, config: Any) -> tuple[Any, str | None]:

@@ -32,12 +32,25 @@ from layouts.entities import BOX, PLOTS
 APPLICATION_ID = "ffinit"
 
 
+#: Keyframe views in one row; more keyframes make a grid of this many columns at most.
+STRIP_COLUMNS = 8
+
+
 def _camera_views(num_keyframes: int) -> list[rrb.Spatial2DView]:
     """One 2D view per keyframe, at its Pinhole: the image with its samples and tracks."""
     return [
         rrb.Spatial2DView(origin=E.CAMERA_KF.format(i=i), name=f"kf{i}")
         for i in range(num_keyframes)
     ]
+
+
+def image_strip(num_keyframes: int) -> rrb.Container:
+    """The keyframe views: a row, or a grid for more than STRIP_COLUMNS keyframes (the sink
+    sends the layout again when an attempt's keyframe count differs from its views)."""
+    views = _camera_views(num_keyframes)
+    if num_keyframes <= STRIP_COLUMNS:
+        return rrb.Horizontal(*views)
+    return rrb.Grid(*views, grid_columns=min(STRIP_COLUMNS, -(-num_keyframes // 2)))
 
 
 def _errors_view() -> rrb.TimeSeriesView:
@@ -92,7 +105,7 @@ def overview(num_keyframes: int = 5, marker: bool = False) -> rrb.Blueprint:
                     name="scene (G, origin at I0)",
                     contents=[f"+ {E.WORLD}/**", f"- {E.POINTS_REGIONS}"],
                 ),
-                rrb.Horizontal(*_camera_views(num_keyframes)),
+                image_strip(num_keyframes),
                 row_shares=[1, 6, 2],
             ),
             rrb.Vertical(
@@ -136,7 +149,7 @@ def failure_diagnosis(num_keyframes: int = 5) -> rrb.Blueprint:
                 rrb.BarChartView(origin=E.SINGULAR_VALUES, name="singular values"),
                 rrb.TimeSeriesView(origin=E.INLIER_RATIO, name="RANSAC inlier ratio"),
                 rrb.TimeSeriesView(origin=E.OVERVIEW_ROOT, name="overview gravity error °"),
-                rrb.Horizontal(*_camera_views(num_keyframes)),
+                image_strip(num_keyframes),
                 row_shares=[4, 1, 1, 1, 2],
             ),
         ),
@@ -200,7 +213,7 @@ def baselines(num_keyframes: int = 5) -> rrb.Blueprint:
                         f"+ {E.GRAVITY_ROOT}/**",
                     ],
                 ),
-                rrb.Horizontal(*_camera_views(num_keyframes)),
+                image_strip(num_keyframes),
                 row_shares=[3, 1],
             ),
             rrb.Vertical(

@@ -11,6 +11,7 @@ import pytest
 
 from app.recording import column, new_stream, read_rrd_bytes
 from app.rerun_sink import RerunSink
+from app.rerun_stream import IMAGE_SCALE
 from ffinit_core.camera import model_grid_for
 from ffinit_core.models.base import camera_poses
 from ffinit_core.options import InitConfig
@@ -70,12 +71,14 @@ def test_dep_ab_affines_depth_priors_and_tracks_are_logged_as_recorded(seq):
                  for i in np.unique(pri.frame))  # fmt: skip
     assert logged == len(pri) > 20
     # frame tracks on keyframe 2: the model-grid pixels of the tracked rays (K_grid [u, v, 1])
+    # in the pixels of the logged image (the display scale)
     grid, tracks = model_grid_for(seq), recs["frame_tracks"]
     col = int(np.searchsorted(tracks.frame_index, result.window.frame_index[2]))
     uv = tracks.uv[:, col][tracks.valid[:, col]]
     kf2_tracks = ent["world/keyframes/estimate/kf2/image/frame_tracks"]
     px = np.array(column(kf2_tracks, "Points2D:positions")[0])
-    np.testing.assert_allclose(px, uv * [grid.fx, grid.fy] + [grid.cx, grid.cy], atol=1e-3)
+    want = IMAGE_SCALE * (uv * [grid.fx, grid.fy] + [grid.cx, grid.cy])
+    np.testing.assert_allclose(px, want, atol=1e-3)
 
 
 def test_lc_aligned_trajectory_is_the_model_camera_path_at_lc_scale(seq):

@@ -65,25 +65,45 @@ def test_handle_change_runs_attempt_with_new_params(panel, tmp_path):
 
 
 def test_fifty_rapid_changes_last_applied_none_lost(panel, tmp_path):
+    """50 window moves as fast as a drag: the last is applied, every one is in the request
+    log exactly once (ran or dropped as stale), every attempt that ran is logged."""
     assert panel.wait_idle(20)
-    for k in range(1, 51):
-        panel.h_seed.value = k
+    n = int(panel.h_window.max) + 1
+    moves = [k % n for k in range(1, 51)]
+    for w in moves:
+        panel.h_window.value = w
     assert panel.wait_idle(60)
-    assert panel.history.current.params["seed"] == 50
+    assert panel.history.current.window_index == moves[-1]
     ent = read_rrd(panel.save(tmp_path / "r.rrd"))
     batches = ent["diagnostics/requests"]
     rid = column(batches, "request_id")
     status = column(batches, "status")
-    seeds = [json.loads(p[0])["seed"] for p in column(batches, "params_json")]
-    by_id = {r[0]: (s[0], sd) for r, s, sd in zip(rid, status, seeds, strict=True)}
-    # every request (the 50 changes) is in the parameter log exactly once, ran or dropped
+    windows = [json.loads(p[0])["window_index"] for p in column(batches, "params_json")]
+    by_id = {r[0]: (s[0], w) for r, s, w in zip(rid, status, windows, strict=True)}
+    # every request (the 50 moves) is in the log exactly once
     assert len(rid) == len(by_id) == 50
-    assert sorted(sd for _, sd in by_id.values()) == list(range(1, 51))
-    assert by_id[max(by_id)] == ("ran", 50)
-    ran = [sd for s, sd in by_id.values() if s == "ran"]
-    attempted = [json.loads(p[0])["seed"] for p in column(ent["diagnostics/params"], "params_json")]
-    assert sorted(ran) == sorted(attempted)  # every attempt that ran is logged with its params
+    assert [w for _, (_, w) in sorted(by_id.items())] == moves
+    assert by_id[max(by_id)] == ("ran", moves[-1])
+    ran = sorted(w for s, w in by_id.values() if s == "ran")
+    attempted = [json.loads(p[0])["window_index"]
+                 for p in column(ent["diagnostics/params"], "params_json")]  # fmt: skip
+    assert ran == sorted(attempted)  # every attempt that ran is logged with its params
     assert panel.worker.ran + panel.worker.dropped == 50
+
+
+def test_a_number_field_is_read_once_typing_pauses(panel):
+    """Typing in a number field sends every keystroke (viser's text input); the field is
+    read TYPING_S after the last one: 50 keystrokes of a seed make one attempt with the last
+    value, and a half-typed entry is never read."""
+    assert panel.wait_idle(20)
+    before = panel.history.count
+    for k in range(1, 51):
+        panel.h_seed.value = str(k)
+    time.sleep(0.2)
+    assert panel.history.count == before and panel._typing  # still typing
+    assert panel.wait_idle(60)
+    assert panel.history.count == before + 1
+    assert panel.history.current.params["seed"] == 50
 
 
 def test_exception_in_attempt_is_shown_and_app_keeps_running():
@@ -213,11 +233,23 @@ def test_window_length_change_keeps_the_time_not_the_index(panel):
     assert last.t_new_ns == frames[55]
     # a time no 1.0 s window ends at goes to the nearest that does (the first, frame 20)
     panel.h_window_s.value = 0.5
+    assert panel.wait_idle(20)
     panel.h_window.value = 2  # frame 12
     assert panel.wait_idle(20)
     panel.h_window_s.value = 1.0
     assert panel.wait_idle(20)
     assert panel.h_window.value == 0 and panel.history.current.t_new_ns == frames[20]
+    # and back: the time the user chose (frame 12), not the one the longer window forced
+    # (issue 30: window 40, 100000 -> clamped to 10 s, back to 0.5 s landed on t = 10 s)
+    panel.h_window_s.value = 0.5
+    assert panel.wait_idle(20)
+    assert panel.h_window.value == 2 and panel.history.current.t_new_ns == frames[12]
+    panel.h_window_s.value = "1e5"  # clamped to 10 s: longer than the sequence
+    assert panel.wait_idle(20)
+    assert "set to 10" in panel.h_input_note.content
+    panel.h_window_s.value = "0.5"
+    assert panel.wait_idle(20)
+    assert panel.h_window.value == 2 and panel.history.current.t_new_ns == frames[12]
 
 
 def test_overview_in_the_panel_lists_failures_and_jumps(tmp_path):
@@ -290,9 +322,17 @@ def test_why_button_explains_the_window(panel):
     assert e.original.reason == "obs.few_samples" and e.cause == "samples", e.table()
     assert 'data-cause="samples"' in panel.h_why_table.content
     assert "why?" in panel.h_why_table.content
-    # every substituted attempt is its own attempt of the recording, titled with its label
-    assert panel._attempts - before == len(e.trials) > 0
-    assert f"why: {e.trials[-1].label}" in panel.sink._head
+    # the block names the attempt it explains (the one the status shows)
+    shown = panel.history.current
+    assert f'data-attempt="{shown.attempt}" data-window="{shown.window_index}"' in (
+        panel.h_why_table.content
+    )
+    assert 'data-stale="0"' in panel.h_why_table.content
+    # every substituted attempt is an attempt of the why timeline, titled with its label;
+    # none took an attempt number (the viewer's attempt cursor stays on the shown one)
+    assert panel._attempts == before and panel.sink.why_count == len(e.trials) > 0
+    assert panel.sink._head.endswith(f"with {e.trials[-1].label}")
+    assert f"attempt {shown.attempt}" in panel.sink._head
     # and the verdict goes into the overview strip's tooltip of that window
     from app.overview import entry_of
 
@@ -302,3 +342,10 @@ def test_why_button_explains_the_window(panel):
     assert f"why? {e.verdict}" in strip_html([entry], k + 1, notes=panel._verdicts).replace(
         "&#x27;", "'"
     )
+    # any change greys it at once (here a control), with the reason
+    panel.h_K.value = 25
+    assert 'data-stale="1"' in panel.h_why_table.content
+    assert "stale" in panel.h_why_table.content
+    panel.h_run.value = True
+    assert panel.wait_idle(20)
+    assert 'data-stale="1"' in panel.h_why_table.content

@@ -13,7 +13,7 @@ import time
 import pytest
 import viser
 
-from app.controls import CONTROLS, clamp
+from app.controls import ADJUSTED, CONTROLS, INVALID, clamp, parse
 from app.evidence import fmt, fmt_ms
 from app.overview import config_id
 from app.viser_panel import NO_JUMP, VizPanel
@@ -55,9 +55,9 @@ def test_every_number_is_held_to_its_range_with_a_message(panel, name):
     for value, side in cases:
         if value is None or (side == "high" and hi is None):
             continue
-        handle.value = value
+        handle.value = str(value)  # typed into its text field
         assert panel.wait_idle(20)
-        got = handle.value
+        got = float(handle.value)  # the field shows the value it was set to
         spec.check(got)  # within the table's range now
         lo_ok = spec.lo is None or got >= spec.lo
         assert lo_ok and (hi is None or got <= hi)
@@ -69,6 +69,44 @@ def test_every_number_is_held_to_its_range_with_a_message(panel, name):
         assert name in note and "outside" in note and "set to" in note, note
         # the attempt ran with the value the control shows
         assert panel.history.current.params[name] == pytest.approx(got)
+
+
+def test_typed_numbers_are_read_as_numbers():
+    """Issue 30's entries: viser's number inputs read 1e3 as 13 and 1.5 as 1; the text
+    fields are read here (Python's float: the number as written)."""
+    K, seed, thr = OPTIONS["K"], OPTIONS["seed"], OPTIONS["ransac_threshold"]
+    assert parse(K, "1e3", 100) == (1000, "", "")
+    assert parse(K, " 40 ", 100) == (40, "", "")
+    assert parse(thr, "1e-3", 0.03) == (0.001, "", "")
+    assert parse(K, "1.5", 100) == (2, "K = 1.5 is not an integer: rounded to 2", ADJUSTED)
+    assert parse(OPTIONS["grid"], "2.5", 3)[:2] == (3, "grid = 2.5 is not an integer: rounded to 3")
+    for junk in ("abc", "", "nan", "1e", "inf"):
+        value, note, kind = parse(K, junk, 100)
+        assert (value, kind) == (100, INVALID) and "is not a number: kept 100" in note, junk
+    # rounded and then clamped: both said
+    value, note, kind = parse(K, "2500.7", 100)
+    assert value == 2000 and "rounded to 2501" in note and "set to 2000" in note
+    # an integer option's range in plain digits (was "2.15e+9")
+    value, note, _ = parse(seed, "1e12", 0)
+    assert value == seed.hi and str(int(seed.hi)) in note and "e+" not in note.split(":")[-1]
+
+
+def test_an_invalid_entry_is_a_red_note_that_keeps_the_value(panel):
+    assert panel.wait_idle(20)
+    before = panel.history.count
+    panel.h_K.value = "abc"
+    assert panel.wait_idle(20)
+    assert panel.history.count == before  # nothing ran
+    assert panel.params()["K"] == 100 and 'data-kind="invalid"' in panel.h_input_note.content
+    assert "#b71c1c" in panel.h_input_note.content  # red
+    panel.h_K.value = "1e3"
+    assert panel.wait_idle(20)
+    assert panel.history.current.params["K"] == 1000
+    assert 'data-kind=""' in panel.h_input_note.content
+    panel.h_K.value = "1.5"
+    assert panel.wait_idle(20)
+    assert panel.history.current.params["K"] == 2 and panel.h_K.value == "2"
+    assert "rounded to 2" in panel.h_input_note.content
 
 
 def test_integer_fields_round_and_junk_goes_back():
@@ -112,14 +150,22 @@ def test_jump_list_resets_after_a_jump():
         server.stop()
 
 
-def test_saved_path_is_absolute(panel, tmp_path, monkeypatch):
+def test_saved_path_is_absolute_and_in_the_user_data_folder(panel, tmp_path, monkeypatch):
+    """Save recording without --record / --record-dir writes to the user data folder
+    ($XDG_DATA_HOME/ffinit/recordings), never the working folder, and says where."""
     from app.recording import RecordingBook
 
     panel.book = RecordingBook()
-    monkeypatch.chdir(tmp_path)
+    work, data = tmp_path / "work", tmp_path / "data"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("XDG_DATA_HOME", str(data))
     out = panel.save()
     assert out is not None and f"`{out.resolve()}`" in panel.h_saved.content
-    assert str(tmp_path) in panel.h_saved.content
+    assert out.resolve().parent == (data / "ffinit" / "recordings").resolve()
+    assert list(work.iterdir()) == []  # no recordings/ in the working folder
+    panel.record_dir = tmp_path / "mine"  # --record-dir
+    assert panel.save().resolve().parent == (tmp_path / "mine").resolve()
 
 
 def test_a_wake_during_a_background_step_is_not_lost():

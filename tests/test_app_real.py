@@ -100,26 +100,19 @@ def test_memoized_prediction_gives_the_same_attempt_as_a_fresh_model(sim_seq):
 
 
 def _why_recording(sequence, t_new_ns: int, **explain_kw):
-    """A "why?" recorded as the panel's WhyRecorder does it (one Rerun attempt per
+    """A "why?" recorded by the panel's WhyRecorder (one attempt of the ``why`` timeline per
     substituted attempt) into a memory recording: (explanation, entities)."""
+    from app.explain_view import WhyRecorder
     from ffinit_core.explain import explain_attempt
 
     rec = new_stream()
     mem = rec.memory_recording()
     sink = RerunSink(rec, sequence=sequence, grid=model_grid_for(sequence))
-    state = {"attempt": 0, "open": False}
-
-    def observers_for(label):
-        if state["open"]:
-            sink.end_attempt()
-        sink.begin_attempt(state["attempt"], t_new_ns, {"why": label})
-        state["attempt"] += 1
-        state["open"] = True
-        return (sink,)
+    observers_for = WhyRecorder(sink, 0, t_new_ns, {"window_index": 10})
 
     session = InitializerSession(sequence, base={"model": "vggt", "keyframes": 5})
     e = explain_attempt(session, t_new_ns, observers_for=observers_for, **explain_kw)
-    sink.end_attempt()
+    observers_for.close()
     rec.flush()
     return e, read_rrd_bytes(mem.drain_as_bytes())
 
@@ -143,7 +136,8 @@ def test_parallel_why_records_the_serial_entities(sim_seq):
                        ("world/gravity/truth", "Arrows3D:vectors"),
                        ("world/keyframes/estimate/kf2/image", "EncodedImage:blob")]:  # fmt: skip
         a, b = column(serial[path], comp), column(parallel[path], comp)
-        assert len(a) >= 2 and a == b, path  # the original and substituted attempts
+        # the substituted attempts (an image is sent again only when its pixels change)
+        assert len(a) >= (1 if "image" in path else 2) and a == b, path
     titles = [x for x in serial if x.startswith("diagnostics")]
     for path in titles:
         assert column(serial[path], "TextDocument:text") == column(

@@ -15,6 +15,7 @@ import pytest
 
 from app.recording import new_stream, read_rrd_bytes
 from app.rerun_sink import RerunSink
+from app.rerun_stream import IMAGE_SCALE
 from app.worker import run_request
 from ffinit_core.camera import model_grid_for
 from ffinit_core.session import InitializerSession
@@ -65,9 +66,12 @@ def test_keyframes_form_a_valid_transform_tree(recorded):
             cam = ent[f"world/keyframes/{pose}/kf{i}"]
             res = rows(cam, "Pinhole:resolution")
             K = rows(cam, "Pinhole:image_from_camera")
-            assert res == {None: [[grid.width, grid.height]]}  # static, logged once
+            # static, logged once: the model grid at the display scale of the images
+            shown = [round(grid.width * IMAGE_SCALE), round(grid.height * IMAGE_SCALE)]
+            assert res == {None: [shown]}
             K_col_major = np.array(K[None][0]).reshape(3, 3).T
-            np.testing.assert_allclose(K_col_major, grid.K, rtol=1e-6)
+            S = np.diag([IMAGE_SCALE, IMAGE_SCALE, 1.0])
+            np.testing.assert_allclose(K_col_major, S @ grid.K, rtol=1e-6)
             # a pose at every attempt (never emptied), rigid
             mats = rows(cam, "Transform3D:mat3x3")
             assert sorted(mats) == [0, 1, 2]
@@ -76,9 +80,11 @@ def test_keyframes_form_a_valid_transform_tree(recorded):
                 np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-5)
                 assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-5)
             depth = rows(cam, "Pinhole:image_plane_distance")
-            shown = {0: True, 1: pose == "truth", 2: i < 4}  # refused: no estimate
-            for a, visible in shown.items():
-                assert (depth[a][0] > 0.01) == visible, (pose, i, a)
+            visible = {0: True, 1: pose == "truth", 2: i < 4}  # refused: no estimate
+            for a, expect in visible.items():
+                # the frustum size is logged when it changes: the viewer shows the latest
+                latest = depth[max(k for k in depth if k is not None and k <= a)]
+                assert (latest[0] > 0.01) == expect, (pose, i, a)
     # images (and their samples) are children of the estimate cameras only
     images = [p for p in ent if p.endswith("/image")]
     assert sorted(images) == [f"world/keyframes/estimate/kf{i}/image" for i in range(5)]

@@ -10,6 +10,7 @@ from rerun.chunk import RrdReader
 
 from app.recording import RecordingBook, column, new_stream, read_rrd, read_rrd_bytes
 from app.rerun_sink import RerunSink
+from app.rerun_stream import IMAGE_SCALE
 from ffinit_core.errors import ConfigError
 from ffinit_core.init.records import Failure
 from layouts.blueprints import overview
@@ -18,6 +19,10 @@ try:  # pytest's rootdir or the tests folder on sys.path
     from tests.test_app_fakes import fake_attempt, fake_grid, fake_sequence
 except ImportError:  # pragma: no cover
     from test_app_fakes import fake_attempt, fake_grid, fake_sequence
+
+
+#: The fake grid (64 x 48 px) at the display scale.
+SHOWN = [64 * IMAGE_SCALE, 48 * IMAGE_SCALE]
 
 
 def by_attempt(batches, name):
@@ -75,7 +80,8 @@ def test_sink_logs_every_entity_with_right_counts():
     for which in ("estimate", "truth"):
         kfs = [p for p in ent if p.startswith(f"world/keyframes/{which}/kf") and p.count("/") == 3]
         assert sorted(kfs) == [f"world/keyframes/{which}/kf{i}" for i in range(5)]
-        assert column(ent[f"world/keyframes/{which}/kf0"], "Pinhole:resolution")[0] == [[64, 48]]
+        # at the display scale (the fake grid is 64 x 48 px)
+        assert column(ent[f"world/keyframes/{which}/kf0"], "Pinhole:resolution")[0] == [SHOWN]
         assert len(column(ent[f"world/keyframes/{which}/kf0"], "Transform3D:translation")) == 1
     # images and samples per keyframe; frame 0 has no samples
     for i in range(5):
@@ -179,7 +185,8 @@ def test_tracks_stage_logs_the_tracked_pixels_per_keyframe():
     ent = run_sink([stages])
     for i, expect in enumerate(([0, 10, 20, 30], [0, 10, 30], [0, 30])):
         got = column(ent[f"world/keyframes/estimate/kf{i}/image/tracks"], "Points2D:positions")[0]
-        assert [p[0] for p in got] == expect
+        # model-grid pixels at the display scale (those of the logged image)
+        assert [p[0] for p in got] == [IMAGE_SCALE * x for x in expect]
 
 
 def test_book_keeps_heavy_data_of_the_newest_attempts_only(tmp_path):
@@ -198,9 +205,12 @@ def test_book_keeps_heavy_data_of_the_newest_attempts_only(tmp_path):
 
 
 def test_book_drops_the_oldest_attempts_beyond_max_ops(tmp_path):
-    one = RecordingBook(max_ops=None)
-    run_sink([fake_attempt()], book=one)
-    per_attempt = sum(1 for op in one.snapshot() if not op.static)
+    def ops(n: int) -> int:
+        book = RecordingBook(max_ops=None)
+        run_sink([fake_attempt(seed=k) for k in range(n)], book=book)
+        return sum(1 for op in book.snapshot() if not op.static)
+
+    per_attempt = ops(2) - ops(1)  # a later attempt (the first logs the frustum sizes too)
     book = RecordingBook(keep_heavy=None, max_ops=int(3.5 * per_attempt))
     run_sink([fake_attempt(seed=k) for k in range(10)], book=book)
     assert book.dropped == 7
@@ -208,4 +218,4 @@ def test_book_drops_the_oldest_attempts_beyond_max_ops(tmp_path):
     params = column(ent["diagnostics/params"], "params_json")
     assert [json.loads(p[0])["K"] for p in params] == [107, 108, 109]  # the newest three
     assert "world" in ent  # the static setup always stays
-    assert column(ent["world/keyframes/estimate/kf0"], "Pinhole:resolution") == [[[64, 48]]]
+    assert column(ent["world/keyframes/estimate/kf0"], "Pinhole:resolution") == [[SHOWN]]

@@ -90,9 +90,11 @@ def test_eval_explain_writes_causes(tmp_path, sim_dir):
 
 
 def test_panel_view_of_an_explanation():
-    """The panel's "why?": the table rows, the tooltip and the entity names of a window the
-    rotation gate refuses (room1), and a bad option shown as the outcome's error."""
-    from app.explain_view import entity_name, run_explain, table_html, table_rows, tooltip
+    """The panel's "why?": the table rows (gravity, velocity and scale with their changes,
+    whether a substitution fixes the failure), the title naming the attempt it explains, the
+    stale state, the tooltip, of a window the rotation gate refuses (room1), and a bad option
+    shown as the outcome's error."""
+    from app.explain_view import WhyLabel, run_explain, table_html, table_rows, tooltip
     from ffinit_core.session import InitializerSession
 
     seq = load_sequence("room1")
@@ -109,11 +111,19 @@ def test_panel_view_of_an_explanation():
     assert rows[0]["measured"] < rows[0]["threshold"]
     longer = next(r for r in rows if r["attempt"] == "a 1 s window")
     assert longer["outcome"] == "success" and longer["gravity_deg"] > 0
+    # the refused original estimated nothing: no change to show, passing the checks decides
+    assert longer["change_deg"] is None and longer["fix"] is True
+    assert longer["scale_pct"] is not None and longer["velocity_mps"] is not None
+    trial = e.trial("window")
+    assert longer["scale_pct"] == trial.outcome.errors["scale_pct_refined"]
     assert tooltip(e).endswith(e.verdict) and "motion" in tooltip(e)
-    page = table_html(e)
+    label = WhyLabel(7, index, t)
+    page = table_html(e, label)
     assert 'data-cause="motion"' in page and page.count("<tr>") == len(rows) + 1
-    names = [entity_name(x) for x in seen]
-    assert seen[0] == "original" and len(set(names)) == len(names)
-    assert entity_name("the true biases") == "why/the_true_biases"
+    assert f'data-attempt="7" data-window="{index}"' in page and 'data-stale="0"' in page
+    assert f"why? · attempt 7 · window {index} · t = {t:.2f} s" in page
+    stale = table_html(e, label, stale="the panel now shows attempt 8")
+    assert 'data-stale="1"' in stale and "opacity" in stale and "attempt 8" in stale
+    assert seen[0] == "original" and len(set(seen)) == len(seen)
     bad = run_explain(session, index, {"K": -3})
     assert bad.explanation is None and "K" in bad.error

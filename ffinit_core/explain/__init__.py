@@ -18,6 +18,10 @@ window      motion       a longer window, same newest frame (2 L, else 1.5 L)
 keyframes   motion       twice the keyframes
 ==========  ===========  =====================================================================
 
+A substitution fixes a failure only if its attempt passes every check and its gravity error
+falls below the original's (``verdict.fixes``; a pass with a larger error is named as "not a
+fix"); where either error is unknown, passing the checks decides.
+
 The verdict names the smallest set of substitutions that turns the failure into a success:
 singles first, then pairs. When several singles succeed, the one that leaves the smallest
 gravity error explains the most (a success far from the truth is a lucky one); without truth,

@@ -41,10 +41,32 @@ def _removed(base: Outcome, t: Trial) -> float | None:
     return (g0 - g) / g0
 
 
+def fixes(base: Outcome, t: Trial) -> bool:
+    """The rule of a fix: the substituted attempt passes every check AND its gravity error
+    falls below the original's (a pass with a larger error is a lucky one, not a fix).
+    Where either error is unknown (no truth, or the original stopped before it estimated
+    gravity), passing the checks decides."""
+    if not t.outcome.success:
+        return False
+    g0, g = base.gravity_deg, t.gravity_deg
+    return g0 is None or g is None or g < g0
+
+
+def _not_fixes(base: Outcome, trials: list[Trial]) -> str:
+    """``; K = 2000 passes the checks but raises the gravity error 1.27° → 12.22°: not a
+    fix`` for each such trial (or "")."""
+    worse = [t for t in trials if t.outcome.success and not fixes(base, t)]
+    return "".join(
+        f"; {t.label} passes the checks but raises the gravity error "
+        f"{base.gravity_deg:.2f}° → {t.gravity_deg:.2f}°: not a fix"
+        for t in worse
+    )
+
+
 def settled(base: Outcome, trials: list[Trial]) -> bool:
     """A single substitution already answers: it fixes the failure / removes most error."""
     if not base.success:
-        return any(t.outcome.success for t in trials)
+        return any(fixes(base, t) for t in trials)
     if base.gravity_deg is None:
         return True  # nothing to attribute on a success without truth
     return any((_removed(base, t) or 0.0) >= MOST for t in trials)
@@ -75,15 +97,17 @@ def decide(base: Outcome, trials: list[Trial]) -> tuple[str, tuple[str, ...], st
     if not trials:
         return "unattributed", (), "no substitution was possible"
     if not base.success:
-        fixed = sorted((t for t in trials if t.outcome.success), key=_rank)
+        fixed = sorted((t for t in trials if fixes(base, t)), key=_rank)
         if fixed:
             best = fixed[0]
             others = [t.label for t in fixed[1:] if len(t.names) == len(best.names)]
             also = f" (also: {', '.join(others)})" if others else ""
             text = (f"explained by {_cause_text(best)}: with {best.label} the attempt "
-                    f"succeeds{_gravity_change(base, best)}{also}")  # fmt: skip
+                    f"succeeds{_gravity_change(base, best)}{also}"
+                    f"{_not_fixes(base, trials)}")  # fmt: skip
             return best.cause, best.names, text
-        closest = max(trials, key=lambda t: (STAGE_ORDER.get(t.outcome.category, -1),
+        failing = [t for t in trials if not t.outcome.success] or trials
+        closest = max(failing, key=lambda t: (STAGE_ORDER.get(t.outcome.category, -1),
                                              -_rank(t)[1]))  # fmt: skip
         return (
             "unexplained",
@@ -91,6 +115,7 @@ def decide(base: Outcome, trials: list[Trial]) -> tuple[str, tuple[str, ...], st
             (
                 f"not explained by one or two substitutions (still failing {base.reason}); "
                 f"closest: {closest.label} ({closest.outcome.check_text()})"
+                f"{_not_fixes(base, trials)}"
             ),
         )
     if base.gravity_deg is None:
