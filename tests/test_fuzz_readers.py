@@ -37,6 +37,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import ConfigError, DataError, FFInitError
+from ffinit_core.io.imu_limits import ACCEL_LIMIT, GYRO_LIMIT
 
 FUZZ_EXAMPLES = int(os.environ.get("FFINIT_FUZZ_EXAMPLES", "25"))
 FUZZ = settings(
@@ -112,7 +113,11 @@ def imu_rows(draw, min_rows: int = 2) -> tuple[list[int], list[list[float]]]:
     steps = draw(st.lists(st.integers(1, 10**7), min_size=n, max_size=n))
     t0 = draw(st.integers(0, 2 * 10**18))
     t = list(np.cumsum([t0, *steps[1:]]).tolist())
-    vals = draw(st.lists(st.lists(finite, min_size=6, max_size=6), min_size=n, max_size=n))
+    # values a real IMU can report (ffinit_core/io/imu_limits.py: beyond, the reader refuses)
+    gyro = st.floats(-GYRO_LIMIT, GYRO_LIMIT, allow_nan=False)
+    accel = st.floats(-ACCEL_LIMIT, ACCEL_LIMIT, allow_nan=False)
+    sample = st.tuples(gyro, gyro, gyro, accel, accel, accel).map(list)
+    vals = draw(st.lists(sample, min_size=n, max_size=n))
     return t, vals
 
 
@@ -124,7 +129,7 @@ def imu_text(t: list[int], vals: list[list[float]]) -> str:
 
 IMU_MUTATIONS = (
     "none", "swap", "duplicate", "nonfinite", "word", "drop_cell", "extra_cell", "cut_mid_row",
-    "cut_at_row_end", "empty", "garbage", "huge_stamp", "float_stamp",
+    "cut_at_row_end", "empty", "garbage", "huge_stamp", "float_stamp", "impossible",
 )  # fmt: skip
 
 
@@ -178,6 +183,12 @@ def test_fuzz_imu_csv(rows, mutation, data):
         elif mutation == "cut_mid_row":  # an interrupted copy: the last row ends in a cell
             lines = lines[:line]
             cells = cells[: data.draw(st.integers(1, 6))]
+        elif mutation == "impossible":  # a reading beyond any IMU's full scale
+            col = data.draw(st.integers(1, 6))
+            limit = GYRO_LIMIT if col <= 3 else ACCEL_LIMIT
+            cells[col] = fmt(
+                data.draw(st.sampled_from([-1, 1])) * limit * data.draw(st.floats(1.001, 1e6))
+            )
         elif mutation == "huge_stamp":
             cells[0] = str(data.draw(st.sampled_from([2**63, 10**20, -(2**63) - 1])))
         elif mutation == "float_stamp":

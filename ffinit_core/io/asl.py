@@ -26,6 +26,7 @@ from ffinit_core.errors import DataError
 from ffinit_core.io.calib import load_yaml, read_calibration, read_camchain, read_sensor_yaml
 from ffinit_core.io.csvtable import read_csv_table
 from ffinit_core.io.groundtruth import read_groundtruth_csv
+from ffinit_core.io.imu_limits import check_imu_range
 from ffinit_core.types import Calibration, CameraFrames, ImuData, Sequence
 
 DATASETS = ("tumvi", "euroc")
@@ -104,9 +105,40 @@ def read_frames(folder: Path, what: str) -> CameraFrames:
 
 
 def read_imu(path: Path) -> ImuData:
-    """imu0/data.csv: t [ns], w xyz [rad/s], a xyz [m/s^2]."""
+    """imu0/data.csv: t [ns], w xyz [rad/s], a xyz [m/s^2]; values no IMU can report are
+    refused with their line (ffinit_core/io/imu_limits.py)."""
     table = read_csv_table(path, 7, "IMU: t, w xyz, a xyz")
-    return ImuData(table.t_ns, table.values[:, 0:3].copy(), table.values[:, 3:6].copy())
+    gyro, accel = table.values[:, 0:3].copy(), table.values[:, 3:6].copy()
+    check_imu_range(table.path, gyro, accel, table.lines)
+    return ImuData(table.t_ns, gyro, accel)
+
+
+def _calibration_file(mav0: Path, camchain: Path | str | None) -> Path:
+    """The file the camera calibration is read from (see read_sequence)."""
+    kalibr = [mav0.parent / "camchain-imucam.yaml", mav0.parent / "dso" / "camchain.yaml"]
+    if camchain is not None:
+        return Path(camchain)
+    return next((p for p in kalibr if p.is_file()), mav0 / "cam0" / "sensor.yaml")
+
+
+def _check_image_size(frames: CameraFrames, camera: CameraModel, calib_file: Path) -> None:
+    """The calibration's resolution against the first image (one decode): a calibration of
+    another camera is refused here, naming both files and sizes (it used to reach every
+    attempt as obs.missing_image). An unreadable first image is left to the attempts."""
+    import cv2
+
+    if len(frames.image_paths) == 0:
+        return
+    first = Path(frames.image_paths[0])
+    img = cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
+    if img is None or img.shape[:2] == (camera.height, camera.width):
+        return
+    raise DataError(
+        calib_file,
+        None,
+        f"the resolution of the images, {img.shape[1]}x{img.shape[0]} px ({first})",
+        f"{camera.width}x{camera.height}",
+    )
 
 
 def _calibration(mav0: Path, camchain: Path | str | None) -> Calibration:
@@ -160,6 +192,7 @@ def read_sequence(path: Path | str, camchain: Path | str | None = None) -> Seque
             )
         frames.depth_paths = depth.image_paths
     frames.image_size = (calib.camera.width, calib.camera.height)
+    _check_image_size(frames, calib.camera, _calibration_file(mav0, camchain))
     imu = read_imu(mav0 / "imu0" / "data.csv")
     gt = None
     for sub in ("state_groundtruth_estimate0", "mocap0"):

@@ -66,7 +66,14 @@ class Emulator:
         if sequence.gt is None:
             raise DataError(sequence.root, None, "ground truth poses for the emulator")
         if sequence.frames.depth_paths is None:
-            raise DataError(sequence.root, None, "depth0/ images (synthetic) for the emulator")
+            raise DataError(
+                sequence.root,
+                None,
+                "depth0/ images (synthetic) for the emulator; this sequence has none, so "
+                "it needs a real model's predictions: compute them on a GPU machine with "
+                f"`ffinit-predict --seq {sequence.root} --model vggt --out <cache>` "
+                "(docs/real_models.md), then add `--model vggt --cache <cache>`",
+            )
         self._frames: OrderedDict[tuple, _TrueFrame] = OrderedDict()
         self._static: dict[tuple, np.ndarray] = {}
         self._cache_frames = cache_frames
