@@ -28,7 +28,7 @@ import rerun as rr
 from app.check_table import checks_markdown
 from app.evidence import evidence_plots, fmt, layout, legend_markdown
 from app.recording import LogOp
-from app.rerun_stream import CLASS_INLIER, CLASS_OUTLIER, AttemptStream
+from app.rerun_stream import CLASS_INLIER, CLASS_OUTLIER, MAIN, AttemptStream
 from app.scene import (
     ALIGNED_COLOR,
     BLUE,
@@ -212,7 +212,8 @@ class RerunSink(AttemptStream):
     def _log_result(self, result: InitResult) -> None:
         scene = attempt_scene(result, self._records, self.R_I_C, self.p_I_C, self.points_stride)
         self._records = {}  # the scene holds what is drawn; the point maps can go
-        self._scene = (self.attempt, scene)
+        if self._timeline == MAIN:
+            self._scene = (self.attempt, scene)
         self._log_title(result)
         self.log_scene(scene)
         self._log_errors(result.errors)

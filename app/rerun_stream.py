@@ -202,7 +202,9 @@ class AttemptStream:
         if self._open:  # an attempt left open (an exception between begin and end)
             self.end_attempt()
         self._timeline, self._times, self._head = timeline, times, head
-        self._ops, self._records, self._scene, self._now = [], {}, None, {}
+        self._ops, self._records, self._now = [], {}, {}
+        if timeline == MAIN:  # a substitution's scene never replaces the shown attempt's
+            self._scene = None
         self._open = True
         index = self.attempt if index is None else index
         text = json.dumps(_jsonable(params), sort_keys=True)
@@ -238,8 +240,10 @@ class AttemptStream:
     def _relayout(self) -> None:
         """Send the layout again when this attempt has more or fewer keyframes than its
         image strip has views (a user's layout changes are then replaced)."""
+        if self.layout is None or self.target is None or self._timeline != MAIN:
+            return
         n = self._keyframes_now()
-        if self.layout is None or self.target is None or n < 1 or n == self._layout_keyframes:
+        if n < 1 or n == self._layout_keyframes:
             return
         self._layout_keyframes = n
         self.target.rec.send_blueprint(self.layout(n), make_active=True, make_default=True)

@@ -426,6 +426,11 @@ class VizPanel(PanelOverview):
             self.on_applied(outcome)
 
     def _dropped(self, request: Request) -> None:
+        if request.explain:
+            self.h_why_table.content = (
+                '<div id="ffinit-why" data-stale="1">why? was replaced by a newer request '
+                "before it ran (press it again)</div>"
+            )
         if self.sink is not None:
             self.sink.log_request(request.request_id, _logged(request), "dropped")
 

@@ -12,11 +12,14 @@ the viewer drew (first drawn - first shown by the status), the time the viewer n
 catch up once the scrubbing stops, and after a page reload the first attempt the viewer
 draws and how long until it draws the current one.
 
-    python benchmarks/bench_viewer_lag.py --seconds 60
-    python benchmarks/bench_viewer_lag.py --root /tmp/before --seconds 60   # older code
+    python benchmarks/bench_viewer_lag.py --seconds 30
+    python benchmarks/bench_viewer_lag.py --against main --seconds 30   # before / after
+    python benchmarks/bench_viewer_lag.py --root /tmp/before --seconds 60   # another tree
 
-The older code needs the marker (a small patch: see docs/app.md, "Viewer lag"). The machine
-is shared: run before and after in one session and compare.
+``--against REV`` measures REV (a temporary git worktree, bench_speed.old_tree) and then this
+tree in the same invocation, each with its load average (os.getloadavg) at the start and
+the end: the machine is shared, so only a before / after of one run compares. REV needs the
+marker (``--viewer-marker``, on main since issue 18).
 """
 
 from __future__ import annotations
@@ -100,6 +103,14 @@ def _panel(url: str, web: int, seconds: float, rate: float, log: list, done: thr
 
 
 def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
+    load0 = os.getloadavg()
+    out = _measure(root, seq, seconds, rate, reload)
+    out["load"] = {"start": [round(x, 1) for x in load0],
+                   "end": [round(x, 1) for x in os.getloadavg()]}  # fmt: skip
+    return out
+
+
+def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
     sys.path.insert(0, str(ROOT))
     from playwright.sync_api import sync_playwright
 
@@ -209,24 +220,45 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
     return out
 
 
+def summary(res: dict) -> str:
+    lag, lag_s = res["lag_attempts"], res["lag_s"]
+    return (
+        f"{res['root']}: {res['steps']} steps, {res['attempts']} attempts, the viewer drew "
+        f"{res['attempts_drawn']}; behind the status by median {lag['median']} / p90 "
+        f"{lag['p90']} / max {lag['max']} attempts; an attempt reached the viewer after median "
+        f"{_s(lag_s['median'])} / max {_s(lag_s['max'])} s; catch-up after the last step "
+        f"{_s(res['catch_up_s'])} s; reload {res.get('reload')}; load average "
+        f"{res['load']['start']} -> {res['load']['end']}"
+    )
+
+
+def _s(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", type=Path, default=ROOT, help="code tree to run (default: this)")
+    ap.add_argument("--against", metavar="REV", help="also measure REV first (before / after)")
     ap.add_argument("--seq", default="room1")
     ap.add_argument("--seconds", type=float, default=60.0, help="how long to scrub")
     ap.add_argument("--rate", type=float, default=1.0, help="window steps per second")
     ap.add_argument("--no-reload", action="store_true", help="skip the page-reload check")
     args = ap.parse_args()
-    res = measure(args.root.resolve(), args.seq, args.seconds, args.rate, not args.no_reload)
-    print(json.dumps(res, indent=1))
-    lag, lag_s = res["lag_attempts"], res["lag_s"]
-    print(
-        f"{res['root']}: {res['steps']} steps, {res['attempts']} attempts, the viewer drew "
-        f"{res['attempts_drawn']}; behind the status by median {lag['median']} / p90 "
-        f"{lag['p90']} / max {lag['max']} attempts; an attempt reached the viewer after median "
-        f"{lag_s['median']} / max {lag_s['max']} s; catch-up after the last step "
-        f"{res['catch_up_s']} s; reload {res.get('reload')}"
-    )
+    runs = []
+    reload = not args.no_reload
+    if args.against:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from bench_speed import old_tree
+
+        with old_tree(args.against, prefix="ffinit-lag-") as tree:
+            before = measure(tree, args.seq, args.seconds, args.rate, reload)
+        runs.append((f"before {args.against}", before))
+    runs.append(("after", measure(args.root.resolve(), args.seq, args.seconds, args.rate, reload)))
+    for name, res in runs:
+        print(json.dumps({name: res}, indent=1))
+    for name, res in runs:
+        print(f"{name}: {summary(res)}")
     return 0
 
 

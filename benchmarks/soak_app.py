@@ -1,16 +1,22 @@
-"""The long soak of the debugger: 500 random changes through the running panel and worker.
+"""The long soak of the debugger: random changes through the running panel and worker.
 
-    python benchmarks/soak_app.py [changes, default 500] [seed, default 18]
+    python benchmarks/soak_app.py [--changes 500] [--seed 18]
+    python benchmarks/soak_app.py --walk --minutes 45 --changes 100000   # issue 30's walk
 
 Window jumps and option changes on room1 with the sequence overview running between requests
-(tests/test_app_soak.py ``random_soak``; CI runs 80 changes). Prints the request counts, the
-RSS curve (MB after gc, every 25 changes after a 20-change warm-up), the request latency
-median and p95 (submit to applied, ms) and the wall time. Latency depends on the machine and
-its load: compare runs of one machine, in one sitting.
+(tests/test_app_soak.py ``random_soak``; CI runs 80 changes). ``--walk`` adds method switches
+(every registered method) and the track toggle (the VIO from each success over
+``WALK_TRACK_S``), where issue 30 saw the memory step up. Prints the request counts, the RSS
+curve (MB after gc, every 25 changes after a 20-change warm-up), the RSS after each method
+switch / track toggle, the request latency median and p95 (submit to applied, ms) and the
+wall time. The Rerun server process is not part of this process (its memory is capped by
+``--server-memory-limit``, app/cli_viz.py). Latency depends on the machine and its load:
+compare runs of one machine, in one sitting.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -19,13 +25,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 def main() -> int:
     import numpy as np
-    from test_app_soak import random_soak
+    from test_app_soak import RANDOM_OPTIONS, WALK_OPTIONS, WALK_TRACK_S, random_soak
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 500
-    seed = int(sys.argv[2]) if len(sys.argv) > 2 else 18
-    out = random_soak(n, seed=seed)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--changes", type=int, default=500)
+    ap.add_argument("--seed", type=int, default=18)
+    ap.add_argument("--walk", action="store_true", help="method switches and tracking too")
+    ap.add_argument("--minutes", type=float, default=None, help="stop after this long")
+    args = ap.parse_args()
+    options = WALK_OPTIONS if args.walk else RANDOM_OPTIONS
+    base = {"track_window": WALK_TRACK_S} if args.walk else None
+    out = random_soak(args.changes, seed=args.seed, options=options, base=base,
+                      minutes=args.minutes)  # fmt: skip
     lat = np.asarray(out["latencies_ms"], dtype=float)
-    print(f"{n} changes (seed {seed}) in {out['wall_s']:.0f} s")
+    print(f"{out['changes']} changes (seed {args.seed}{', walk' if args.walk else ''}) "
+          f"in {out['wall_s']:.0f} s")  # fmt: skip
     print(f"requests: {out['submitted']} submitted, {out['ran']} ran, {out['dropped']} dropped "
           f"as stale; errors: {len(out['errors'])}")  # fmt: skip
     for e in out["errors"][:5]:
@@ -36,8 +50,12 @@ def main() -> int:
     if len(out["curve"]) > 1:
         growth = out["curve"][-1][1] - out["curve"][0][1]
         print(f"  growth {growth:+.0f} MB over {out['curve'][-1][0] - out['curve'][0][0]} changes")
-    print(f"latency ms over {lat.size} applied requests: median {np.median(lat):.0f}, "
-          f"p95 {np.percentile(lat, 95):.0f}, max {lat.max():.0f}")  # fmt: skip
+    if out["by_kind"]:
+        print("RSS MB after each method switch / track toggle:")
+        print("  " + ", ".join(f"{k} {mb:.0f}" for k, mb in out["by_kind"]))
+    if lat.size:
+        print(f"latency ms over {lat.size} applied requests: median {np.median(lat):.0f}, "
+              f"p95 {np.percentile(lat, 95):.0f}, max {lat.max():.0f}")  # fmt: skip
     ok = not out["errors"] and out["ran"] + out["dropped"] == out["submitted"]
     return 0 if ok else 1
 

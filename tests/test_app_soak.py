@@ -108,18 +108,37 @@ RANDOM_OPTIONS = {
     "keyframes": [4, 5, 6],
     "conf_threshold": [0.0, 0.5, 1.0],
 }
+#: The walk of issue 30 (its memory stepped up at method switches and tracking): every
+#: registered method, and the track toggle (the VIO from each success, over a short window).
+WALK_OPTIONS = {
+    **RANDOM_OPTIONS,
+    "method": ["ff", "sc", "dongsi", "lc", "dep_ab", "dep_const"],
+    "track": [True, False],
+}
+#: The VIO's window in the walk (s): the path of a 10 s track at a fraction of its CPU.
+WALK_TRACK_S = 2.0
 
 
-def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 25) -> dict:
+def random_soak(
+    n_changes: int,
+    seed: int = 18,
+    warm_up: int = 20,
+    every: int = 25,
+    options: dict | None = None,
+    base: dict | None = None,
+    minutes: float | None = None,
+) -> dict:
     """Drive the app's panel and worker on room1 with ``n_changes`` random user actions:
-    window jumps (60 %) and option changes (40 %, each restarting the sequence overview,
-    which runs between requests), half of them without waiting for the previous attempt
-    (so requests go stale and are dropped, as when a slider is dragged).
+    window jumps (60 %) and option changes (40 %, from ``options``, default RANDOM_OPTIONS;
+    ``track`` is the track toggle; each restarts the sequence overview, which runs between
+    requests), half of them without waiting for the previous attempt (so requests go stale
+    and are dropped, as when a slider is dragged). base: the session's options. minutes:
+    stop after this long (the changes done are returned as ``changes``).
 
     Returns submitted / ran / dropped request counts, the errors the worker reported (request
     handler and overview steps), the RSS curve [(changes done, MB)] sampled every ``every``
-    changes after ``warm_up`` (after gc), latencies of the applied requests [ms], overview
-    progress, and the wall time.
+    changes after ``warm_up`` (after gc), the RSS after each kind of change [(kind, MB)],
+    latencies of the applied requests [ms], overview progress, and the wall time.
     """
     import random
     import time
@@ -142,7 +161,8 @@ def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 
     rec = new_stream(book.recording_id)
     mem = rec.memory_recording()
     sink = RerunSink(rec, sequence=seq, grid=model_grid_for(seq), book=book)
-    session = InitializerSession(seq, base={"K": 30})
+    session = InitializerSession(seq, base={"K": 30, **(base or {})})
+    options = options or RANDOM_OPTIONS
     with contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     panel = VizPanel(server, session, sink=sink, book=book, overview=True)
@@ -162,7 +182,8 @@ def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 
             raise
 
     worker._on_error, worker.idle_step = record_error, record_idle
-    controls = {name: getattr(panel, f"h_{name}") for name in RANDOM_OPTIONS}
+    controls = {name: getattr(panel, f"h_{name}") for name in options}
+    by_kind: list[tuple[str, float]] = []
 
     def answered(timeout: float = 300.0) -> bool:
         """Every request so far ran or was dropped (the overview may keep the worker busy:
@@ -179,17 +200,26 @@ def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 
     overview_done = 0
     try:
         assert answered(), "the first attempt was not answered"
+        changes = 0
         for k in range(warm_up + n_changes):
+            if minutes is not None and time.perf_counter() - t_start > 60.0 * minutes:
+                break
+            changes = k + 1
             if rng.random() < 0.6:
+                kind = "window"
                 panel.h_window.value = rng.randrange(int(panel.h_window.max) + 1)
             else:
-                name = rng.choice(sorted(RANDOM_OPTIONS))
-                choices = [v for v in RANDOM_OPTIONS[name] if v != controls[name].value]
+                name = kind = rng.choice(sorted(options))
+                now = panel.params().get(name, controls[name].value)
+                choices = [v for v in options[name] if v != now]
                 controls[name].value = rng.choice(choices)
+                panel.flush_controls()  # a typed number is read once the user pauses
             if rng.random() < 0.5:
                 assert answered(), f"change {k}: no answer within 300 s"
             rec.flush()
             mem.drain_as_bytes()
+            if kind in ("method", "track") and answered():
+                by_kind.append((f"{kind}={controls[kind].value}", rss_mb()))
             done = k + 1 - warm_up
             if done >= 0 and done % every == 0:
                 assert answered()
@@ -211,6 +241,8 @@ def random_soak(n_changes: int, seed: int = 18, warm_up: int = 20, every: int = 
         "errors": errors,
         "rss_start_mb": rss_start,
         "curve": curve,
+        "by_kind": by_kind,
+        "changes": changes,
         "latencies_ms": latencies,
         "overview_done": overview_done,
         "wall_s": time.perf_counter() - t_start,
