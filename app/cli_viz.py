@@ -154,7 +154,7 @@ def rerun_binary() -> str:
 
 #: What the viewer's server keeps for a viewer that connects later (a page reload): the
 #: newest attempts, sent newest first, so a reload shows the current attempt at once.
-SERVER_MEMORY_LIMIT = "256MiB"
+SERVER_MEMORY_LIMIT = "128MiB"
 
 #: prctl option: the signal the kernel sends this process when its parent dies (Linux).
 PR_SET_PDEATHSIG = 1
@@ -224,17 +224,16 @@ def rerun_urls(host: str, grpc_port: int, web_port: int) -> tuple[str, str]:
 def _session(args: argparse.Namespace, sink: Any):
     """The initializer session on --seq with the command line's starting values, checked now:
     every option, the model (an unknown --model or a missing --cache), the window length."""
+    from app.caches import app_session
     from ffinit_core.camera import model_grid_for
-    from ffinit_core.session import InitializerSession, load_sequence
+    from ffinit_core.session import load_sequence
 
     overrides = option_overrides(args)  # bad options before the sequence loads (renders)
     sequence = load_sequence(args.seq, args.data_root)
     grid = model_grid_for(sequence)
     if sink is not None:
         sink.sequence, sink.grid = sequence, grid
-    session = InitializerSession(
-        sequence, base=overrides, config_file=args.config, cache_dir=args.cache
-    )
+    session = app_session(sequence, base=overrides, config_file=args.config, cache_dir=args.cache)
     config = session.config()
     session.model(config)
     if len(session.attempt_times()) == 0:

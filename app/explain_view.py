@@ -138,7 +138,8 @@ def table_html(e: Explanation, label: WhyLabel | None = None, stale: str = "") -
     """The why? block (``gui.add_html``; id ``ffinit-why``, ``data-attempt`` /
     ``data-window`` / ``data-stale`` for the tests): a collapsible section titled with the
     attempt it explains and its verdict, the table (outcome, measured / threshold, gravity,
-    velocity and scale with their changes, whether it is a fix). ``stale``: why the panel no
+    velocity and scale with their changes, whether it is a fix; a ``ffinit-wide`` block: it
+    scrolls sideways in the panel, app/panel_html.PANEL_CSS). ``stale``: why the panel no
     longer shows that attempt; the block is then greyed and says so."""
 
     def num(x: Any, fmt: str = ".3g") -> str:
@@ -169,7 +170,7 @@ def table_html(e: Explanation, label: WhyLabel | None = None, stale: str = "") -
     return (
         f'<div id="ffinit-why" {attrs} style="{style}">{note}<details open>'
         f"<summary><b>{html.escape(title)}</b>: {html.escape(e.verdict)}</summary>"
-        '<div style="overflow-x:auto"><table style="font-size:0.75em;white-space:nowrap">'
+        '<div class="ffinit-wide"><table style="font-size:0.75em">'
         f"<tr>{head}</tr>{''.join(body)}</table></div></details></div>"
     )
 

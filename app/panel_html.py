@@ -21,18 +21,26 @@ SYNTHETIC_NOTE = (
     "**Synthetic data, emulated model.** The sequences are rendered by the simulator and the "
     "point maps come from an emulator of a feed-forward model (no real network runs here)."
 )
-#: Keeps the status folder (``#ffinit-status``, Cancel, why?) at the top of the scrolling
-#: panel, at most a third of its height (``PIN_MAX``; a longer why? scrolls inside it): the
-#: folder is made sticky, its ancestors inside the scroll area lose their ``overflow:
-#: hidden`` (which would stop a sticky child from sticking).
-PIN_MAX = "33vh"
-PIN_CSS = (
+#: The pinned block's height: a third of the panel's (the window less viser's ~100 px of
+#: title and header), a longer why? scrolls inside it.
+PIN_MAX = "calc(100vh / 3 - 40px)"
+#: The panel's style sheet, added once (``gui.add_html``): the status folder
+#: (``#ffinit-status``, Cancel, why?) sticks at the top of the scrolling panel (its
+#: ancestors inside the scroll area lose their ``overflow: hidden``, which would stop a
+#: sticky child from sticking); ``.ffinit-wide`` blocks (why?, compare) scroll sideways
+#: inside the panel instead of widening it; viser's "Software WebGL rendering detected"
+#: notice, which covered the 3D view's corner, fades out after 8 s.
+PANEL_CSS = (
     "<style>"
     ".mantine-ScrollArea-viewport div:has(.mantine-Paper-root #ffinit-status)"
     "{overflow:visible !important}"
     ".mantine-ScrollArea-viewport .mantine-Paper-root:has(#ffinit-status)"
     "{position:sticky;top:0;z-index:20;background:#fff;box-shadow:0 2px 4px #0002;"
     f"max-height:{PIN_MAX};overflow-y:auto}}"
+    ".ffinit-wide{contain:inline-size;overflow-x:auto}"
+    ".ffinit-wide table{white-space:nowrap}"
+    "@keyframes ffinit-fade{to{opacity:0;visibility:hidden}}"
+    ".mantine-Notifications-root{animation:ffinit-fade 1s 8s forwards}"
     "</style>"
 )
 #: The headline's colour per outcome: a failure of any category reads as one (the strip's
@@ -93,7 +101,7 @@ def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int =
     attrs = f'data-running="{int(bool(running))}" data-queued="{int(queued)}"'
     if outcome is None:
         return (
-            f'{PIN_CSS}<div id="ffinit-status" data-attempt="-1" {attrs}>'
+            f'<div id="ffinit-status" data-attempt="-1" {attrs}>'
             f"waiting for the first attempt…{busy}</div>"
         )
     res = outcome.result
@@ -111,20 +119,21 @@ def status_html(outcome: AttemptOutcome | None, running: str = "", queued: int =
             ("scale_pct", "%", "scale"),
         ):
             rows += (
-                f"<td>{label} {fmt(e.get(key + '_linear'), unit)} / "
-                f"{fmt(e.get(key + '_refined'), unit)}</td>"
+                f"<span style='white-space:nowrap;margin-right:0.8em'>{label} "
+                f"{fmt(e.get(key + '_linear'), unit)} / {fmt(e.get(key + '_refined'), unit)}"
+                "</span> "
             )
     timing = timing_text(res) if res is not None else ""
     return (
-        f'{PIN_CSS}<div id="ffinit-status" data-attempt="{outcome.attempt}" '
+        f'<div id="ffinit-status" data-attempt="{outcome.attempt}" '
         f'data-window="{outcome.window_index}" data-outcome="{kind}" '
         f'data-reason="{html.escape(reason)}" {attrs}>'
         f'<div style="font-size:1.7em;font-weight:800;color:{color};line-height:1.1">{title}'
         f' <span style="font-size:0.6em;font-weight:600">{html.escape(reason)}</span></div>'
         f'<div style="font-size:0.9em">{html.escape(message or "")}</div>'
         f'<div style="font-size:0.8em;color:#555">{html.escape(head)}</div>{busy}'
-        "<table style='font-size:0.8em;white-space:nowrap'>"
-        f"<tr><td style='color:#555'>linear / refined</td>{rows}</tr></table>"
+        f"<div style='font-size:0.8em'><span style='color:#555'>linear / refined:</span> "
+        f"{rows}</div>"
         f"{track_html(outcome)}"
         f'<div style="font-size:0.75em;color:#555">{html.escape(timing)}</div></div>'
     )
@@ -196,8 +205,8 @@ def compare_html(compare: dict[str, Any] | None) -> str:
     if not compare:
         return ""
     out = [
-        "<div style='overflow-x:auto'><table id='ffinit-compare' "
-        "style='font-size:0.75em;white-space:nowrap'><tr><th>method</th>"
+        "<div class='ffinit-wide'><table id='ffinit-compare' "
+        "style='font-size:0.75em'><tr><th>method</th>"
         "<th>outcome</th><th>gravity</th><th>velocity</th><th>scale</th><th>total</th>"
         "<th>failing check</th></tr>"
     ]

@@ -6,11 +6,12 @@ stream with a file sink, so a save taken while an attempt runs holds every compl
 and never a half one, and a saved ``.rrd`` is complete because its own stream is closed.
 
 The book is what a session keeps of its attempts (the live stream hands its data to the
-viewer's server and forgets it): measured on room1, about 0.6 MB of RSS per attempt, 0.45 MB
-of it the point clouds and keyframe images (``layouts.entities.HEAVY``). To stay bounded in a
-long session the book keeps those of the newest ``keep_heavy`` attempts only (older
-attempts keep parameters, outcome, errors, timings, gravity arrows, frusta and the scale
-grid), and at most ``max_ops`` log ops in all, dropping the oldest attempts beyond.
+viewer's server and forgets it): measured on room1, about 0.3 MB of RSS per attempt (~80 log
+ops, ~2.5 kB each as Python objects, and ~105 kB of Arrow payload, ~75 kB of it the point
+clouds and keyframe images of ``layouts.entities.HEAVY``). To stay bounded in a long session
+the book keeps those of the newest ``keep_heavy`` attempts only (older attempts keep
+parameters, outcome, errors, timings, gravity arrows, frusta and the scale grid), at most
+``max_ops`` log ops and ``max_bytes`` of payload in all, dropping the oldest attempts beyond.
 """
 
 from __future__ import annotations
@@ -32,11 +33,14 @@ from ffinit_core.io.atomic import atomic_path
 from layouts.blueprints import APPLICATION_ID
 from layouts.entities import is_heavy
 
-#: Units (attempts) whose point clouds and images the book keeps (~0.45 MB each on room1).
+#: Units (attempts) whose point clouds and images the book keeps (~75 kB each on room1).
 KEEP_HEAVY_UNITS = 200
-#: Log ops the book keeps (~3 KB each as archetype objects; an attempt is ~45 ops, 0.14 MB):
-#: beyond, the oldest units go (a saved file then starts at a later attempt).
-MAX_OPS = 60_000
+#: Log ops the book keeps (~2.5 kB each as Python objects; an attempt is ~80 ops): beyond,
+#: the oldest units go (a saved file then starts at a later attempt). ~375 room1 attempts.
+MAX_OPS = 30_000
+#: Arrow payload the book keeps (bytes; an attempt with 30 keyframes or long tracks weighs
+#: more than its op count says): beyond, the oldest units go.
+MAX_BYTES = 64 << 20
 
 
 @dataclass
@@ -53,6 +57,19 @@ class LogOp:
 class _Unit:
     ops: list[LogOp]
     heavy: bool
+    nbytes: int = 0
+
+
+def payload_bytes(op: LogOp) -> int:
+    """The Arrow bytes of one op's components (what it weighs beyond its Python objects)."""
+    total = 0
+    batches = getattr(op.archetype, "as_component_batches", None)
+    for batch in batches() if batches is not None else ():
+        try:
+            total += batch.as_arrow_array().nbytes
+        except Exception:  # noqa: BLE001 - an archetype without Arrow data weighs nothing here
+            pass
+    return total
 
 
 @dataclass
@@ -60,15 +77,18 @@ class RecordingBook:
     """Thread-safe store of committed log ops (static setup + whole attempts), for saving.
 
     Bounded: the newest ``keep_heavy`` units holding point clouds or images keep them (older
-    ones keep their other ops), and at most ``max_ops`` ops are kept (the oldest units go
-    first; static ops always stay). None disables a bound. ``dropped``: units removed.
+    ones keep their other ops), and at most ``max_ops`` ops and ``max_bytes`` of payload
+    (``payload_bytes``) are kept (the oldest units go first; static ops always stay). None
+    disables a bound. ``dropped``: units removed; ``nbytes``: the payload kept.
     """
 
     application_id: str = APPLICATION_ID
     recording_id: str = field(default_factory=lambda: str(uuid.uuid4()))
     keep_heavy: int | None = KEEP_HEAVY_UNITS
     max_ops: int | None = MAX_OPS
+    max_bytes: int | None = MAX_BYTES
     dropped: int = 0
+    nbytes: int = 0
     _static: list[list[LogOp]] = field(default_factory=list)
     _units: deque[_Unit] = field(default_factory=deque)
     _heavy: deque[_Unit] = field(default_factory=deque)  # units still holding heavy ops
@@ -84,22 +104,32 @@ class RecordingBook:
                 self._static.append(static)
             if not timed:
                 return
-            unit = _Unit(timed, any(is_heavy(op.path) for op in timed))
+            unit = _Unit(timed, any(is_heavy(op.path) for op in timed),
+                         sum(payload_bytes(op) for op in timed))  # fmt: skip
             self._units.append(unit)
             self._n_ops += len(timed)
+            self.nbytes += unit.nbytes
             if unit.heavy:
                 self._heavy.append(unit)
             while self.keep_heavy is not None and len(self._heavy) > self.keep_heavy:
                 old = self._heavy.popleft()
                 light = [op for op in old.ops if not is_heavy(op.path)]
                 self._n_ops -= len(old.ops) - len(light)
-                old.ops, old.heavy = light, False
-            while self.max_ops is not None and self._n_ops > self.max_ops and len(self._units) > 1:
+                kept = sum(payload_bytes(op) for op in light)
+                self.nbytes -= old.nbytes - kept
+                old.ops, old.heavy, old.nbytes = light, False, kept
+            while len(self._units) > 1 and self._over():
                 old = self._units.popleft()
                 self._n_ops -= len(old.ops)
+                self.nbytes -= old.nbytes
                 self.dropped += 1
                 if old.heavy:
                     self._heavy.remove(old)
+
+    def _over(self) -> bool:
+        return (self.max_ops is not None and self._n_ops > self.max_ops) or (
+            self.max_bytes is not None and self.nbytes > self.max_bytes
+        )
 
     def snapshot(self) -> list[LogOp]:
         with self._lock:

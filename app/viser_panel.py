@@ -40,6 +40,7 @@ from app.evidence import legend_html
 from app.history import PanelHistory
 from app.overview import strip_html
 from app.panel_html import (
+    PANEL_CSS,
     compare_html,
     consistency_html,
     evidence_html,
@@ -149,10 +150,11 @@ class VizPanel(PanelOverview):
         gui = self.server.gui
         seq = self.session.sequence
         gui.configure_theme(control_width="large", show_share_button=False)
+        gui.add_html(PANEL_CSS)
         gui.add_markdown(f"### ffinit-viz · {html.escape(getattr(seq, 'name', '?'))}")
         self.h_provenance = gui.add_markdown(self._provenance(cfg.model))
         n = max(len(self.session.attempt_times(cfg.window.window_s)), 1)
-        with gui.add_folder("Status"):  # pinned at the top (PIN_CSS)
+        with gui.add_folder("Status"):  # pinned at the top (PANEL_CSS)
             self.h_status = gui.add_html(status_html(None))
             self.h_cancel = gui.add_button("Cancel", color="red", hint="stop the running attempt")
             self.h_why = gui.add_button("why?", hint=WHY_HINT)

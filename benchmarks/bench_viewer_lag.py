@@ -55,6 +55,17 @@ def viewer_attempt(page, read_marker) -> int | None:
     return read_marker(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")))
 
 
+def rss_mb(pid: int) -> dict[str, float]:
+    """RSS (MB) of the app and of its Rerun server child (``app``, ``rerun``, ``total``)."""
+    import psutil
+
+    app = psutil.Process(pid)
+    rerun = sum(c.memory_info().rss for c in app.children(recursive=True))
+    out = {"app": app.memory_info().rss / 1e6, "rerun": rerun / 1e6}
+    out["total"] = out["app"] + out["rerun"]
+    return {k: round(v, 1) for k, v in out.items()}
+
+
 def _pct(values: list[float], q: float) -> float | None:
     if not values:
         return None
@@ -209,6 +220,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
                 out["reload"] = {"current": current, "first_drawn": first,
                                  "current_after_s": done_s}  # fmt: skip
             browser.close()
+        out["rss_mb"] = rss_mb(proc.pid)
     finally:
         done.set()
         panel.join(60)
@@ -227,7 +239,8 @@ def summary(res: dict) -> str:
         f"{res['attempts_drawn']}; behind the status by median {lag['median']} / p90 "
         f"{lag['p90']} / max {lag['max']} attempts; an attempt reached the viewer after median "
         f"{_s(lag_s['median'])} / max {_s(lag_s['max'])} s; catch-up after the last step "
-        f"{_s(res['catch_up_s'])} s; reload {res.get('reload')}; load average "
+        f"{_s(res['catch_up_s'])} s; reload {res.get('reload')}; RSS MB {res.get('rss_mb')}; "
+        "load average "
         f"{res['load']['start']} -> {res['load']['end']}"
     )
 

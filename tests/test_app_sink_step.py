@@ -144,3 +144,22 @@ def test_the_layout_follows_the_keyframe_count():
     _run(sink, fake_attempt(n_kf=9), attempt=3, why="twice the keyframes")  # not for why
     _run(sink, fake_attempt(n_kf=5), attempt=4)
     assert sent == [7, 5]
+
+
+def test_the_book_is_bounded_by_bytes_too():
+    """An attempt's payload (its Arrow bytes) counts: a max_bytes of 2.5 attempts keeps the
+    newest two, whatever their op count."""
+    from app.recording import RecordingBook, payload_bytes
+
+    one = RecordingBook(keep_heavy=None, max_ops=None, max_bytes=None)
+    rec, mem, sink = _sink(book=one)
+    _run(sink, fake_attempt(seed=0))
+    per = sum(payload_bytes(op) for op in one.snapshot() if not op.static)
+    assert per == one.nbytes > 10_000  # the images and point clouds weigh
+    book = RecordingBook(keep_heavy=None, max_ops=None, max_bytes=int(2.5 * per))
+    rec, mem, sink = _sink(book=book)
+    for k in range(6):
+        _run(sink, fake_attempt(seed=k), attempt=k)
+    assert book.dropped == 4 and book.nbytes <= 2.5 * per
+    kept = {v for op in book.snapshot() for name, _, v in op.times if name == "attempt"}
+    assert kept == {4, 5}

@@ -146,12 +146,12 @@ def random_soak(
 
     import viser
 
+    from app.caches import app_session
     from app.recording import RecordingBook, new_stream
     from app.rerun_sink import RerunSink
     from app.viser_panel import VizPanel
     from ffinit_core.camera import model_grid_for
     from ffinit_core.io.catalog import load_sequence
-    from ffinit_core.session import InitializerSession
 
     rng = random.Random(seed)
     t_start = time.perf_counter()
@@ -161,7 +161,7 @@ def random_soak(
     rec = new_stream(book.recording_id)
     mem = rec.memory_recording()
     sink = RerunSink(rec, sequence=seq, grid=model_grid_for(seq), book=book)
-    session = InitializerSession(seq, base={"K": 30, **(base or {})})
+    session = app_session(seq, base={"K": 30, **(base or {})})  # the app's caches
     options = options or RANDOM_OPTIONS
     with contextlib.redirect_stdout(io.StringIO()):
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

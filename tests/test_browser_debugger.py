@@ -90,71 +90,76 @@ def _why_done(page) -> None:
     )
 
 
-def test_the_viewer_stays_on_the_panels_attempt_through_why_and_a_scrub(app):
+def _why(page) -> int:
+    """why? on the attempt shown (unless its block already explains it); returns it."""
+    k = _attempt(page)
+    why = page.locator("#ffinit-why")
+    if why.get_attribute("data-attempt") != str(k) or why.get_attribute("data-stale") != "0":
+        page.get_by_role("button", name="why?", exact=True).click()
+        _why_done(page)
+    return k
+
+
+def test_why_never_moves_the_viewers_attempt(app):
     """Item 1: why?'s substituted attempts never move the viewer's attempt cursor (they were
     attempts k+1..k+12 before: the viewer ended on "attempt 42 · why: the true biases" while
-    the panel showed 40); after a scrub the viewer draws the panel's attempt."""
+    the panel showed 40)."""
     page, frame_el, _ = app
     k = _attempt(page)
     assert wait_viewer_attempt(frame_el, lambda a: a == k) == k
-    page.get_by_role("button", name="why?", exact=True).click()
-    _why_done(page)
+    assert _why(page) == k
     why = page.locator("#ffinit-why")
     assert why.get_attribute("data-attempt") == str(k) and _attempt(page) == k
-    n_rows = why.locator("tr").count() - 1
-    assert n_rows >= 5  # the original and its substitutions ran
+    assert why.locator("tr").count() - 1 >= 5  # the original and its substitutions ran
     # the viewer still draws attempt k (read twice: it had time to draw the substitutions)
     assert wait_viewer_attempt(frame_el, lambda a: a is not None) == k
     assert wait_viewer_attempt(frame_el, lambda a: a is not None) == k
-    slider = page.get_by_role("slider").first
-    slider.focus()
-    for _ in range(3):
-        slider.press("ArrowRight")
-    _wait_status(page, "s.dataset.window === '13' && s.dataset.running === '0'")
-    newest = _attempt(page)
-    assert wait_viewer_attempt(frame_el, lambda a: a == newest) == newest
 
 
-def test_why_names_its_attempt_shows_every_error_and_goes_grey(app):
-    """Item 3 (and 4): why? titled with its attempt, window and time; gravity, velocity and
-    scale with their changes and whether each substitution is a fix; greyed at once when the
-    window moves; the pinned block within a third of the panel's height; the compare table on
-    one line per method."""
-    page, _, _ = app
-    k = _attempt(page)
+def test_why_names_its_attempt_and_goes_grey_and_the_viewer_follows_a_scrub(app):
+    """Item 3 (and 4), then item 1's scrub: why? titled with its attempt, window and time;
+    gravity, velocity and scale with their changes and whether each substitution is a fix;
+    the pinned block within a third of the panel's height; greyed at once when the window
+    moves; after the scrub the viewer draws the panel's attempt; the compare table on one
+    line per method."""
+    page, frame_el, _ = app
+    k = _why(page)
     window = page.get_attribute(STATUS, "data-window")
-    page.get_by_role("button", name="why?", exact=True).click()
-    _why_done(page)
     why = page.locator("#ffinit-why")
-    assert why.get_attribute("data-attempt") == str(k)
     assert why.get_attribute("data-window") == window
     text = why.inner_text()
     assert f"why? · attempt {k} · window {window} · t = " in text
     for head in ("gravity (°)", "velocity (m/s)", "scale (%)", "fix"):
         assert head in text, head
-    # the pinned block: at most a third of the viewport's height, the page scrolls under it
-    pinned = page.locator(".mantine-Paper-root:has(#ffinit-status)").first.bounding_box()
-    assert pinned["height"] <= 1000 / 3 + 2, pinned
+    # the pinned block (the innermost Paper holding the status): at most a third of the
+    # panel's height (its scroll area), the rest scrolls under it (issue 30: 620 of 780 px)
+    pinned = page.locator(".mantine-Paper-root:has(#ffinit-status)").last.bounding_box()
+    panel_h = page.locator(".mantine-ScrollArea-viewport:has(#ffinit-status)").first.evaluate(
+        "v => v.clientHeight"
+    )
+    assert pinned["height"] <= panel_h / 3 + 1, (pinned, panel_h)
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "panel_why.png"))
-    # a window move greys it, saying why
+    # a window move greys it at once, saying why; the viewer follows the scrub
     slider = page.get_by_role("slider").first
     slider.focus()
     slider.press("ArrowLeft")
     page.wait_for_function("document.querySelector('#ffinit-why')?.dataset.stale === '1'")
     assert "stale" in why.inner_text()
-    _wait_status(page, f"Number(s.dataset.attempt) > {k} && s.dataset.running === '0'")
-    # compare: one line per method (no wrapped cells)
-    k = _attempt(page)
+    for _ in range(3):
+        slider.press("ArrowRight")
+    want = str(int(window) + 2)
+    _wait_status(page, f"s.dataset.window === '{want}' && s.dataset.running === '0'")
+    newest = _attempt(page)
+    assert wait_viewer_attempt(frame_el, lambda a: a == newest) == newest
+    # compare: one line per method (a wrapped cell would make a row two lines high)
     page.locator("text=compare all methods").first.click()
-    _wait_status(page, f"Number(s.dataset.attempt) > {k} && s.dataset.running === '0'")
+    _wait_status(page, f"Number(s.dataset.attempt) > {newest} && s.dataset.running === '0'")
     rows = page.locator("#ffinit-compare tr[data-method]")
     assert rows.count() >= 2
     heights = rows.evaluate_all("rs => rs.map(r => r.getBoundingClientRect().height)")
-    line = page.locator("#ffinit-compare").evaluate(
-        "t => parseFloat(getComputedStyle(t).fontSize) * 1.6"
-    )
-    assert max(heights) <= line, (heights, line)
+    font = page.locator("#ffinit-compare").evaluate("t => parseFloat(getComputedStyle(t).fontSize)")
+    assert max(heights) < 2 * 1.2 * font, (heights, font)
     rows.first.scroll_into_view_if_needed()
     page.screenshot(path=str(ARTIFACTS / "panel_compare.png"))
     k = _attempt(page)
@@ -167,13 +172,11 @@ def test_typed_numbers_and_the_window_length_keep_the_time(app):
     nothing; a window length the sequence cannot hold and back keeps t (window 10)."""
     page, _, stop = app
     slider = page.get_by_role("slider").first
-    k = _attempt(page)
-    if page.get_attribute(STATUS, "data-window") != "10":
+    at = int(page.get_attribute(STATUS, "data-window"))
+    if at != 10:  # back to window 10 (t = 1.00 s)
         slider.focus()
-        slider.press("End")
-        slider.press("Home")
-        for _ in range(10):
-            slider.press("ArrowRight")
+        for _ in range(abs(at - 10)):
+            slider.press("ArrowLeft" if at > 10 else "ArrowRight")
         _wait_status(page, "s.dataset.window === '10' && s.dataset.running === '0'")
     t_text = page.locator(STATUS).inner_text().split("t = ")[1].split(" s")[0]
     k = _attempt(page)
@@ -217,10 +220,11 @@ def test_typed_numbers_and_the_window_length_keep_the_time(app):
     params = {}
     for b in ent["diagnostics/params"]:
         for row in b.to_pylist():
+            values = json.loads(row["params_json"][0])  # AnyValues: a list per row
             if row.get("attempt") is not None:
-                params[row["attempt"]] = json.loads(row["params_json"])
+                params[row["attempt"]] = values
             else:
-                assert row.get("why") is not None and "why" in json.loads(row["params_json"])
+                assert row.get("why") is not None and "why" in values
     assert any(p["K"] == 1000 for p in params.values())
     for path in ("diagnostics/attempt", "diagnostics/checks"):
         rows = [r for b in ent[path] for r in b.to_pylist()]

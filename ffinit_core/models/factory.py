@@ -18,8 +18,16 @@ from ffinit_core.models.profiles import PROFILES
 EMULATOR_PROFILES: tuple[str, ...] = tuple(PROFILES)
 
 
-def make_model(name: str, sequence, seed: int = 0, cache_dir: Path | str | None = None):
-    """PointMapModel named `name` for `sequence` (ConfigError for unknown names)."""
+def make_model(
+    name: str,
+    sequence,
+    seed: int = 0,
+    cache_dir: Path | str | None = None,
+    cache_frames: int | None = None,
+):
+    """PointMapModel named `name` for `sequence` (ConfigError for unknown names);
+    cache_frames: the emulator's true frames kept (None: its default, 64)."""
+    frames = {} if cache_frames is None else {"cache_frames": int(cache_frames)}
     profile = name.removeprefix("emulator:")
     if cache_dir is not None:
         from ffinit_core.models.cache import CachedModel
@@ -27,7 +35,7 @@ def make_model(name: str, sequence, seed: int = 0, cache_dir: Path | str | None 
         if name.startswith("emulator:") and profile in PROFILES:
             from ffinit_core.models.emulator import Emulator
 
-            inner = Emulator(sequence, profile, seed=seed)
+            inner = Emulator(sequence, profile, seed=seed, **frames)
             return CachedModel(inner, cache_dir, inner.name, variant=inner.cache_variant())
         return CachedModel(None, cache_dir, name)
     if profile not in PROFILES:
@@ -39,4 +47,4 @@ def make_model(name: str, sequence, seed: int = 0, cache_dir: Path | str | None 
         )
     from ffinit_core.models.emulator import Emulator
 
-    return Emulator(sequence, profile, seed=seed)
+    return Emulator(sequence, profile, seed=seed, **frames)
