@@ -94,13 +94,14 @@ def main() -> int:
     import rerun as rr
     import viser
 
+    from app.caches import app_session
     from app.cli_viz import rerun_urls, start_rerun_server
     from app.net import free_ports
     from app.recording import RecordingBook, new_stream
     from app.rerun_sink import RerunSink
     from app.viser_panel import VizPanel
     from ffinit_core.camera import model_grid_for
-    from ffinit_core.session import InitializerSession, load_sequence
+    from ffinit_core.session import load_sequence
     from layouts.blueprints import overview
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -130,7 +131,7 @@ def main() -> int:
         proc = start_rerun_server("127.0.0.1", gp, wp)
         rec.set_sinks(rr.GrpcSink(rerun_urls("127.0.0.1", gp, wp)[0]), default_blueprint=overview())
     sink = RerunSink(rec, sequence=seq, grid=grid, book=book)
-    session = InitializerSession(seq, base={"model": args.model})
+    session = app_session(seq, base={"model": args.model})
     done = threading.Event()
 
     def applied(_outcome) -> None:
@@ -162,9 +163,16 @@ def main() -> int:
         timed(panel.request_run)  # warm-up: model built, first prediction
 
         def change_to(handle, options):
-            # viser calls callbacks only when the value changes: pick one that differs
-            value = next(v for v in options if v != handle.value)
-            return lambda: setattr(handle, "value", value)
+            # viser calls callbacks only when the value changes: pick one that differs; a
+            # number field is read after the user's typing pause (TYPING_S), which is not
+            # the panel's latency: read it at once
+            value = next(v for v in options if str(v) != str(handle.value))
+
+            def change() -> None:
+                handle.value = value
+                panel.flush_controls()
+
+            return change
 
         same_window = []
         changes = [

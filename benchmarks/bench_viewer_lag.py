@@ -41,6 +41,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+#: Limit of every wait (s): the app's first attempt, the viewer's first drawing, the
+#: catch-up, the reload (a loaded 2-core machine compiles and draws the viewer slowly).
+WAIT_S = 600.0
 
 
 def viewer_attempt(page, read_marker) -> int | None:
@@ -84,7 +87,7 @@ def _panel(url: str, web: int, seconds: float, rate: float, log: list, done: thr
         ctx.route(f"http://127.0.0.1:{web}/**", lambda route: route.abort())
         page = ctx.new_page()
         page.goto(url)
-        page.wait_for_selector('#ffinit-status[data-attempt="0"]', timeout=120_000)
+        page.wait_for_selector('#ffinit-status[data-attempt="0"]', timeout=WAIT_S * 1e3)
         log.append(("ready", time.monotonic(), 0))
         slider = page.get_by_role("slider").first
         started = None
@@ -147,7 +150,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
             viewer = browser.new_context(viewport={"width": 720, "height": 860}).new_page()
-            deadline = time.monotonic() + 120
+            deadline = time.monotonic() + WAIT_S
             while not any(e[0] == "ready" for e in log):
                 if time.monotonic() > deadline:
                     raise RuntimeError("the panel never showed attempt 0")
@@ -156,7 +159,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
             viewer.goto(f"http://127.0.0.1:{web}/?url={grpc_url}")
             t_load = time.monotonic()
             while viewer_attempt(viewer, read_marker) is None:
-                if time.monotonic() - t_load > 180:
+                if time.monotonic() - t_load > WAIT_S:
                     raise RuntimeError("the viewer never drew the marker")
                 time.sleep(0.5)
             out["viewer_load_s"] = time.monotonic() - t_load
@@ -173,7 +176,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
                     if v is not None and v >= last:
                         caught = now - stop
                         break
-                    if now - stop > 180:
+                    if now - stop > WAIT_S:
                         break
             status = [(t, a) for k, t, a in log if k == "status"]
             first_status: dict[int, float] = {}
@@ -209,7 +212,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
                 t_r = time.monotonic()
                 viewer.reload()
                 first = done_s = None
-                while time.monotonic() - t_r < 180:
+                while time.monotonic() - t_r < WAIT_S:
                     v = viewer_attempt(viewer, read_marker)
                     if v is not None and first is None:
                         first = (v, round(time.monotonic() - t_r, 1))
