@@ -49,6 +49,7 @@ from app.panel_html import (
     status_html,
 )
 from app.panel_overview import NO_JUMP, PanelOverview
+from app.panel_why import EMPTY as WHY_EMPTY
 from app.panel_why import WHY_HINT, WhyPanel
 from app.recording import default_save_path, unused_path
 from app.scene import AttemptScene, attempt_scene, compare_gravity, track_paths
@@ -158,7 +159,7 @@ class VizPanel(PanelOverview):
             self.h_status = gui.add_html(status_html(None))
             self.h_cancel = gui.add_button("Cancel", color="red", hint="stop the running attempt")
             self.h_why = gui.add_button("why?", hint=WHY_HINT)
-            self.h_why_table = gui.add_html("")
+            self.h_why_table = gui.add_html(WHY_EMPTY)
         self._why = WhyPanel(self, self.h_why_table)
         with gui.add_folder("Checks"):
             self.h_checks = gui.add_html("")

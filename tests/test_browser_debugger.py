@@ -94,7 +94,8 @@ def _why(page) -> int:
     """why? on the attempt shown (unless its block already explains it); returns it."""
     k = _attempt(page)
     why = page.locator("#ffinit-why")
-    if why.get_attribute("data-attempt") != str(k) or why.get_attribute("data-stale") != "0":
+    shown = why.count() and why.get_attribute("data-attempt") == str(k)
+    if not shown or why.get_attribute("data-stale") != "0":
         page.get_by_role("button", name="why?", exact=True).click()
         _why_done(page)
     return k
