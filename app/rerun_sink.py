@@ -340,10 +340,9 @@ class RerunSink(AttemptStream):
                 rr.LineStrips3D([scene.truth_path], colors=GREEN, radii=0.004, labels=["truth"]),
             )
         for which in E.POSE_SOURCES:
-            color = BLUE if which == "estimate" else GREEN
-            self._log_frusta(which, scene.cameras.get(which), color, scene)
+            self._log_frusta(which, scene.cameras.get(which), scene)
 
-    def _log_frusta(self, which: str, cameras, color, scene: AttemptScene) -> None:
+    def _log_frusta(self, which: str, cameras, scene: AttemptScene) -> None:
         """Every keyframe entity of ``which`` created so far: its pose and frustum, or (no
         pose this attempt) the identity and a frustum too small to see."""
         n_now = 0 if cameras is None else len(cameras[1])
