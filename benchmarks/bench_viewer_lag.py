@@ -12,11 +12,14 @@ the viewer drew (first drawn - first shown by the status), the time the viewer n
 catch up once the scrubbing stops, and after a page reload the first attempt the viewer
 draws and how long until it draws the current one.
 
-    python benchmarks/bench_viewer_lag.py --seconds 60
-    python benchmarks/bench_viewer_lag.py --root /tmp/before --seconds 60   # older code
+    python benchmarks/bench_viewer_lag.py --seconds 30
+    python benchmarks/bench_viewer_lag.py --against main --seconds 30   # before / after
+    python benchmarks/bench_viewer_lag.py --root /tmp/before --seconds 60   # another tree
 
-The older code needs the marker (a small patch: see docs/app.md, "Viewer lag"). The machine
-is shared: run before and after in one session and compare.
+``--against REV`` measures REV (a temporary git worktree, bench_speed.old_tree) and then this
+tree in the same invocation, each with its load average (os.getloadavg) at the start and
+the end: the machine is shared, so only a before / after of one run compares. REV needs the
+marker (``--viewer-marker``, on main since issue 18).
 """
 
 from __future__ import annotations
@@ -38,6 +41,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+#: Limit of every wait (s): the app's first attempt, the viewer's first drawing, the
+#: catch-up, the reload (a loaded 2-core machine compiles and draws the viewer slowly).
+WAIT_S = 600.0
 
 
 def viewer_attempt(page, read_marker) -> int | None:
@@ -50,6 +56,17 @@ def viewer_attempt(page, read_marker) -> int | None:
     except PlaywrightTimeout:  # the viewer's page drew nothing for a minute (busy)
         return None
     return read_marker(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")))
+
+
+def rss_mb(pid: int) -> dict[str, float]:
+    """RSS (MB) of the app and of its Rerun server child (``app``, ``rerun``, ``total``)."""
+    import psutil
+
+    app = psutil.Process(pid)
+    rerun = sum(c.memory_info().rss for c in app.children(recursive=True))
+    out = {"app": app.memory_info().rss / 1e6, "rerun": rerun / 1e6}
+    out["total"] = out["app"] + out["rerun"]
+    return {k: round(v, 1) for k, v in out.items()}
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -70,7 +87,7 @@ def _panel(url: str, web: int, seconds: float, rate: float, log: list, done: thr
         ctx.route(f"http://127.0.0.1:{web}/**", lambda route: route.abort())
         page = ctx.new_page()
         page.goto(url)
-        page.wait_for_selector('#ffinit-status[data-attempt="0"]', timeout=120_000)
+        page.wait_for_selector('#ffinit-status[data-attempt="0"]', timeout=WAIT_S * 1e3)
         log.append(("ready", time.monotonic(), 0))
         slider = page.get_by_role("slider").first
         started = None
@@ -100,6 +117,14 @@ def _panel(url: str, web: int, seconds: float, rate: float, log: list, done: thr
 
 
 def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
+    load0 = os.getloadavg()
+    out = _measure(root, seq, seconds, rate, reload)
+    out["load"] = {"start": [round(x, 1) for x in load0],
+                   "end": [round(x, 1) for x in os.getloadavg()]}  # fmt: skip
+    return out
+
+
+def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
     sys.path.insert(0, str(ROOT))
     from playwright.sync_api import sync_playwright
 
@@ -125,7 +150,7 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
             viewer = browser.new_context(viewport={"width": 720, "height": 860}).new_page()
-            deadline = time.monotonic() + 120
+            deadline = time.monotonic() + WAIT_S
             while not any(e[0] == "ready" for e in log):
                 if time.monotonic() > deadline:
                     raise RuntimeError("the panel never showed attempt 0")
@@ -134,7 +159,7 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
             viewer.goto(f"http://127.0.0.1:{web}/?url={grpc_url}")
             t_load = time.monotonic()
             while viewer_attempt(viewer, read_marker) is None:
-                if time.monotonic() - t_load > 180:
+                if time.monotonic() - t_load > WAIT_S:
                     raise RuntimeError("the viewer never drew the marker")
                 time.sleep(0.5)
             out["viewer_load_s"] = time.monotonic() - t_load
@@ -151,7 +176,7 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
                     if v is not None and v >= last:
                         caught = now - stop
                         break
-                    if now - stop > 180:
+                    if now - stop > WAIT_S:
                         break
             status = [(t, a) for k, t, a in log if k == "status"]
             first_status: dict[int, float] = {}
@@ -187,7 +212,7 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
                 t_r = time.monotonic()
                 viewer.reload()
                 first = done_s = None
-                while time.monotonic() - t_r < 180:
+                while time.monotonic() - t_r < WAIT_S:
                     v = viewer_attempt(viewer, read_marker)
                     if v is not None and first is None:
                         first = (v, round(time.monotonic() - t_r, 1))
@@ -198,6 +223,7 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
                 out["reload"] = {"current": current, "first_drawn": first,
                                  "current_after_s": done_s}  # fmt: skip
             browser.close()
+        out["rss_mb"] = rss_mb(proc.pid)
     finally:
         done.set()
         panel.join(60)
@@ -209,24 +235,46 @@ def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> 
     return out
 
 
+def summary(res: dict) -> str:
+    lag, lag_s = res["lag_attempts"], res["lag_s"]
+    return (
+        f"{res['root']}: {res['steps']} steps, {res['attempts']} attempts, the viewer drew "
+        f"{res['attempts_drawn']}; behind the status by median {lag['median']} / p90 "
+        f"{lag['p90']} / max {lag['max']} attempts; an attempt reached the viewer after median "
+        f"{_s(lag_s['median'])} / max {_s(lag_s['max'])} s; catch-up after the last step "
+        f"{_s(res['catch_up_s'])} s; reload {res.get('reload')}; RSS MB {res.get('rss_mb')}; "
+        "load average "
+        f"{res['load']['start']} -> {res['load']['end']}"
+    )
+
+
+def _s(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1f}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", type=Path, default=ROOT, help="code tree to run (default: this)")
+    ap.add_argument("--against", metavar="REV", help="also measure REV first (before / after)")
     ap.add_argument("--seq", default="room1")
     ap.add_argument("--seconds", type=float, default=60.0, help="how long to scrub")
     ap.add_argument("--rate", type=float, default=1.0, help="window steps per second")
     ap.add_argument("--no-reload", action="store_true", help="skip the page-reload check")
     args = ap.parse_args()
-    res = measure(args.root.resolve(), args.seq, args.seconds, args.rate, not args.no_reload)
-    print(json.dumps(res, indent=1))
-    lag, lag_s = res["lag_attempts"], res["lag_s"]
-    print(
-        f"{res['root']}: {res['steps']} steps, {res['attempts']} attempts, the viewer drew "
-        f"{res['attempts_drawn']}; behind the status by median {lag['median']} / p90 "
-        f"{lag['p90']} / max {lag['max']} attempts; an attempt reached the viewer after median "
-        f"{lag_s['median']} / max {lag_s['max']} s; catch-up after the last step "
-        f"{res['catch_up_s']} s; reload {res.get('reload')}"
-    )
+    runs = []
+    reload = not args.no_reload
+    if args.against:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from bench_speed import old_tree
+
+        with old_tree(args.against, prefix="ffinit-lag-") as tree:
+            before = measure(tree, args.seq, args.seconds, args.rate, reload)
+        runs.append((f"before {args.against}", before))
+    runs.append(("after", measure(args.root.resolve(), args.seq, args.seconds, args.rate, reload)))
+    for name, res in runs:
+        print(json.dumps({name: res}, indent=1))
+    for name, res in runs:
+        print(f"{name}: {summary(res)}")
     return 0
 
 
