@@ -325,10 +325,10 @@ def main_interactive(args: argparse.Namespace) -> int:
         layout=lambda n: overview(num_keyframes=n, marker=args.viewer_marker),
     )  # fmt: skip
     record_dir = args.record_dir or recordings_dir()
-    print(f"ffinit-viz: Save recording writes to {record_dir.resolve()}", file=sys.stderr)
     server = panel = None
     try:
-        session = _session(args, sink)
+        session = _session(args, sink)  # options checked first: a bad one is the only line
+        print(f"ffinit-viz: Save recording writes to {record_dir.resolve()}", file=sys.stderr)
         with contextlib.redirect_stdout(io.StringIO()):  # the page URL is the one line printed
             server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
         if server.get_port() != args.port:  # viser moves on to a free port by itself

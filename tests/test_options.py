@@ -189,10 +189,11 @@ def test_panel_holds_an_out_of_range_value_to_its_range_and_keeps_running():
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     panel = VizPanel(server, session, overview=False, auto_run=False)
     try:
-        # a number field: the panel holds it to the option table's range (issue 15) and says so
-        panel.h_ransac_iterations.value = 999999
+        # a number field (a text field parsed as a number, issue 30): the panel holds it to the
+        # option table's range (issue 15) and says so
+        panel.h_ransac_iterations.value = "999999"
         assert panel.wait_idle(20)
-        assert panel.h_ransac_iterations.value == 5000
+        assert panel.h_ransac_iterations.value == "5000"
         assert "[1, 5000]" in panel.h_input_note.content
         panel.request_run()
         assert panel.wait_idle(20)

@@ -33,11 +33,13 @@ def test_calibration_of_another_rig_is_refused_naming_both(tmp_path):
     (tmp_path / "mav0").symlink_to((CLIP / "mav0").resolve())
     camchain = DATA / "calib" / "tumvi_512_camchain-imucam.yaml"
     (tmp_path / "camchain-imucam.yaml").write_text(camchain.read_text())
-    seq = read_sequence(tmp_path)
+    # the reader refuses it itself (issue 30): both sizes, the calibration file and an image
     with pytest.raises(DataError) as err:
-        check_calibration_matches_images(seq)
+        read_sequence(tmp_path)
     text = str(err.value)
-    assert "512x512" in text and "752x480" in text and str(seq.frames.image_paths[0]) in text
+    first = sorted((tmp_path / "mav0" / "cam0" / "data").glob("*.png"))[0]
+    assert "512x512" in text and "752x480" in text and "camchain-imucam.yaml" in text
+    assert first.name in text
 
 
 def _spinning_gt(n: int = 201, w: float = 0.8):
