@@ -1,18 +1,15 @@
-"""The emulator profiles against the paper's TUM-VI linear-stage means (issue 3).
+"""The emulator profiles against the paper's TUM-VI linear-stage means (issue 3, refit in 26).
 
 Tab. tumvi_ablation and Tab. pi3_ablation, rows "Pts. 100": VGGT 2.97 deg, 0.39 m/s, 42.48 %;
 pi3 1.80 deg, 0.27 m/s, 26.82 %. On the room1 sample (59 windows every 0.5 s, 5 keyframes,
 0.5 s, zero-bias linearization) each profile's mean errors must land within +-30 % of them
 (docs/emulator.md, benchmarks/calibrate_emulator.py prints the full table).
 
-The profiles were fitted in issue 14's world, where the room1 sample's IMU biases were drawn
-from EuRoC's raw-sensor range at 0.9x and caused most of the linear error. Issue 26's world
-gives TUM-VI its sourced residual biases (basalt's calibration, ~1e-4 rad/s): a perfect model
-then errs 0.07 deg, and the same profiles reach only a fraction of the paper's means
-(measured: vggt 0.35 / 0.28 / 0.20, pi3 0.17 / 0.12 / 0.10). Raising the map's pose or focal
-errors until the linear means match fails FF's refinement (vggt at 1.25 / 1.17 / 0.84: FF
-success 6.8 % against the paper's 94.7 %), so no refit of these parameters restores the
-band: the test is an expected failure (strict: it fails loudly once a refit passes it).
+The profiles' drift_* sizes were fitted to these cells (registry: emulator.drift_*), so this
+is a regression check of that fit, not an independent truth; what it guards is that the fit
+still holds in the world the sample is rendered in (issue 14's fit stopped holding when issue
+26 gave TUM-VI its sourced residual biases). The independent part is the second test: FF's
+refinement, which estimates the IMU biases, must absorb the drift (its success is not fitted).
 """
 
 from __future__ import annotations
@@ -35,18 +32,40 @@ def room1():
     return load_sequence("room1")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 26: fitted in issue 14's bias world (module doc)")
-@pytest.mark.parametrize("profile", ["vggt", "pi3"])
-def test_profile_means_within_30_percent_of_the_paper(room1, profile):
+_RUNS: dict[str, tuple[np.ndarray, float]] = {}
+
+
+def _run(room1, profile: str) -> tuple[np.ndarray, float]:
+    """(linear means / the paper's, FF success fraction) over the sample's windows."""
+    if profile in _RUNS:
+        return _RUNS[profile]
     cfg = InitConfig.for_dataset(room1.dataset, model=profile)
     model = Emulator(room1, profile, seed=cfg.seed, cache_frames=256)
     times = np.arange(room1.t0_ns + NS_PER_S // 2, room1.frames.t_ns[-1], NS_PER_S // 2)
-    rows = []
+    rows, success = [], 0
     for t in times:
-        e = initialize(room1, int(t), cfg, model=model).errors
-        if e.get(KEYS[0]) is not None:
-            rows.append([e[k] for k in KEYS])
+        res = initialize(room1, int(t), cfg, model=model)
+        success += bool(res.success)
+        if res.errors.get(KEYS[0]) is not None:
+            rows.append([res.errors[k] for k in KEYS])
     assert len(times) >= 50 and len(rows) >= 50
-    ratio = np.mean(rows, axis=0) / np.array(PAPER[profile])
-    # measured: vggt 0.81 / 0.95 / 0.72, pi3 1.17 / 1.26 / 1.06
+    _RUNS[profile] = (np.mean(rows, axis=0) / np.array(PAPER[profile]), success / len(times))
+    return _RUNS[profile]
+
+
+@pytest.mark.parametrize("profile", ["vggt", "pi3"])
+def test_profile_means_within_30_percent_of_the_paper(room1, profile):
+    """Regression check of the drift_* fit (tuned to these cells, see the module doc)."""
+    ratio, _ = _run(room1, profile)
+    # measured (2026-12-25): vggt 1.00 / 1.11 / 0.84, pi3 1.21 / 1.13 / 0.91
     assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+
+
+@pytest.mark.parametrize("profile", ["vggt", "pi3"])
+def test_refinement_absorbs_the_drift(room1, profile):
+    """The same windows: FF's refinement (biases estimated) follows the drift and passes its
+    checks about as often as the paper's FF (94.7 % vggt, 92.0 % pi3). Not fitted: raising the
+    per-frame pose or focal errors to the same linear means gave 6.8 % (docs/emulator.md)."""
+    _, success = _run(room1, profile)
+    # measured (2026-12-25): vggt 93.2 %, pi3 94.9 %
+    assert success >= 0.85, success

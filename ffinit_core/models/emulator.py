@@ -2,15 +2,14 @@
 
 For each keyframe: the true depth (depth0/) is resampled onto the model grid (inverse depth,
 bilinear), back-projected with the grid's K, moved into C0 with the true poses
-(ground truth + T_I_C), then the profile's errors are applied: per-frame pose error, smooth
-and fine relative depth error, focal error (models without intrinsics), flying pixels at
-depth edges, finite wrong depth on sky (low confidence, except a profile-set fraction of it:
-the open-sky failure), lower confidence on textureless cells. The errors follow the image
-(docs/emulator.md): a frame's motion during its exposure (mav0/cam0/image_formation.csv,
-written by the simulator's image formation) raises its pose and depth errors, and the
-texture measured on the (blurred, noisy) image sets the confidence. Finally the map is
-normalised by its mean distance, as VGGT does; the factor is ``meta["true_scale"]``
-(metric = true_scale * predicted).
+(ground truth + T_I_C), then the profile's errors are applied: pose errors (per frame, and the
+window's smooth drift: models/pose_errors.py), smooth and fine relative depth error, focal
+error (models without intrinsics), flying pixels at depth edges, finite wrong depth on sky
+(low confidence, except a profile-set fraction of it: the open-sky failure), lower
+confidence on textureless cells. The errors follow the image (docs/emulator.md): a frame's
+motion during its exposure (image_formation.csv of the simulator) raises its pose and depth
+errors, and the texture measured on the (blurred, noisy) image sets the confidence. The map
+is normalised by its mean distance, as VGGT does (metric = meta["true_scale"] * predicted).
 
 Deterministic: the random errors of a window come from a generator seeded with the seed, the
 profile and the keyframe timestamps, so the same inputs give the same prediction.
@@ -29,6 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import DataError
 from ffinit_core.models.base import Prediction
+from ffinit_core.models.pose_errors import perturb_poses
 from ffinit_core.models.profiles import EmulatorProfile, resolve_profile
 from ffinit_core.world import REGISTRY
 
@@ -144,13 +144,9 @@ class Emulator:
             ray_u, ray_v = ray_u * f_scale, ray_v * f_scale
         R_C0_Ci, p_C0_Ci = self._relative_poses(t_ns)
         sigmas = self._pose_sigmas(t_ns, mean_depth)
-        if sigmas is not None:
-            sig_rot, sig_p = sigmas  # [N,1] rad, m
-            dR = Rotation.from_rotvec(sig_rot * rng.standard_normal((N, 3))).as_matrix()
-            dp = sig_p * rng.standard_normal((N, 3))
-            dR[0], dp[0] = np.eye(3), 0.0  # C0 is the map's own frame
-            R_C0_Ci = dR @ R_C0_Ci
-            p_C0_Ci = p_C0_Ci + dp
+        R_C0_Ci, p_C0_Ci = perturb_poses(
+            prof, rng, t_ns, R_C0_Ci, p_C0_Ci, sigmas, mean_depth, self._rotations
+        )
         coarse = self._smooth_coarse(rng, N) if prof.depth_smooth > 0 else None
         depth_gain = self._blur_depth_gain(t_ns)
         if coarse is not None and depth_gain is not None:
@@ -462,6 +458,9 @@ class Emulator:
         p_G_C = p_G_I + R_G_I @ p_I_C
         R_C0_G = R_G_C[0].T
         return R_C0_G[None] @ R_G_C, (p_G_C - p_G_C[0]) @ R_C0_G.T
+
+    def _rotations(self, t_ns: np.ndarray) -> np.ndarray:
+        return self._relative_poses(t_ns)[0]
 
     def _texture(self, images: np.ndarray, camera) -> np.ndarray:
         """Texture in [0, 1] per cell: smoothed image gradient magnitude / grad_ref."""

@@ -60,6 +60,11 @@ class EmulatorProfile:
       only the reported camera poses carry it (``meta["R_C0_Ci"]``, ``["p_C0_Ci"]``, LC's
       input), the point maps do not. VGGT's camera head is an output separate from its
       point head.
+    drift_rot_deg, drift_lin_rel, drift_quad_rel: the window's smooth trajectory drift
+      (models/pose_errors.py), an error an IMU cannot tell from its biases: std per axis of
+      its rotation at the window's last keyframe (deg, growing linearly, in the camera's
+      frame), and of its position there (fraction of the mean scene depth) from a constant
+      velocity and from a constant camera-frame acceleration.
     """
 
     name: str = "custom"
@@ -85,6 +90,9 @@ class EmulatorProfile:
     sky_pass_rate: float = _default("sky_pass_rate")
     head_rot_deg: float = _default("head_rot_deg")
     head_trans_rel: float = _default("head_trans_rel")
+    drift_rot_deg: float = _default("drift_rot_deg")
+    drift_lin_rel: float = _default("drift_lin_rel")
+    drift_quad_rel: float = _default("drift_quad_rel")
 
     def with_overrides(self, overrides: dict[str, Any] | None) -> EmulatorProfile:
         if not overrides:

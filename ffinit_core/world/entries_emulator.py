@@ -9,40 +9,67 @@ from ffinit_core.world.registry import MODEL_METHODS, Entry, Fit, Moves
 CAL = "benchmarks/calibrate_emulator.py"
 LIN3 = ("Grav. Lin. (°)", "Vel. Lin. (m/s)", "Scale Lin. (%)")
 WORLD_14 = "in issue 14's world (TUM-VI biases: EuRoC's raw range x 0.9)"
-STALE = (
-    "; with the sourced TUM-VI residual biases the fit does not hold (docs/emulator.md: "
-    "{r} of the paper)"
+KEPT = (
+    "; issue 26 keeps the value (with the sourced TUM-VI residual biases these errors alone give "
+    "{r} of the paper's linear means, and raising them fails FF's 0.55 px check) and fits the "
+    "drift_* errors on top"
+)
+VGGT_CELLS = (
+    ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[0]),
+    ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[1]),
+    ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[2]),
+    ("tab:tumvi_linear", "Ours", "Average"),
+    ("tab:model_ablation_linear", "Ours (VGGT)", "Average"),
+    ("tab:window_ablation", "Ours (FF) 0.5", LIN3[0]),
+    ("tab:window_ablation", "Ours (FF) 0.5", LIN3[1]),
+    ("tab:window_ablation", "Ours (FF) 0.5", LIN3[2]),
+)
+PI3_CELLS = (
+    ("tab:pi3_ablation", "Pts. 100", LIN3[0]),
+    ("tab:pi3_ablation", "Pts. 100", LIN3[1]),
+    ("tab:pi3_ablation", "Pts. 100", LIN3[2]),
+    ("tab:model_ablation_linear", "Ours (pi3)", "Average"),
 )
 VGGT_LIN = Fit(
     "paper",
     "the paper's TUM-VI linear-stage averages of VGGT (2.97 deg / 0.39 m/s / 42.5 %) "
-    "within +/-30 % " + WORLD_14 + STALE.format(r="0.35 / 0.28 / 0.20"),
+    "within +/-30 % " + WORLD_14 + KEPT.format(r="0.35 / 0.28 / 0.20"),
     "room1 (the sample)",
     CAL,
-    (
-        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[0]),
-        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[1]),
-        ("tab:tumvi_ablation", "Pts. 100 (Ours)", LIN3[2]),
-        ("tab:tumvi_linear", "Ours", "Average"),
-        ("tab:model_ablation_linear", "Ours (VGGT)", "Average"),
-        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[0]),
-        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[1]),
-        ("tab:window_ablation", "Ours (FF) 0.5", LIN3[2]),
-    ),
+    VGGT_CELLS,
 )
 PI3_LIN = Fit(
     "paper",
     "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % "
     + WORLD_14
-    + STALE.format(r="0.17 / 0.12 / 0.10"),
+    + KEPT.format(r="0.17 / 0.12 / 0.10"),
     "room1 (the sample)",
     CAL,
-    (
-        ("tab:pi3_ablation", "Pts. 100", LIN3[0]),
-        ("tab:pi3_ablation", "Pts. 100", LIN3[1]),
-        ("tab:pi3_ablation", "Pts. 100", LIN3[2]),
-        ("tab:model_ablation_linear", "Ours (pi3)", "Average"),
-    ),
+    PI3_CELLS,
+)
+WORLD_26 = (
+    "in issue 26's world (TUM-VI residual biases of basalt's calibration), the per-frame "
+    "pose and focal errors held at their issue 14 values; the drift's form is assumed (an "
+    "error the IMU cannot tell from a bias), its size fitted"
+)
+VGGT_DRIFT = Fit(
+    "paper",
+    "the paper's TUM-VI linear-stage averages of VGGT (2.97 deg / 0.39 m/s / 42.5 %) "
+    "within +/-30 % " + WORLD_26 + " (measured 1.00 / 1.11 / 0.84 of the paper, FF success "
+    "93.2 % against the paper's 94.7 %, not tuned)",
+    "room1 (the sample)",
+    CAL,
+    VGGT_CELLS,
+)
+PI3_DRIFT = Fit(
+    "paper",
+    "the paper's pi3 linear-stage rows (1.80 deg / 0.27 m/s / 26.8 %) within +/-30 % "
+    + WORLD_26
+    + " (measured 1.21 / 1.13 / 0.91 of the paper, FF success 94.9 % against the paper's "
+    "92.0 %, not tuned)",
+    "room1 (the sample)",
+    CAL,
+    PI3_CELLS,
 )
 FOCAL = Fit(
     "paper",
@@ -129,6 +156,15 @@ def _defaults() -> list[Entry]:
               "the camera head's own per-frame rotation error (LC's poses)", (0.0, 1.0)),
         Entry("emulator.head_trans_rel", "*", 0.0, "", A, none,
               "the camera head's translation error / mean scene depth", (0.0, 0.01)),
+        Entry("emulator.drift_rot_deg", "*", 0.0, "deg", A, none,
+              "std of the map's rotation drift at the window's end (gyro-bias-like)",
+              (0.0, 3.0)),
+        Entry("emulator.drift_lin_rel", "*", 0.0, "", A, none,
+              "std of the map's constant-velocity position drift at the window's end / mean "
+              "depth", (0.0, 0.05)),
+        Entry("emulator.drift_quad_rel", "*", 0.0, "", A, none,
+              "std of the map's constant-acceleration position drift at the window's end / "
+              "mean depth (accelerometer-bias-like)", (0.0, 0.05)),
         Entry("emulator.noise_floor_margin", "*", 1.5, "", A,
               "sensor noise must not read as texture: 1.5 x its mean Sobel response",
               "texture measure loses this x the noise's response", (1.0, 3.0)),
@@ -232,6 +268,15 @@ def _profiles() -> list[Entry]:
                 sky_moves,
             ),
         ]
+    for p, fit, rot, quad in (("vggt", VGGT_DRIFT, 0.65, 0.01), ("pi3", PI3_DRIFT, 0.4, 0.0044)):
+        mv = Moves(methods=MODEL_METHODS, models=(p,))
+        out += [
+            Entry("emulator.drift_rot_deg", p, rot, "deg", F, CAL,
+                  "the map's rotation drift at the window's end", (0.0, 3.0), fit, mv),
+            Entry("emulator.drift_quad_rel", p, quad, "", F, CAL,
+                  "the map's acceleration drift at the window's end / mean depth", (0.0, 0.05),
+                  fit, mv),
+        ]  # fmt: skip
     out += [
         Entry("emulator.intrinsics", "vggt", False, "", A, "VGGT takes no intrinsics",
               "the model is given the intrinsics"),
