@@ -82,7 +82,8 @@ FOCAL = Fit(
 BLUR = Fit(
     "paper",
     "FF's success rate on TUM-VI (paper 94.7 % vggt, 92.0 % pi3): the largest gain "
-    "tried keeping vggt within 10 points (0, 0.25, 0.5, 1.0) " + WORLD_14,
+    "tried keeping vggt within 10 points (0, 0.25, 0.5, 1.0) " + WORLD_14 + "; not "
+    "re-measured in issue 26's world (sourced biases, the drift_* errors)",
     "twin_room1 (image formation on)",
     CAL + " --seq twin_room1",
     (
