@@ -163,7 +163,7 @@ class CameraFrames:
 
     def load_images(self, indices) -> list[np.ndarray]:
         """Images of several frames; the ones not cached are decoded on parallel threads
-        (OpenCV's PNG decoder releases the GIL: ~3 ms per 512x512 frame, five per window)."""
+        (OpenCV's PNG decoder releases the GIL)."""
         paths = [self.image_paths[int(i)] for i in indices]
         missing = list(dict.fromkeys(p for p in paths if p not in self._images))
         sizes = [self.image_size] * len(missing)

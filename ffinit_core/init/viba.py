@@ -95,8 +95,7 @@ def _zero_biases(n_kf: int) -> gtsam.Values:
 
 def _bias_values(n_kf: int, bias: np.ndarray) -> gtsam.Values:
     """B(0..N-1) = bias ([b_a, b_g]) as Values: the zero template retracted by bias, which
-    is exact (0 + b) and avoids Values.insert's slow overload resolution for ConstantBias
-    (~40 us each)."""
+    is exact (0 + b) and avoids Values.insert's slow overload resolution for ConstantBias."""
     delta = gtsam.VectorValues()
     for i in range(n_kf):
         delta.insert(B(i), bias)
@@ -238,8 +237,8 @@ def solve_lm(
     params.setAbsoluteErrorTol(1e-9)
     params.setMaxIterations(config.refine.lm_max_iterations)
     # Damping scaled by the Hessian diagonal: the scales, velocities and biases differ by
-    # orders of magnitude in curvature (measured: fewer rejected steps, 7-11 ms instead of
-    # 6-18 ms on the room1 sample windows).
+    # orders of magnitude in curvature (fewer rejected LM steps on the room1 windows:
+    # benchmarks/bench_refine.py).
     params.setDiagonalDamping(True)
     if on_iteration is not None:
         params.iterationHook = lm_iteration_hook(on_iteration)

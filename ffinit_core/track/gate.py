@@ -13,7 +13,7 @@ A = ∂π/∂(δθ, δp) of the IMU pose (gtsam's Pose3 tangent: R Exp(δθ), p 
 inverse of the information its accepted observations gave it). Differences from OpenVINS:
 cross-covariances between the pose and the landmark are left out, and Σ_T comes from
 ``GateCovariance`` below, not from the smoother (iSAM2's marginal of the newest state costs
-11-16 ms a keyframe here, the whole update ~10 ms).
+more than the whole update of a keyframe: benchmarks/bench_track.py, docs/tracking.md).
 
 ``GateCovariance`` carries the newest keyframe state's covariance as a filter would: it
 starts at the tracker's prior, is propagated through every IMU factor (its Jacobian by
