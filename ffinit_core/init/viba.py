@@ -237,8 +237,7 @@ def solve_lm(
     params.setAbsoluteErrorTol(1e-9)
     params.setMaxIterations(config.refine.lm_max_iterations)
     # Damping scaled by the Hessian diagonal: the scales, velocities and biases differ by
-    # orders of magnitude in curvature (fewer rejected LM steps on the room1 windows:
-    # benchmarks/bench_refine.py).
+    # orders of magnitude in curvature, so one damping factor for all rejects many steps.
     params.setDiagonalDamping(True)
     if on_iteration is not None:
         params.iterationHook = lm_iteration_hook(on_iteration)
