@@ -173,12 +173,14 @@ def test_a_blurred_frame_gets_a_larger_pose_error_than_the_same_frame_sharp(v103
     """The same 1 s of EuRoC V1_03 (fast motion) rendered with and without blur; the same
     emulator seed, so the same random draws: each frame's rotation error grows from
     pose_rot_deg to hypot(pose_rot_deg, gain * (rotation during the exposure) / sqrt(12)).
-    The map errors along the rays are switched off to read the pose error alone."""
+    The map errors along the rays and the window's drift are switched off to read the
+    per-frame pose error alone."""
     blur, sharp = v103["blur"], v103["sharp"]
     grid = model_grid_for(blur)
     idx = [2, 5, 8, 11, 14]
     t = blur.frames.t_ns[idx]
-    only_pose = {"depth_smooth": 0.0, "depth_noise": 0.0, "focal_err": 0.0}
+    only_pose = {"depth_smooth": 0.0, "depth_noise": 0.0, "focal_err": 0.0,
+                 "drift_rot_deg": 0.0, "drift_quad_rel": 0.0}  # fmt: skip
     errs = {}
     for name, seq in (("blur", blur), ("sharp", sharp)):
         images = np.stack([grid.remap(seq.frames.load_image(i), seq.calib.camera) for i in idx])
@@ -206,7 +208,8 @@ def test_blur_raises_the_depth_error_by_the_profile_factor(v103):
     idx = [4, 9]
     t = blur.frames.t_ns[idx]
     only_noise = {"depth_smooth": 0.0, "pose_rot_deg": 0.0, "pose_trans_rel": 0.0,
-                  "focal_err": 0.0, "blur_pose_gain": 0.0}  # fmt: skip
+                  "focal_err": 0.0, "blur_pose_gain": 0.0, "drift_rot_deg": 0.0,
+                  "drift_quad_rel": 0.0}  # fmt: skip
     # camera centres of the keyframes in C0 (metric), from the ground truth
     R_G_I, p_G_I = blur.gt.rotation(t).as_matrix(), blur.gt.position(t)
     R_G_C, p_G_C = R_G_I @ blur.calib.R_I_C, p_G_I + R_G_I @ blur.calib.p_I_C
