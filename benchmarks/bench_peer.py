@@ -2,7 +2,7 @@
 twin: the attempt, and Dong-Si stage by stage.
 
     python benchmarks/bench_peer.py [--seq twin_V1_02] [--stretches 4] [--stretch 0.5]
-           [--rounds 2] [--repeat 2] [--clock cpu|wall]
+           [--rounds 2] [--repeat 2] [--clock cpu|wall] [--ff-bias zero|truth]
            [--peer /tmp/peer_openvins_build/build_peer/ovinit_asl]
 
 The peer is the unmodified OpenVINS dynamic initializer (``ovinit_asl``, README in
@@ -36,6 +36,9 @@ Ours, in this process, each attempt run once untimed first, then timed --repeat 
 
 * FF at its defaults (0.5 s window), the model's prediction cached: the attempt without the
   prediction (``total - prediction``). Target (issue 28): <= 0.10x the peer's attempt.
+  ``--ff-bias truth`` linearizes FF at the twin's true IMU biases (the ``bias`` option):
+  with the real V1_02 biases the zero-bias linear solve fails RANSAC in most 0.5 s windows,
+  and a failed attempt skips the refinement (the ratio needs windows where both succeed).
 * Dong-Si at 2 s, like for like with the peer's stages: ``tracking per frame`` = the
   continuous tracker over the window's frames (``track_frames``, with ``cpu`` plus the
   frames' decoding) / frames; ``linear system`` = the preintegration at the chosen pose times +
@@ -57,6 +60,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -151,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
     ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
+    ap.add_argument("--ff-bias", choices=("zero", "truth"), default="zero",
+                    help="FF's IMU bias linearization point (truth: where the twin's real "
+                         "biases make the zero-bias linear solve fail, FF's whole attempt "
+                         "is still timed)")  # fmt: skip
     args = ap.parse_args(argv)
     if not (args.peer.is_file() and os.access(args.peer, os.X_OK)):
         print(f"bench_peer: skipped, the OpenVINS peer is not built ({args.peer}; "
@@ -177,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     seq = load_sequence(asl)
     t_frames = np.asarray(seq.frames.t_ns, dtype=np.int64)
     cfg_ff = InitConfig.for_dataset(seq.dataset, method="ff", model="vggt")
+    cfg_ff = cfg_ff.replace(bias=args.ff_bias)
     cfg_ds = InitConfig.for_dataset(seq.dataset, method="dongsi").replace(window=2.0)
     lead_ns = int((cfg_ds.window.window_s + PEER_LEAD_S) * 1e9)
     starts = np.linspace(seq.t0_ns + lead_ns, int(t_frames[-1]) - int((args.stretch + 0.5) * 1e9),
@@ -286,7 +295,8 @@ def _report(args, times, peer, peer_k, peer_track, ours, load) -> None:
             return statistics.median(vals) if vals else None
 
         ok = [t for t in times if peer[name].get(t) and all(ln["success"] for ln in peer[name][t])]
-        reasons = Counter(ln["reason"].split(":")[-1].strip()[:60] for t in times
+        reasons = Counter(re.sub(r"[-+0-9.e]{3,}", "#", ln["reason"].split(":")[-1]).strip()[:60]
+                          for t in times
                           for ln in peer[name].get(t, []) if not ln["success"])  # fmt: skip
         print(
             f"\npeer '{name}' ({' '.join(PEER_CONFIGS[name]) or 'EuRoC config'}): "
@@ -302,6 +312,9 @@ def _report(args, times, peer, peer_k, peer_track, ours, load) -> None:
                 f"  FF attempt - prediction {a:8.2f}  vs peer attempt {b:8.2f}:  ratio "
                 f"{a / b:.3f} (target <= {TARGET_FF:.2f}: {verdict}; {len(ff)} windows)"
             )
+        else:
+            print("  FF attempt - prediction: no window where both succeed (FF bias "
+                  f"{args.ff_bias}; see the successes below)")  # fmt: skip
         print(f"  {'Dong-Si at 2 s, stage':<22}{'ours':>10}{'peer':>10}{'ours/peer':>11}")
         for label, key, fn, like in STAGES:
             if fn is None:  # tracking: the peer's per-frame number
