@@ -3,6 +3,7 @@
     ffinit-eval --seq room1 --methods ff,sc,dongsi --model vggt --out results/room1
     ffinit-eval --seq room1 --methods ff --out results/init-only --no-track
     ffinit-eval --seq room1 --methods ff --out results/K --sweep K=25,50,100,200
+    ffinit-eval --seq room1 --methods ff,dongsi --out results/tex --world texture.contrast=10,45
     ffinit-eval --seq room1 --methods ff,sc --out results/r1 --engine ray --ray-address auto
     ffinit-eval --seq lowtex --methods ff,sc --out results/lowtex --explain --jobs 2
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +63,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=v1,v2",
         help=f"sweep an option ({', '.join(sweepable())}); repeatable",
+    )
+    p.add_argument(
+        "--world",
+        action="append",
+        default=[],
+        metavar="NAME=v1,v2",
+        help="sweep a world parameter of the calibration registry (texture.contrast, "
+        "imu.gyro_noise, ...; a vector's norm): each simulated --seq re-rendered per level "
+        "(cached in OUT/world_NAME/); repeatable",
     )
     p.add_argument("--cache", type=Path, default=None, help="prediction cache folder")
     p.add_argument("--data-root", type=Path, default=None, help="folder of real sequences")
@@ -248,9 +259,11 @@ def _explain(out: Path, attempts: list, methods: list[str], source: Any, args: A
 def run(args: argparse.Namespace) -> int:
     from ffinit_core.eval.source import PipelineSource
     from ffinit_core.eval.sweep import parse_sweep, sweep_label, write_sweep_outputs
+    from ffinit_core.eval.world_sweep import parse_world, plan_world
 
     methods = parse_methods(args.methods)
     sweeps = [parse_sweep(s) for s in args.sweep]
+    worlds = [parse_world(s) for s in args.world]
     overrides = option_overrides(args)
     if args.config is not None:
         overrides = {**read_config_file(args.config), **overrides}
@@ -262,6 +275,8 @@ def run(args: argparse.Namespace) -> int:
         cache_dir=None if args.cache is None else str(args.cache),
     )
     seqs = [source.register(s) for s in args.seq]
+    # every world level checked against each sequence's rig and scene before any work
+    world_plans = [plan_world(args.out, name, values, args.seq) for name, values in worlds]
     for label in seqs:
         source.sequence(label)  # a bad --seq is reported before any work
     out: Path = args.out
@@ -282,9 +297,20 @@ def run(args: argparse.Namespace) -> int:
         recorder.keyframes = source.config(seqs[0], methods[0]).window.keyframes
     try:
         with engine:
-            if not sweeps:
+            if not sweeps and not worlds:
                 _evaluate(out, seqs, methods, source, args, recorder, engine)
                 print((out / "summary.md").read_text())
+            for plan in world_plans:
+                results = {}
+                for v in plan.values:
+                    paths = plan.render(v, progress=not args.no_progress)
+                    sub = replace(source, seqs=dict(paths))
+                    label = sweep_label(plan.name, v)
+                    results[v] = _evaluate(plan.folder / label, list(paths), methods, sub,
+                                           args, recorder, engine, sweep=label)  # fmt: skip
+                md, _ = write_sweep_outputs(plan.folder, plan.name, plan.values, results,
+                                            methods)  # fmt: skip
+                print(md.read_text())
             for param, values in sweeps:
                 results = {}
                 for v in values:

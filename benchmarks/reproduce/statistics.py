@@ -108,3 +108,37 @@ def failure_digest(atts: list[Any], segs: list[Any], top: int = 3, example: bool
     if bad:
         text += "; tracking: " + ", ".join(f"{k} ×{v}" for k, v in sorted(bad.items()))
     return text
+
+
+
+def bootstrap_interval(
+    values: Any, level: float = 0.9, n_boot: int = 2000, seed: int = 0
+) -> tuple[float, float] | None:
+    """Percentile bootstrap interval of the mean of ``values`` over the rows (NaN rows are
+    resampled but left out of a replicate's mean: "the mean over the initialized
+    segments"): rows drawn with replacement ``n_boot`` times, a replicate without a finite
+    row left out; (lower, upper) at ``level`` (0.9: the 5th and 95th percentiles), or None
+    with no finite replicate."""
+    reps = bootstrap_means(values, n_boot, seed)
+    reps = reps[np.isfinite(reps)]
+    if reps.size == 0:
+        return None
+    a = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(reps, [a, 100.0 - a])
+    return float(lo), float(hi)
+
+
+def bootstrap_means(values: Any, n_boot: int = 2000, seed: int = 0,
+                    idx: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """The means (NaN rows left out; NaN where a replicate has no finite row) of ``n_boot``
+    resamplings of values' rows, or of the given index rows ``idx`` [n_boot, n]."""
+    v = np.asarray(values, dtype=float).ravel()
+    if v.size == 0:
+        return np.full(n_boot if idx is None else len(idx), np.nan)
+    if idx is None:
+        idx = np.random.default_rng(seed).integers(0, v.size, size=(n_boot, v.size))
+    x = v[idx]
+    ok = np.isfinite(x)
+    n = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.where(ok, x, 0.0).sum(axis=1) / n, np.nan)

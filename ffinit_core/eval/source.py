@@ -9,6 +9,7 @@ session's prediction memo and are each charged the prediction's compute time.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,7 +21,21 @@ from ffinit_core.errors import ConfigError
 from ffinit_core.eval.protocol import Attempt
 from ffinit_core.options import InitConfig, resolve_config
 
-_SESSIONS: dict[tuple, Any] = {}
+#: The process's open sessions and sensor data, the most recently used last: bounded, so a
+#: worker serving a long sweep over many sequences (a world sweep's variants) does not grow.
+_SESSIONS: OrderedDict[tuple, Any] = OrderedDict()
+MAX_SESSIONS = 16
+
+
+def _cached(key: tuple, make: Any) -> Any:
+    """_SESSIONS[key], made by make() when absent; the least recently used dropped."""
+    if key in _SESSIONS:
+        _SESSIONS.move_to_end(key)
+    else:
+        _SESSIONS[key] = make()
+        while len(_SESSIONS) > MAX_SESSIONS:
+            _SESSIONS.popitem(last=False)
+    return _SESSIONS[key]
 
 
 def seq_label(seq: str) -> str:
@@ -76,13 +91,13 @@ class PipelineSource:
         """The process's session on ``label`` (opened once; options come per attempt)."""
         cache = self.prediction_cache(label)
         key = (self.seqs.get(label, label), self.data_root, cache)
-        if key not in _SESSIONS:
+
+        def make() -> Any:
             from ffinit_core.session import open_session
 
-            _SESSIONS[key] = open_session(
-                key[0], self.data_root, cache_dir=cache, charge_memo_hits=True
-            )
-        return _SESSIONS[key]
+            return open_session(key[0], self.data_root, cache_dir=cache, charge_memo_hits=True)
+
+        return _cached(key, make)
 
     def sequence(self, label: str) -> Any:
         return self.session(label).sequence
@@ -120,9 +135,7 @@ class PipelineSource:
         sequence = self.sequence(label)
         cfg = self.config(label, method)
         key = ("sensor", self.seqs.get(label, label), self.data_root, self.cache_dir)
-        if key not in _SESSIONS:
-            _SESSIONS[key] = sensor_data(sequence, gravity=cfg.gravity)
-        data = _SESSIONS[key]
+        data = _cached(key, lambda: sensor_data(sequence, gravity=cfg.gravity))
 
         def track(result: Any, t_end_ns: int) -> Any:
             return track_initialization(sequence, start_from_result(result), t_end_ns, cfg, data)

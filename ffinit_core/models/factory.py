@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ffinit_core.errors import ConfigError
-from ffinit_core.models.profiles import PROFILES
+from ffinit_core.models.profiles import PROFILES, split_scale
 
 #: Names make_model accepts without a cache folder.
 EMULATOR_PROFILES: tuple[str, ...] = tuple(PROFILES)
@@ -29,21 +29,22 @@ def make_model(
     cache_frames: the emulator's true frames kept (None: its default, 64)."""
     frames = {} if cache_frames is None else {"cache_frames": int(cache_frames)}
     profile = name.removeprefix("emulator:")
+    emulated = split_scale(profile)[0] in PROFILES  # vggt, or vggt@1.5: its errors scaled
     if cache_dir is not None:
         from ffinit_core.models.cache import CachedModel
 
-        if name.startswith("emulator:") and profile in PROFILES:
+        if name.startswith("emulator:") and emulated:
             from ffinit_core.models.emulator import Emulator
 
             inner = Emulator(sequence, profile, seed=seed, **frames)
             return CachedModel(inner, cache_dir, inner.name, variant=inner.cache_variant())
         return CachedModel(None, cache_dir, name)
-    if profile not in PROFILES:
+    if not emulated:
         raise ConfigError(
             "model",
             name,
-            f"an emulator profile ({', '.join(EMULATOR_PROFILES)}) or a real model name "
-            "together with --cache DIR",
+            f"an emulator profile ({', '.join(EMULATOR_PROFILES)}, or <profile>@<error scale>) "
+            "or a real model name together with --cache DIR",
         )
     from ffinit_core.models.emulator import Emulator
 

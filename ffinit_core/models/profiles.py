@@ -120,6 +120,37 @@ def _profile(name: str) -> EmulatorProfile:
 PROFILES: dict[str, EmulatorProfile] = {name: _profile(name) for name in REGISTRY_PROFILES}
 
 
+#: The fields that are error magnitudes (stds, gains on an error): what an error scale
+#: multiplies (``scaled``); switches, thresholds, confidences and rates are left as they are.
+ERROR_FIELDS = (
+    "pose_rot_deg", "pose_trans_rel", "depth_smooth", "depth_noise", "focal_err",
+    "blur_pose_gain", "head_rot_deg", "head_trans_rel",
+)  # fmt: skip
+#: ``<profile>@<scale>``: the profile with its error magnitudes times scale (model quality).
+SCALE_SEP = "@"
+
+
+def scaled(profile: EmulatorProfile, factor: float) -> EmulatorProfile:
+    """The profile with every error magnitude (ERROR_FIELDS) times factor, named
+    ``<name>@<factor>``: a better (factor < 1) or worse model of the same kind."""
+    if isinstance(factor, bool) or not isinstance(factor, int | float) or not 0 <= factor <= 10:
+        raise ConfigError("model error scale", factor, "a number in 0..10 (1: the profile)")
+    changes = {f: getattr(profile, f) * float(factor) for f in ERROR_FIELDS}
+    return dataclasses.replace(profile, name=f"{profile.name}{SCALE_SEP}{factor:g}", **changes)
+
+
+def split_scale(name: str) -> tuple[str, float | None]:
+    """``"vggt@1.5"`` -> ("vggt", 1.5); ``"vggt"`` -> ("vggt", None); ConfigError for a
+    scale that is not a number."""
+    base, sep, text = name.partition(SCALE_SEP)
+    if not sep:
+        return name, None
+    try:
+        return base, float(text)
+    except ValueError:
+        raise ConfigError("model", name, "<profile>@<error scale>, e.g. vggt@1.5") from None
+
+
 def resolve_profile(
     profile: str | EmulatorProfile, overrides: dict[str, Any] | str | Path | None = None
 ) -> EmulatorProfile:
@@ -127,10 +158,10 @@ def resolve_profile(
     if isinstance(profile, EmulatorProfile):
         base = profile
     else:
-        name = profile.removeprefix("emulator:")
+        name, factor = split_scale(profile.removeprefix("emulator:"))
         if name not in PROFILES:
             raise ConfigError("model", profile, f"an emulator profile: {', '.join(PROFILES)}")
-        base = PROFILES[name]
+        base = PROFILES[name] if factor is None else scaled(PROFILES[name], factor)
     if isinstance(overrides, (str, Path)):
         path = Path(overrides)
         try:

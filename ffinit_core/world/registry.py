@@ -30,6 +30,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ffinit_core.errors import ConfigError
 
 PROVENANCES = ("measured", "sourced", "fitted", "assumed")
@@ -209,6 +211,33 @@ class Registry:
         areas = None if areas is None else set(areas)
         return [e for e in self.entries
                 if e.range is not None and (areas is None or e.area in areas)]  # fmt: skip
+
+    def level_value(self, name: str, level: float, context: Mapping[str, str]) -> Any:
+        """The value a sweep gives name at ``level`` in context: the level itself (an
+        integer parameter's rounded), or for a vector the default's direction at that norm
+        (a zero default: equal components). ConfigError naming the parameter when it has no
+        plausible range there or the level lies outside it."""
+        scope = self.scope_of(name, context)
+        e = self.entry(name, scope)
+        if e.range is None:
+            names = ", ".join(dict.fromkeys(x.name for x in self.sweepable(SIM_AREAS)))
+            raise ConfigError(name, level, f"a sweepable world parameter: {names}")
+        lo, hi = e.range
+        what = "norm " if isinstance(e.value, tuple) else ""
+        if isinstance(level, bool) or not isinstance(level, int | float) or not (
+            lo <= level <= hi
+        ):
+            raise ConfigError(name, level, f"a {what}value in its plausible range {lo:g}..{hi:g}"
+                              f"{' ' + e.unit if e.unit else ''} ({e.scope} entry of the "
+                              "registry)")  # fmt: skip
+        if isinstance(e.value, tuple):
+            v = np.asarray(e.value, dtype=float)
+            n = float(np.linalg.norm(v))
+            d = v / n if n > 0 else np.ones_like(v) / np.sqrt(v.size)
+            return tuple(float(x) for x in d * float(level))
+        if isinstance(e.value, int) and not isinstance(e.value, bool):
+            return int(round(level))
+        return float(level)
 
     def fitted(self, kind: str | None = None) -> list[Entry]:
         """The fitted entries (of one Fit.kind: "paper" or "real")."""
