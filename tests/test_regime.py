@@ -91,12 +91,17 @@ def test_a_vector_level_is_the_default_direction_at_that_norm():
 
 
 def test_a_scaled_profile_multiplies_exactly_its_error_magnitudes():
-    from ffinit_core.models.profiles import ERROR_FIELDS, PROFILES, resolve_profile
+    from ffinit_core.models.profiles import PROFILES, resolve_profile
 
+    # the error magnitudes of EmulatorProfile's doc (stds of pose, depth, focal and camera
+    # head errors, and the blur's gain on the pose error); confidences, thresholds, rates
+    # and switches are not errors of the model's geometry
+    errors = {"pose_rot_deg", "pose_trans_rel", "depth_smooth", "depth_noise", "focal_err",
+              "blur_pose_gain", "head_rot_deg", "head_trans_rel"}  # fmt: skip
     base, got = PROFILES["vggt"], resolve_profile("emulator:vggt@2")
     assert got.name == "vggt@2"
     for f, v in base.to_dict().items():
-        if f in ERROR_FIELDS:
+        if f in errors:
             assert getattr(got, f) == 2 * v, f
         elif f != "name":
             assert getattr(got, f) == v, f
@@ -167,8 +172,8 @@ def test_the_document_holds_the_success_rates_counted_by_hand():
     doc = _mod("regime.document")
     text = doc.document(_two_level_map())
     # SR_init (untracked): FF 100 % -> 0 %, Dong-Si 50 % -> 100 %; the default (1) unmarked
-    assert "| 0.5 | 100 [100, 100] / 0.50 | 50 [0, 100] / 0.50 |" in text
-    assert "| 2 | 0 [0, 0] / – | 100 [100, 100] / 0.50 |" in text
+    assert "| 0.5 | – | 100 [100, 100] / 0.50 | 50 [0, 100] / 0.50 |" in text
+    assert "| 2 | – | 0 [0, 0] / – | 100 [100, 100] / 0.50 |" in text
     # FF's advantage +50 at 0.5, -100 at 2: zero at 0.5 + 1.5 * 50 / 150 = 1.0
     assert "crossover (SR_init (%), FF vs the best baseline): at 1, 90 % interval [1, " in text
     # the reading: the paper's Dong-Si mean over room1-3 is (8.39 + 4.99 + 3.56) / 3
@@ -215,5 +220,6 @@ def test_a_tiny_map_writes_the_table_of_its_own_segments(tmp_path):
               for m in ("ff", "dongsi")}  # fmt: skip
         row = next(line for line in text.splitlines() if line.startswith(f"| {level} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert [float(c.split()[0]) for c in cells[1:]] == [sr["ff"], sr["dongsi"]]
+        assert [float(c.split()[0]) for c in cells[2:]] == [sr["ff"], sr["dongsi"]]
+        assert float(cells[1]) > 0  # the texture supply measured on the rendered piece
     assert (tmp_path / "figures" / "regime_model.png").is_file()

@@ -33,6 +33,7 @@ from regime.plan import (
     parse_params,
     piece,
     plan_points,
+    variant_stats,
 )
 from regime.plan import twin_groups as groups_of
 
@@ -156,18 +157,22 @@ class Writer:
             write_text_atomic(self.args.doc, document(data, figs))
 
     def data(self) -> MapData:
-        segs = {}
+        segs, images = {}, {}
+        pieces = self.args.work / "pieces"
         for (label, g), gr in self.runs.items():
             r = self.res.get(gr.run.name)
             if r is not None:
                 segs[(label, g)] = {m: r.select(m) for m in gr.run.methods}
+                got = [variant_stats(v.folder(pieces)) for v in gr.variants]
+                if got and all(got):
+                    images[(label, g)] = {k: sum(x[k] for x in got) / len(got) for k in got[0]}
         methods = next(iter(self.runs.values())).run.methods
         self.info.update(
             date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),  # noqa: UP017
             wall_s=time.perf_counter() - self.info["t0"], load=_load(),
             done=sum(1 for k in self.runs if k in segs), planned=len(self.runs),
         )  # fmt: skip
-        return MapData(self.points, self.groups, methods, segs, self.info)
+        return MapData(self.points, self.groups, methods, segs, self.info, images)
 
 
 def _load() -> str:
@@ -187,6 +192,8 @@ def compute_todo(todo: list[GroupRun], ws: Workspace, args, out: Writer) -> None
         try:
             paths = {v.twin: str(render_variant(v.spec(), v.folder(pieces), not args.no_progress))
                      for v in gr.variants}  # fmt: skip
+            for v in gr.variants:
+                variant_stats(v.folder(pieces))  # measured while the frames exist
             print(f"[regime] {name}: {len(paths)} twins ready in {time.perf_counter() - t0:.0f}"
                   " s", flush=True)  # fmt: skip
             got = compute(ws, gr.run, paths, engine, not args.no_progress, script="regime_map.py")

@@ -44,6 +44,8 @@ class MapData:
     methods: tuple[str, ...]
     segs: dict[tuple[str, str], dict[str, list[Any]]]  # (point label, group) -> method -> rows
     info: dict = field(default_factory=dict)
+    #: (point label, group) -> the twins' measured texture supply (plan.texture_supply)
+    images: dict[tuple[str, str], dict[str, float]] = field(default_factory=dict)
 
     def at(self, point: Point, group: str) -> dict[str, list[Any]] | None:
         return self.segs.get((point.label, group))
@@ -99,8 +101,10 @@ def sweep_section(data: MapData, key: str, figure: str | None) -> tuple[list[str
     sw = SWEEP_BY_KEY[key]
     pts = _sweep_points(data, key)
     lines = [f"### {key}: {sw.title}", "", f"`{sw.name}` ({sw.unit}); ★ the group's measured "
-             "default (registry)." + (" Exposure fixed, light set to keep the grey levels "
-                                      "(levels.py)." if sw.fixed_exposure else ""), ""]
+             "default (registry); corners / cell: the texture supply measured on the rendered "
+             "twins (FAST-20 corners per cell of a 5 x 5 grid, image_statistics.py's measure)."
+             + (" Exposure fixed, light set to keep the grey levels (levels.py)."
+                if sw.fixed_exposure else ""), ""]
     if figure:
         lines += [f"![{key}]({figure})", ""]
     rows = []
@@ -110,12 +114,14 @@ def sweep_section(data: MapData, key: str, figure: str | None) -> tuple[list[str
         if not have:
             continue
         metric = success_metric({m: s for _, b in have for m, s in b.items()})
-        head = "| level | " + " | ".join(method_label(m) for m in data.methods) + " |"
+        head = ("| level | corners / cell | " + " | ".join(method_label(m) for m in data.methods)
+                + " |")  # fmt: skip
         lines += [f"**{GROUP_TITLE[g]}** ({', '.join(data.groups[g])}): "
                   f"{METRICS[metric][2]} [90 % interval] / T_tot (s)", "", head,
-                  "|---|" + "---|" * len(data.methods)]  # fmt: skip
+                  "|---|---|" + "---|" * len(data.methods)]  # fmt: skip
         for p, b in have:
-            cells = []
+            im = data.images.get((p.label, g))
+            cells = ["–" if im is None else f"{im['corners_per_cell']:.0f}"]
             for m in data.methods:
                 s = b.get(m, [])
                 cells.append(f"{_fmt_cell(cell(s, metric), '.0f')} / "

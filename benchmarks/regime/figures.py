@@ -59,6 +59,8 @@ def sweep_figure(data: MapData, key: str, path: Path) -> Path | None:
                 ax.axvline(c, color="grey", ls="--", lw=1)
             if sw.log and np.all(x > 0):
                 ax.set_xscale("log")
+                ax.minorticks_off()
+            ax.set_xticks(x, [f"{v:g}" for v in x])
             ax.set_ylabel(METRICS[met][2])
             ax.set_xlabel(f"{sw.name} ({sw.unit})")
             if i == 0:

@@ -155,3 +155,43 @@ def _registry_world(rig: str) -> str:
     from ffinit_core.world import SIM_AREAS
 
     return _hash(REGISTRY.values(SIM_AREAS, {"rig": rig, "scene": "room"}))
+
+
+#: Frames of a variant whose corners are counted (its texture supply, as measured).
+STAT_FRAMES = 10
+
+
+def texture_supply(render: Path, frames: int = STAT_FRAMES) -> dict[str, float]:
+    """The tracker's texture supply in a rendered variant, measured as image_statistics.py
+    measures the real clip: FAST-20 corners per cell of its 5 x 5 grid (median over the
+    first frames) and the fraction of sparse cells (< 10 corners); the mean grey level."""
+    import numpy as np
+    from image_statistics import GRID, corners, sparse_fraction
+
+    from ffinit_core.io.asl import read_sequence
+
+    seq = read_sequence(render)
+    n = min(frames, len(seq.frames))
+    images = [seq.frames.load_image(i) for i in range(n)]
+    pts = [corners(im) for im in images]
+    h, w = images[0].shape[:2]
+    return {"corners_per_cell": float(np.median([p.shape[0] for p in pts])) / GRID**2,
+            "sparse_cells": float(np.mean([sparse_fraction(p, w, h) for p in pts])),
+            "mean_grey": float(np.mean([im.mean() for im in images]))}  # fmt: skip
+
+
+def variant_stats(folder: Path) -> dict[str, float] | None:
+    """The variant's texture supply (folder/image_stats.json, measured once while its
+    frames exist; None when they are gone and it was never measured)."""
+    import json
+
+    from ffinit_core.io.atomic import write_text_atomic
+
+    path = folder / "image_stats.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    if not (folder / "render" / "mav0").is_dir():
+        return None
+    got = texture_supply(folder / "render")
+    write_text_atomic(path, json.dumps(got) + "\n")
+    return got
