@@ -110,6 +110,39 @@ def test_a_scaled_profile_multiplies_exactly_its_error_magnitudes():
         resolve_profile("vggt@x")
 
 
+def test_a_scaled_emulator_draws_its_profiles_errors_times_the_scale(sim_seq):
+    """The maps' pose error of vggt@2 is exactly twice vggt's, frame by frame (the same
+    draws scaled: a rotation vector sigma * z), against the perfect profile's true poses."""
+    from scipy.spatial.transform import Rotation
+
+    from ffinit_core.camera import model_grid_for
+    from ffinit_core.init.window import select_window
+    from ffinit_core.models.emulator import Emulator
+    from ffinit_core.models.profiles import resolve_profile, scaled
+    from ffinit_core.options import InitConfig
+
+    seq = sim_seq(duration_s=2.0)
+    win = select_window(seq, seq.t0_ns + 1_200_000_000, InitConfig())
+    grid = model_grid_for(seq)
+    # without the camera head's own error, meta R_C0_Ci are the poses the maps were built with
+    quiet = resolve_profile("vggt", {"head_rot_deg": 0.0, "head_trans_rel": 0.0})
+
+    def poses(profile):
+        return np.array(Emulator(seq, profile).predict(win.images, grid, win.t_ns)
+                        .meta["R_C0_Ci"])  # fmt: skip
+
+    truth = poses("perfect")
+
+    def angles(profile):
+        R = poses(profile)
+        return np.array([Rotation.from_matrix(R[i] @ truth[i].T).magnitude()
+                         for i in range(1, len(R))])  # fmt: skip
+
+    one, two = angles(quiet), angles(scaled(quiet, 2.0))
+    assert one.min() > 0
+    np.testing.assert_allclose(two, 2.0 * one, rtol=1e-6)
+
+
 def test_the_bootstrap_interval_of_a_proportion_is_the_binomials():
     from scipy.stats import binom
 

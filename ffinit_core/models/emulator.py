@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from ffinit_core.errors import DataError
 from ffinit_core.models.base import Prediction
-from ffinit_core.models.profiles import EmulatorProfile, resolve_profile
+from ffinit_core.models.profiles import SCALE_SEP, EmulatorProfile, resolve_profile
 from ffinit_core.world import REGISTRY
 
 
@@ -333,7 +333,10 @@ class Emulator:
 
     # --- helpers -------------------------------------------------------------------------
     def _seed_sequence(self, t_ns: np.ndarray) -> np.random.SeedSequence:
-        prof_hash = int(hashlib.sha1(self.profile.name.encode()).hexdigest()[:8], 16)
+        # a scaled profile (vggt@2) draws its profile's errors, times the scale: a sweep of
+        # the model's quality moves the same errors, not new ones
+        base = self.profile.name.split(SCALE_SEP, 1)[0]
+        prof_hash = int(hashlib.sha1(base.encode()).hexdigest()[:8], 16)
         return np.random.SeedSequence([self.seed, prof_hash, *[int(t) for t in t_ns]])
 
     def _frame_index(self, t_ns: int) -> int:
