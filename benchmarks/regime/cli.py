@@ -197,9 +197,9 @@ def compute_todo(todo: list[GroupRun], ws: Workspace, args, out: Writer) -> None
             print(f"[regime] {name}: {len(paths)} twins ready in {time.perf_counter() - t0:.0f}"
                   " s", flush=True)  # fmt: skip
             got = compute(ws, gr.run, paths, engine, not args.no_progress, script="regime_map.py")
-        except (FFInitError, OSError, ValueError, RuntimeError) as exc:
+        except Exception as exc:  # noqa: BLE001 - one run's crash never ends the map
             print(f"[regime] {name} FAILED: {type(exc).__name__}: {exc}", flush=True)
-            return  # one run's crash never ends the map
+            return
         if got is not None:
             out.add(name, got)
         print(f"[regime] {name}: {time.perf_counter() - t0:.0f} s", flush=True)

@@ -34,7 +34,8 @@ GROUP_RIG = {"tumvi": "tumvi", "euroc": "euroc"}
 #: The paper's linear tables and the columns of our twins.
 LINEAR = {"tumvi": ("tab:tumvi_linear", ("room1", "room2", "room3")),
           "euroc": ("tab:euroc_linear", ("V1_01", "V1_02", "V1_03"))}  # fmt: skip
-DETAIL = ("T_tot", "grav_lin", "grav_ref", "vel_lin", "vel_ref", "scale_lin", "scale_ref")
+DETAIL = ("sr_init", "sr", "T_tot", "grav_lin", "grav_ref", "vel_lin", "vel_ref", "scale_lin",
+          "scale_ref")  # fmt: skip
 
 
 @dataclass

@@ -143,7 +143,8 @@ def group_run(point: Point, group: str, twins: tuple[str, ...], segments: int,
     model = model_name(point.model_level())
     pc = piece(segments, offset)
     variants = tuple(Variant(t, world, pc) for t in twins)
-    name = f"{group}-{_hash([world, model, pc, twins, _registry_world(rig)])}"
+    key = [world, model, pc, twins, _registry_world(rig)] + (["tracked"] if track else [])
+    name = f"{group}-{_hash(key)}"
     run = Run(name, group, methods, model=model.removeprefix("emulator:"),
               segment_s=SEGMENT_S, track=track)  # fmt: skip
     return GroupRun(run, variants)
