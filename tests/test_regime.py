@@ -90,6 +90,27 @@ def test_a_vector_level_is_the_default_direction_at_that_norm():
         REGISTRY.level_value("image.noise", 1.0, ctx)  # a switch: no range
 
 
+def test_a_default_level_renders_the_default_world_and_exposure_keeps_the_brightness():
+    from ffinit_core.world import REGISTRY
+
+    lv = _mod("regime.levels")
+    noise = lv.SWEEP_BY_KEY["noise"]
+    assert REGISTRY.value("image.electrons_per_dn", {"rig": "euroc"}) == 80.0
+    assert lv.world_overrides(noise, 80.0, "euroc") == {}  # the default: no override
+    assert lv.world_overrides(noise, 160.0, "euroc") == {"image.electrons_per_dn": 160.0}
+    # fixed exposure T with light ref / T: the grey levels of the reference exposure
+    ref = REGISTRY.value("image.ref_exposure_ms", {"rig": "tumvi"})
+    got = lv.world_overrides(lv.SWEEP_BY_KEY["exposure"], 16.0, "tumvi")
+    assert got["image.exposure"] == "fixed" and got["image.exposure_ms"] == 16.0
+    assert got["image.light"] * 16.0 == pytest.approx(ref)
+    assert lv.model_name(1.0) == "emulator:vggt" and lv.model_name(2.0) == "emulator:vggt@2"
+    # every level of the table lies in the registry's plausible range on both rigs
+    for sw in lv.SWEEPS:
+        for level in sw.values():
+            for rig in ("tumvi", "euroc"):
+                lv.world_overrides(sw, level, rig)
+
+
 def test_a_scaled_profile_multiplies_exactly_its_error_magnitudes():
     from ffinit_core.models.profiles import PROFILES, resolve_profile
 

@@ -78,7 +78,7 @@ SWEEPS: tuple[Sweep, ...] = (
     Sweep("accel_bias", "accelerometer bias magnitude", "imu.accel_bias", "m/s²", (
               Level(7.8e-3, REG.format("tumvi") + ": BMI160 residual after basalt's "
                     "calibration"),
-              Level(0.074, REG.format("euroc") + ": ADIS16448 ground-truth bias of V1_01"),
+              Level(0.075, REG.format("euroc") + ": ADIS16448 ground-truth bias of V1_01"),
               Level(0.148, REG.format("d455") + ": BMI055 librealsense calibration "
                     "(#6030)"),
               Level(0.3, "assumed: the registry range's high end (an uncalibrated unit)"),
@@ -86,14 +86,16 @@ SWEEPS: tuple[Sweep, ...] = (
     Sweep("gyro_noise", "gyro noise density", "imu.gyro_noise", "rad/s/√Hz", (
               Level(1.03e-4, "D455 BMI055 Allan values, " + OV.format("rs_d455")),
               Level(1.6968e-4, "EuRoC ADIS16448 Kalibr values, " + OV.format("euroc_mav")),
-              Level(5.4167e-4, "T265 BMI055, " + OV.format("rs_t265")),
-              Level(1.0e-3, "KAIST VIO (inflated), " + OV.format("kaist_vio")),
+              Level(5.4167e-4, "T265 BMI055 Allan values x5 as VIO runs them (inflated), "
+                    + OV.format("rs_t265")),
+              Level(1.0e-3, "KAIST VIO as VIO runs it (inflated), " + OV.format("kaist_vio")),
           ), log=True),
     Sweep("accel_noise", "accelerometer noise density", "imu.accel_noise", "m/s²/√Hz", (
               Level(1.04e-3, "D455 BMI055 Allan values, " + OV.format("rs_d455")),
               Level(2.0e-3, "EuRoC ADIS16448 Kalibr values, " + OV.format("euroc_mav")),
               Level(2.8e-3, REG.format("tumvi") + ": BMI160 Kalibr values"),
-              Level(7.32e-3, "T265 BMI055, " + OV.format("rs_t265")),
+              Level(7.32e-3, "T265 BMI055 Allan values x5 as VIO runs them (inflated), "
+                    + OV.format("rs_t265")),
           ), log=True),
     Sweep("model", "model quality (emulator error scale; 1: the vggt profile)", "model", "×", (
               Level(0.5, "the pi3 profile's pose errors are ~0.5x vggt's (registry)"),
