@@ -275,9 +275,12 @@ def run(args: argparse.Namespace) -> int:
         cache_dir=None if args.cache is None else str(args.cache),
     )
     seqs = [source.register(s) for s in args.seq]
-    # every world level checked against each sequence's rig and scene before any work
+    if worlds and (sweeps or args.rrd):
+        raise ConfigError("world", args.world[0], "a run without --sweep and --rrd")
+    # every world level checked against each sequence's rig and scene before any work (the
+    # sequences are the specs to re-render: they need not be rendered themselves)
     world_plans = [plan_world(args.out, name, values, args.seq) for name, values in worlds]
-    for label in seqs:
+    for label in [] if worlds else seqs:
         source.sequence(label)  # a bad --seq is reported before any work
     out: Path = args.out
     if out.exists() and not out.is_dir():
