@@ -37,12 +37,14 @@ from regime.plan import (
 )
 from regime.plan import twin_groups as groups_of
 
-#: Measured costs on this 2-core machine (the smoke run, docs/regimes.md's header names its
-#: date and load): wall seconds to render one second of a twin piece, and per 10 s segment
-#: of one twin with every registered method, untracked and the tracking's extra.
-RENDER_S_PER_S = 3.0
-EVAL_S_PER_SEGMENT = 20.0
-TRACK_S_PER_SEGMENT = 8.0
+#: Measured costs (CPU seconds, = wall seconds of one idle core) on this 2-core machine, from
+#: the smoke runs of 2026-12-25 (issue 27's report): rendering one second of a twin piece
+#: (TUM-VI ~0.9, EuRoC ~1.5), and per 10 s segment of one twin with every registered method
+#: untracked, and the tracking's extra. The estimate divides by the jobs (at most the
+#: cores); a loaded machine is slower (4-6x with four other engineers' jobs that day).
+RENDER_S_PER_S = 1.2
+EVAL_S_PER_SEGMENT = 9.0
+TRACK_S_PER_SEGMENT = 13.0
 DOC_EVERY_S = 600.0
 
 
@@ -117,7 +119,8 @@ def estimate(todo: list[GroupRun], ws: Workspace, args: argparse.Namespace) -> t
     total = (r_s + e_s) / max(1, min(args.jobs, os.cpu_count() or 1))
     text = (f"{len(todo)} runs: {len(renders)} renders of {duration:g} s ({r_s / 60:.0f} min), "
             f"{seg} twin-segments of which {tseg} tracked ({e_s / 60:.0f} min); "
-            f"~{total / 60:.0f} min wall with --jobs {args.jobs}")  # fmt: skip
+            f"~{total / 60:.0f} min wall with --jobs {args.jobs} on an idle machine, "
+            f"load now {_load()}")  # fmt: skip
     return total, text
 
 
@@ -171,6 +174,7 @@ class Writer:
             date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),  # noqa: UP017
             wall_s=time.perf_counter() - self.info["t0"], load=_load(),
             done=sum(1 for k in self.runs if k in segs), planned=len(self.runs),
+            runs_wall_s=sum(r.wall_s for r in self.res.values() if r.wall_s == r.wall_s),
         )  # fmt: skip
         return MapData(self.points, self.groups, methods, segs, self.info, images)
 
