@@ -9,15 +9,20 @@ per tracker variant (in the same unit, on the same InitResult):
   ffinit-eval run of its commit);
 - ``inflated, Cholesky only``: OpenVINS's per-block inflation, no QR fallback (what issue 25
   measured: Dong-Si 13/14 -> 7/14 on twin_room3, every new failure a throw near x1/b1);
+- ``uninflated``: the defaults without the inflation (factors 1, QR where Cholesky throws):
+  the same solver from the initializer's covariance as it stands;
+- ``reproj 5 px``: the defaults with a new landmark's reprojection gate at 5 px instead of
+  2 (OpenVINS has no pixel gate on a new feature, only its χ² test; room1 from a 15° tilted
+  start: 2 px keeps out every new landmark for a second, bench_track_peer);
 - ``now``: the defaults (inflation from the dataset profile, QR where Cholesky throws).
 
 Per variant and method it counts the outcomes: ok, track.ate, track.lost, track.diverged
 from the state bounds, and **numerical**: gtsam threw (message ``solver: ...``). It also
-counts the fallbacks to QR of the ``now`` variant.
+counts the fallbacks to QR of the variants that have it.
 
     python benchmarks/bench_track_failures.py --seqs twin_room3 twin_V1_01
            [--methods ff,sc,dongsi,dep_ab,dep_const] [--out results/bench_track_failures]
-           [--variants now,"inflated, Cholesky only",trusted]
+           [--variants now,uninflated,"inflated, Cholesky only",trusted]
 """
 
 from __future__ import annotations
@@ -34,12 +39,14 @@ from typing import Any
 from ffinit_core.eval.source import PipelineSource
 
 ROOT = Path(__file__).resolve().parents[1]
-ALL5 = "ff,sc,dongsi,dep_ab,dep_const"
+ALL5 = "ff,sc,dongsi,dep_ab,dep_const"  # the paper's five (add lc for every registered one)
 NO_INFLATION = {"track_inflation_ori": 1.0, "track_inflation_vel": 1.0,
                 "track_inflation_bg": 1.0, "track_inflation_ba": 1.0}  # fmt: skip
 VARIANTS = {
     "now": {},
+    "uninflated": NO_INFLATION,
     "trusted": {**NO_INFLATION, "track_qr_fallback": False},
+    "reproj 5 px": {"track_max_reproj": 5.0},
     "inflated, Cholesky only": {"track_qr_fallback": False},
 }
 
@@ -135,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
             sel = [r[name] for r in rows if (m == "all" or r["method"] == m) and name in r]
             c = Counter(x["class"] for x in sel)
             fb = sum(x["fallbacks"] or 0 for x in sel)
+            qr = VARIANTS[name].get("track_qr_fallback", True)
             print(f"| {name} | {m} | " + " | ".join(str(c.get(k, 0)) for k in classes)
-                  + f" | {fb if name == 'now' else '–'} |")  # fmt: skip
+                  + f" | {fb if qr else '–'} |")  # fmt: skip
     print(f"load average at end: {os.getloadavg()}")
     return 0
 
