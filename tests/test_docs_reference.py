@@ -2,9 +2,11 @@
 
 - docs/options.md is the option table rendered (``benchmarks/write_options_doc.py``): it
   differs from the table the moment a default, range or meaning changes without it.
-- Wherever a doc or the README names an option in backticks directly followed by a number
-  (``\\`track_ate_bound\\` (0.5 m)``, ``\\`min_samples\\` = 50``), that number is the option's
-  default or a dataset profile's value: the independent truth is the option table.
+- Wherever a doc or the README gives an option's value in the docs' form for it, the option
+  in backticks then ``(N``, `` = N`` or ``default N`` (``\\`track_ate_bound\\` (0.5 m)``,
+  ``\\`min_samples\\` = 50``), that number is the option's default or a dataset profile's
+  value: the independent truth is the option table. A variant's value is written without
+  them (``with \\`track_max_reproj\\` 5 px instead of its default``) and is not read.
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ from ffinit_core.options.spec import OPTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 NUMBER = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
-# `name` then at most "(", "=", ":" or "default" before the number; a number followed by
-# a digit or a point is part of something longer (a version, a range).
-NAMED = re.compile(r"`(?:--)?([a-z][a-z0-9_-]*)`\s*(?:[(=:]\s*)?(?:default\s+)?(" + NUMBER
+# `name` then "(", " = " or "default" before the number; a number followed by a digit or a
+# point is part of something longer (a version, a range).
+NAMED = re.compile(r"`(?:--)?([a-z][a-z0-9_-]*)`\s*(?:\(\s*|\s=\s*|(?:\(?\s*default\s+))(" + NUMBER
                    + r")(?!\.?\d)")  # fmt: skip
 DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
 
@@ -60,7 +62,8 @@ def test_scanner_reads_a_named_number():
     assert NAMED.search("a bound `track_ate_bound` (0.5 m) decides").groups() == (
         "track_ate_bound", "0.5")
     assert NAMED.search("`lm_rel_tol` = 1e-5 stops").groups() == ("lm_rel_tol", "1e-5")
-    assert NAMED.search("`min_samples` 50 samples").groups() == ("min_samples", "50")
+    assert NAMED.search("`min_samples` default 50").groups() == ("min_samples", "50")
+    assert NAMED.search("with `track_max_reproj` 5 px instead") is None  # a variant
     assert NAMED.search("`rerun-sdk` 0.41.1 pinned") is None  # not an option name anyway
     assert NAMED.search("`K` and 7 more") is None
 
