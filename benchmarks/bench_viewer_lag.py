@@ -10,11 +10,14 @@ own iframe is not loaded, so one viewer takes the stream, as for a user). Printe
 in attempts (status - viewer) at every viewer sample, the lag in seconds of every attempt
 the viewer drew (first drawn - first shown by the status), the time the viewer needs to
 catch up once the scrubbing stops, and after a page reload the first attempt the viewer
-draws and how long until it draws the current one.
+draws and how long until it draws the current one. ``--session DIR``: the app also runs
+with ``--record DIR/session-<tree>.rrd`` (saved at its Ctrl-C: the whole session of the
+scrub and the reload), and its size per attempt is printed.
 
     python benchmarks/bench_viewer_lag.py --seconds 30
     python benchmarks/bench_viewer_lag.py --against main --seconds 30   # before / after
     python benchmarks/bench_viewer_lag.py --root /tmp/before --seconds 60   # another tree
+    python benchmarks/bench_viewer_lag.py --against 5006eb4 --seconds 30 --session /tmp/lag
 
 ``--against REV`` measures REV (a temporary git worktree, bench_speed.old_tree) and then this
 tree in the same invocation, each with its load average (os.getloadavg) at the start and
@@ -116,15 +119,21 @@ def _panel(url: str, web: int, seconds: float, rate: float, log: list, done: thr
         browser.close()
 
 
-def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
+def measure(root: Path, seq: str, seconds: float, rate: float, reload: bool,
+            session: Path | None = None) -> dict:  # fmt: skip
     load0 = os.getloadavg()
-    out = _measure(root, seq, seconds, rate, reload)
+    out = _measure(root, seq, seconds, rate, reload, session)
+    if session is not None and session.exists():
+        size, n = session.stat().st_size, max(1, out.get("attempts") or 1)
+        out["session"] = {"path": str(session), "bytes": size, "attempts": n,
+                          "kB_per_attempt": round(size / 1e3 / n, 1)}  # fmt: skip
     out["load"] = {"start": [round(x, 1) for x in load0],
                    "end": [round(x, 1) for x in os.getloadavg()]}  # fmt: skip
     return out
 
 
-def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) -> dict:
+def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool,
+             session: Path | None = None) -> dict:  # fmt: skip
     sys.path.insert(0, str(ROOT))
     from playwright.sync_api import sync_playwright
 
@@ -136,6 +145,8 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
         sys.executable, "-m", "app.cli_viz", "--seq", seq, "--port", str(port),
         "--rerun-port", str(grpc), "--rerun-web-port", str(web), "--viewer-marker",
     ]  # fmt: skip
+    if session is not None:
+        cmd += ["--record", str(session)]
     env = {**os.environ, "PYTHONPATH": str(root), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                             text=True, env=env)  # fmt: skip
@@ -229,7 +240,7 @@ def _measure(root: Path, seq: str, seconds: float, rate: float, reload: bool) ->
         panel.join(60)
         proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(30)
+            proc.wait(30 if session is None else WAIT_S)  # --record is saved at Ctrl-C
         except subprocess.TimeoutExpired:
             proc.kill()
     return out
@@ -245,7 +256,18 @@ def summary(res: dict) -> str:
         f"{_s(res['catch_up_s'])} s; reload {res.get('reload')}; RSS MB {res.get('rss_mb')}; "
         "load average "
         f"{res['load']['start']} -> {res['load']['end']}"
+        + (f"; session {res['session']}" if "session" in res else "")
     )
+
+
+def _session(folder: Path | None, tree: str) -> Path | None:
+    """The run's --record path in ``folder`` (a fresh file: the app refuses an existing one)."""
+    if folder is None:
+        return None
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"session-{tree}.rrd"
+    path.unlink(missing_ok=True)
+    return path.resolve()
 
 
 def _s(x: float | None) -> str:
@@ -260,6 +282,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="how long to scrub")
     ap.add_argument("--rate", type=float, default=1.0, help="window steps per second")
     ap.add_argument("--no-reload", action="store_true", help="skip the page-reload check")
+    ap.add_argument("--session", type=Path, metavar="DIR",
+                    help="record each run's session to DIR/session-<tree>.rrd")  # fmt: skip
     args = ap.parse_args()
     runs = []
     reload = not args.no_reload
@@ -268,9 +292,12 @@ def main() -> int:
         from bench_speed import old_tree
 
         with old_tree(args.against, prefix="ffinit-lag-") as tree:
-            before = measure(tree, args.seq, args.seconds, args.rate, reload)
+            before = measure(tree, args.seq, args.seconds, args.rate, reload,
+                             _session(args.session, "before"))  # fmt: skip
         runs.append((f"before {args.against}", before))
-    runs.append(("after", measure(args.root.resolve(), args.seq, args.seconds, args.rate, reload)))
+    after = measure(args.root.resolve(), args.seq, args.seconds, args.rate, reload,
+                    _session(args.session, "after"))  # fmt: skip
+    runs.append(("after", after))
     for name, res in runs:
         print(json.dumps({name: res}, indent=1))
     for name, res in runs:

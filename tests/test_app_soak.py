@@ -137,7 +137,8 @@ def random_soak(
 
     Returns submitted / ran / dropped request counts, the errors the worker reported (request
     handler and overview steps), the RSS curve [(changes done, MB)] sampled every ``every``
-    changes after ``warm_up`` (after gc), the RSS after each kind of change [(kind, MB)],
+    changes after ``warm_up`` (after gc) and the same samples against the wall time
+    ``curve_s`` [(s since the start, MB)], the RSS after each kind of change [(kind, MB)],
     latencies of the applied requests [ms], overview progress, and the wall time.
     """
     import random
@@ -197,6 +198,7 @@ def random_soak(
         return False
 
     curve: list[tuple[int, float]] = []
+    curve_s: list[tuple[float, float]] = []
     overview_done = 0
     try:
         assert answered(), "the first attempt was not answered"
@@ -225,6 +227,7 @@ def random_soak(
                 assert answered()
                 gc.collect()
                 curve.append((done, rss_mb()))
+                curve_s.append((time.perf_counter() - t_start, curve[-1][1]))
                 counts = panel.overview_counts() or {}
                 overview_done = max(overview_done, sum(counts.values()))
         assert answered()
@@ -241,6 +244,7 @@ def random_soak(
         "errors": errors,
         "rss_start_mb": rss_start,
         "curve": curve,
+        "curve_s": curve_s,
         "by_kind": by_kind,
         "changes": changes,
         "latencies_ms": latencies,
