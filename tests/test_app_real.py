@@ -28,6 +28,12 @@ def _record(sequence, window_index: int, params: dict):
     return out, read_rrd_bytes(mem.drain_as_bytes())
 
 
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two vectors of any length (well conditioned at small angles)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), a @ b)))
+
+
 def test_real_attempt_logs_every_entity(sim_seq):
     seq = sim_seq(duration_s=2.0)
     out, ent = _record(seq, 10, {"model": "perfect", "grid_n": 3, "keyframes": 5})
@@ -47,9 +53,11 @@ def test_real_attempt_logs_every_entity(sim_seq):
         for k in ("linear", "refined", "truth")
     }
     # the angle between the drawn refined and true arrows is the metric's gravity error
-    angle = np.degrees(np.arccos(np.clip(arrows["refined"] @ arrows["truth"], -1, 1)))
+    # (atan2 of |a x b| and a.b: the arrows are float32, ~1e-7 off unit length, which
+    # arccos(a.b) turns into 0.002 deg at a 0.14 deg angle; atan2 ignores the length)
+    angle = _angle_deg(arrows["refined"], arrows["truth"])
     assert np.isclose(angle, res.errors["gravity_deg_refined"], atol=1e-3)
-    angle_lin = np.degrees(np.arccos(np.clip(arrows["linear"] @ arrows["truth"], -1, 1)))
+    angle_lin = _angle_deg(arrows["linear"], arrows["truth"])
     assert np.isclose(angle_lin, res.errors["gravity_deg_linear"], atol=1e-3)
     # truth keyframe 0 sits at the I0 camera: origin offset by p_I_C only
     t_est = column(ent["world/keyframes/estimate/kf0"], "Transform3D:translation")[0][0]
