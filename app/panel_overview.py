@@ -27,6 +27,7 @@ class PanelOverview:
     session: Any
     sink: Any
     worker: Any
+
     def restart_overview(self) -> None:
         """Start the overview of the current configuration (cancels the previous one)."""
         self._verdicts = {}  # they were for the old configuration

@@ -77,9 +77,7 @@ class WhyPanel:
             f'<div id="ffinit-why" data-stale="0">why? · {html.escape(self.pending.text())}: '
             "explaining…</div>"
         )
-        return self.panel.submit(
-            lambda rid: Request(rid, shown.window_index, params, explain=True)
-        )
+        return self.panel.submit(lambda rid: Request(rid, shown.window_index, params, explain=True))
 
     def run(self, request: Request) -> None:
         """The explanation (worker thread): reuses the shown result when it is that attempt."""

@@ -97,8 +97,11 @@ def test_what_an_entity_shows_is_not_sent_again_and_stays():
     poses = [b for b in ent["world/keyframes/estimate/kf0"]
              if "Transform3D:translation" in b.schema.names]  # fmt: skip
     assert _indices(poses, "attempt") == [0, 1, 2]  # the pose every attempt ...
-    sizes = [b for b in ent["world/keyframes/estimate/kf0"]
-             if "Pinhole:image_plane_distance" in b.schema.names and "attempt" in b.schema.names]
+    sizes = [
+        b
+        for b in ent["world/keyframes/estimate/kf0"]
+        if "Pinhole:image_plane_distance" in b.schema.names and "attempt" in b.schema.names
+    ]
     assert _indices(sizes, "attempt") == [0]  # ... the frustum size once  # fmt: skip
 
 
