@@ -293,3 +293,28 @@ def test_calibration_error_renders_the_true_camera_and_the_emulator_sees_it(tmp_
     assert np.degrees(Rotation.from_matrix(R_nom[2].T @ R_rel[2]).magnitude()) > 0.01
     # the images are the true camera's
     assert not np.array_equal(on.frames.load_image(5), off.frames.load_image(5))
+
+
+@pytest.mark.shared_data
+def test_a_bias_the_spec_sets_replaces_the_ground_truths_on_a_euroc_twin(tmp_path_factory):
+    """A EuRoC twin's IMU carries its ground-truth file's biases; a bias the spec's world
+    sets (the regime map's bias sweep) replaces them, the other one stays the file's. Truth:
+    the file's b_w / b_a columns at the piece's first IMU time (walk off, noise off)."""
+    from ffinit_core.io.groundtruth import read_groundtruth_csv
+
+    spec = load_spec(SAMPLES / "twin_V1_01" / "spec.yaml")
+    gt_file = SAMPLES / "twin_V1_01" / spec["trajectory"]["gt_file"]
+    if not gt_file.is_file():
+        pytest.skip("EuRoC ground truth not here")
+    imu = {"noise": False, "initial_bias": True, "bias_walk": False}
+    kw = dict(image={"enabled": False}, imu=imu)
+    plain = read_sequence(_piece(tmp_path_factory, "twin_V1_01", 0.5, **kw))
+    level = [0.0, 0.0, 0.3]
+    swept = read_sequence(_piece(tmp_path_factory, "twin_V1_01", 0.5, **kw,
+                                 world={"imu.gyro_bias": level}))  # fmt: skip
+    real = read_groundtruth_csv(gt_file)
+    i = int(np.searchsorted(real.t_ns, plain.gt.t_ns[0]))
+    assert np.abs(real.b_g[i]).max() > 0.01  # the file's bias is not the level's
+    np.testing.assert_allclose(plain.gt.b_g[0], real.b_g[i], atol=2e-4)
+    np.testing.assert_allclose(swept.gt.b_g, np.tile(level, (len(swept.gt.t_ns), 1)), atol=1e-12)
+    np.testing.assert_allclose(swept.gt.b_a, plain.gt.b_a, atol=1e-12)

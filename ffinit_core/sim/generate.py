@@ -99,16 +99,24 @@ def make_rig(spec: dict[str, Any]) -> Rig:
 
 def _biases(spec: dict[str, Any], t_imu: np.ndarray, base_dir: Path | None):
     """The true biases before the walk (module imu_synth): the replayed file's when the rig
-    takes them from its ground truth and the file has them, else the registry's constants."""
+    takes them from its ground truth and the file has them, else the registry's constants;
+    a bias the spec's ``world`` sets is that constant either way (the regime map's sweep of
+    a bias on a EuRoC twin would otherwise change nothing)."""
     if not spec["imu"]["initial_bias"]:
         return None, None
+    from_gt: dict[str, np.ndarray] = {}
     if spec["trajectory"]["type"] == "replay" and world_value(spec, "imu.bias_from_groundtruth"):
         gt = read_groundtruth_csv(_gt_path(spec, base_dir))
         if gt.b_g is not None and gt.b_a is not None:
-            return (groundtruth_biases(gt.t_ns, gt.b_g, t_imu),
-                    groundtruth_biases(gt.t_ns, gt.b_a, t_imu))  # fmt: skip
-    return (np.array(world_value(spec, "imu.gyro_bias"), float),
-            np.array(world_value(spec, "imu.accel_bias"), float))  # fmt: skip
+            from_gt = {"imu.gyro_bias": groundtruth_biases(gt.t_ns, gt.b_g, t_imu),
+                       "imu.accel_bias": groundtruth_biases(gt.t_ns, gt.b_a, t_imu)}  # fmt: skip
+
+    def bias(name: str) -> np.ndarray:
+        if name in spec["world"] or name not in from_gt:
+            return np.array(world_value(spec, name), float)
+        return from_gt[name]
+
+    return bias("imu.gyro_bias"), bias("imu.accel_bias")
 
 
 def _synthesize(
