@@ -115,7 +115,24 @@ class _Cached:
 
 
 # ---------------------------------------------------------------------- driver
-class Worker:
+class JsonWorker:
+    """A worker process spoken to in JSON lines: one request a line on its stdin, one answer
+    a line on its stdout (bench_units.py's worker speaks the same)."""
+
+    proc: subprocess.Popen
+    close_timeout_s = 30
+
+    def ask(self, **req) -> dict:
+        self.proc.stdin.write(json.dumps(req) + "\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=self.close_timeout_s)
+
+
+class Worker(JsonWorker):
     """One worker process on tree; env: variables to set (value None: to unset) on top of
     this process's environment."""
 
@@ -130,15 +147,6 @@ class Worker:
             cmd, cwd=tree, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
         self.t_ns = json.loads(self.proc.stdout.readline())["t_ns"]
-
-    def ask(self, **req) -> dict:
-        self.proc.stdin.write(json.dumps(req) + "\n")
-        self.proc.stdin.flush()
-        return json.loads(self.proc.stdout.readline())
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=30)
 
 
 def _renders_cache(rev: str) -> Path:

@@ -101,7 +101,16 @@ def _worker(tree: Path) -> None:
 
 
 # ---------------------------------------------------------------------- driver
-class Worker:
+def _json_worker() -> type:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_speed import JsonWorker
+
+    return JsonWorker
+
+
+class Worker(_json_worker()):
+    close_timeout_s = 60
+
     def __init__(self, tree: Path):
         env = {**os.environ, "PYTHONPATH": str(tree)}
         cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_units.py"), "--worker",
@@ -109,15 +118,6 @@ class Worker:
         self.proc = subprocess.Popen(cmd, cwd=tree, env=env, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True)  # fmt: skip
         json.loads(self.proc.stdout.readline())
-
-    def ask(self, **req) -> dict:
-        self.proc.stdin.write(json.dumps(req) + "\n")
-        self.proc.stdin.flush()
-        return json.loads(self.proc.stdout.readline())
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait(timeout=60)
 
 
 def main(argv: list[str] | None = None) -> int:
